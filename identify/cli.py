@@ -1,0 +1,48 @@
+"""The ``identify`` command line: argument parsing only; the work is in library functions."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+
+def _commands():
+    # Each module exposes ``register(subparsers)``, which adds one sub-command and sets
+    # ``func`` (called with the parsed namespace, returns an exit code).
+    from identify import commands
+
+    return commands.ALL
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="identify",
+        description="Simulate the GOES-8 attitude response to solar-array stepping and identify "
+        "the array's modal coupling coefficients from attitude records.",
+    )
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    for module in _commands():
+        module.register(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    from identify._runtime import setup_jax
+
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    setup_jax()
+    from identify._errors import UserError
+
+    try:
+        return int(args.func(args) or 0)
+    except UserError as e:
+        print(f"identify {args.command}: error: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"identify {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

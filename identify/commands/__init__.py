@@ -1,0 +1,3 @@
+"""Sub-commands of the ``identify`` CLI, one module each."""
+
+ALL: list = []
