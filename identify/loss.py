@@ -1,0 +1,310 @@
+"""PSD-matching loss between a simulated attitude history and a record.
+
+Why spectra: the phase of the stepping relative to a flight record is unknown, and the
+record may start anywhere; Welch spectra averaged over many segments are nearly invariant
+to a time shift, and the normalised cross-spectra (coherencies) of the three axes are
+invariant to a common shift while still carrying the relative signs and phases of roll,
+pitch and yaw.
+
+Processing, the same for simulation and record:
+
+1. sensor: if the record is ``raw-ads``, the simulation goes through the forward ADS model
+   (:func:`prepare_model_output`); if ``corrected``, it is compared as it is;
+2. drift removal (:func:`flexjax.spectra.remove_drift`, ``settings.drift``);
+3. the Welch cross-spectral matrix S (nf, 3, 3) [microrad^2/Hz], Hann window,
+   ``settings.nperseg`` / ``settings.noverlap``, restricted to ``settings.band_hz``.
+
+Residuals (all divided by sqrt(n_band), so each block is a mean over the band):
+
+- auto: ``w_i * (log(S_ii^sim + c_i) - log(S_ii^rec + c_i))`` for each axis i;
+- cross (if ``settings.cross_terms``): ``w_x * (gamma_ij^sim - gamma_ij^rec)``, real and
+  imaginary parts, for the pairs (roll, pitch), (roll, yaw), (pitch, yaw), with the
+  regularised coherency ``gamma_ij = S_ij / sqrt((S_ii + d_i)(S_jj + d_j))`` (|gamma| <= 1).
+
+The floors ``c_i = psd_floor_rel * L_i`` and ``d_i = coherency_floor_rel * L_i``, with
+``L_i`` the record's band-mean PSD on axis i, come from the record alone, so the same
+numbers are added on both sides: bins far below the record's level (between harmonics,
+where only noise and window leakage live) count little, and the logs stay finite.
+
+``loss = 0.5 * sum(residuals**2)`` = 0.5 * (sum_i w_i^2 * band-mean of the squared log-PSD
+error + w_x^2 * sum over pairs of the band-mean of |delta gamma|^2).
+"""
+
+from __future__ import annotations
+
+import equinox as eqx
+import jax.numpy as jnp
+import numpy as np
+
+from flexjax.sensors import ADSModel
+from flexjax.spectra import DriftSettings, cross_spectral_matrix, remove_drift, remove_polynomial
+from identify._errors import UserError
+
+__all__ = [
+    "LossSettings",
+    "RecordSpectra",
+    "PAIRS",
+    "band_indices",
+    "attitude_psd",
+    "prepare_model_output",
+    "precompute",
+    "precompute_record",
+    "residuals",
+    "loss",
+]
+
+PAIRS = ((0, 1), (0, 2), (1, 2))
+"""Axis pairs (roll, pitch), (roll, yaw), (pitch, yaw) of the cross terms."""
+
+
+class LossSettings(eqx.Module):
+    """Settings of the PSD-matching loss (all static except the ADS model's parameters).
+
+    Defaults and why:
+
+    - ``band_hz = (0.3, 3.0)``: holds the step rate 0.5917 Hz and its harmonics 1.1834 and
+      1.7751 Hz (Tadikonda 1997, flight data) and the IP1 (0.69 Hz) and T1 (1.83 Hz) system
+      modes they excite; above the slow OP1/sail modes (0.2-0.26 Hz) and the drift.
+    - ``nperseg = 2048`` samples (20.48 s at 100 Hz, resolution 0.049 Hz), ``noverlap =
+      1024``: an 80-s 100-Hz record gives 6 segments. The steady-state response is a line
+      spectrum at the step harmonics (0.59 Hz = 12 bins apart); what makes a Welch PSD
+      depend on the stepping phase is window leakage of two harmonics into the same bin,
+      and doubling the resolution cuts that about 20-fold (synthetic three-harmonic
+      test: worst loss over start phases 9e-6 at 2048 vs 2e-4 at 1024, against 3e-2 for a
+      1.5x change of one harmonic). It also puts T1 (1.83 Hz) a bin away from the third
+      harmonic (1.775 Hz). For noisy, shorter records a smaller ``nperseg`` averages more;
+      at other sample rates scale ``nperseg`` with fs to keep the resolution.
+    - ``psd_floor_rel = 1e-2``: PSD values 20 dB below the record's band-mean level (the
+      leakage and noise between harmonics) count little; the peaks sit 10-30 dB above it.
+    - ``coherency_floor_rel = 0.1``: the coherency is taken with a larger floor so it is
+      near zero between peaks (where its phase is a mixture of two harmonics' leakage) and
+      near its full value, +-1 times the relative phase, at the peaks.
+    - ``cross_weight = 1``: a coherency difference of 1 (e.g. a sign flip at a peak)
+      weighs like a log-PSD error of 1 (a factor e in power).
+    """
+
+    band_hz: tuple[float, float] = eqx.field(static=True, default=(0.3, 3.0))
+    """Frequency band compared [Hz], inclusive."""
+    nperseg: int = eqx.field(static=True, default=2048)
+    """Welch segment length [samples]."""
+    noverlap: int | None = eqx.field(static=True, default=None)
+    """Welch overlap [samples]; None: nperseg // 2."""
+    axis_weights: tuple[float, float, float] = eqx.field(static=True, default=(1.0, 1.0, 1.0))
+    """Multipliers of the roll, pitch, yaw log-PSD residuals [-]."""
+    cross_terms: bool = eqx.field(static=True, default=True)
+    """Include the coherency residuals."""
+    cross_weight: float = eqx.field(static=True, default=1.0)
+    """Multiplier of the coherency residuals [-]."""
+    psd_floor_rel: float = eqx.field(static=True, default=1e-2)
+    """Floor added to each PSD, relative to the record's band-mean PSD on that axis [-]."""
+    coherency_floor_rel: float = eqx.field(static=True, default=0.1)
+    """Floor in the coherency's denominator, relative to the record's band-mean PSD [-]."""
+    detrend: str | None = eqx.field(static=True, default="constant")
+    """Per-segment Welch detrend (as scipy.signal.welch)."""
+    drift: DriftSettings = eqx.field(default_factory=DriftSettings)
+    """Rigid-body drift removal applied to both sides before the spectra."""
+    ads: ADSModel = eqx.field(default_factory=ADSModel)
+    """ADS model applied to the simulation when the record is ``raw-ads``."""
+
+    def __check_init__(self):
+        lo, hi = self.band_hz
+        if not 0 <= lo < hi:
+            raise ValueError(f"LossSettings.band_hz must satisfy 0 <= lo < hi, got {self.band_hz}")
+        if len(self.axis_weights) != 3:
+            raise ValueError("LossSettings.axis_weights must have 3 entries (roll, pitch, yaw)")
+        if not (self.psd_floor_rel > 0 and self.coherency_floor_rel > 0):
+            raise ValueError("LossSettings.psd_floor_rel and coherency_floor_rel must be > 0")
+
+
+class RecordSpectra(eqx.Module):
+    """The record side of the loss, computed once by :func:`precompute`."""
+
+    f_hz: jnp.ndarray
+    """(nb,) frequencies of the band bins [Hz]."""
+    psd: jnp.ndarray
+    """(3, nb) record auto PSDs in band [microrad^2/Hz]."""
+    floor: jnp.ndarray
+    """(3,) PSD floors c_i [microrad^2/Hz] of the log-PSD terms."""
+    coh_floor: jnp.ndarray
+    """(3,) PSD floors d_i [microrad^2/Hz] of the coherency terms."""
+    coherency: jnp.ndarray
+    """(3, nb) complex regularised coherencies of the pairs in :data:`PAIRS` [-]."""
+    fs_hz: float = eqx.field(static=True)
+    """Sample rate [Hz] the spectra were computed at."""
+    nperseg: int = eqx.field(static=True)
+    """Welch segment length used [samples]."""
+    sensor: str = eqx.field(static=True, default="corrected")
+    """The record's sensor: ``corrected`` or ``raw-ads``."""
+
+
+def band_indices(fs_hz: float, settings: LossSettings) -> np.ndarray:
+    """Indices of the rFFT bins (segment length ``settings.nperseg``) inside the band."""
+    f = np.fft.rfftfreq(settings.nperseg, 1.0 / float(fs_hz))
+    lo, hi = settings.band_hz
+    idx = np.flatnonzero((f >= lo - 1e-9) & (f <= hi + 1e-9))
+    if idx.size == 0:
+        raise UserError(
+            f"no frequency bins in the band {lo:g}-{hi:g} Hz with nperseg = {settings.nperseg} "
+            f"at {fs_hz:g} Hz"
+        )
+    return idx
+
+
+def _check_attitude(x, what: str, nperseg: int):
+    shape = tuple(jnp.shape(x))
+    if len(shape) != 2 or shape[1] != 3:
+        raise UserError(f"{what}: attitude must be (n, 3) roll/pitch/yaw, got shape {shape}")
+    if shape[0] < nperseg:
+        raise UserError(
+            f"{what}: {shape[0]} samples, fewer than one Welch segment (nperseg = {nperseg})"
+        )
+
+
+def _band_csm(x_urad, fs_hz, settings: LossSettings, idx):
+    y = remove_drift(x_urad, fs_hz, settings.drift, axis=0)
+    _, s = cross_spectral_matrix(
+        y, fs_hz, settings.nperseg, settings.noverlap, detrend=settings.detrend
+    )
+    return s[idx]
+
+
+def _auto_and_coherency(s, floor, coh_floor):
+    auto = jnp.stack([jnp.real(s[:, i, i]) for i in range(3)])  # (3, nb)
+    reg = auto + floor[:, None]
+    creg = auto + coh_floor[:, None]
+    coh = jnp.stack([s[:, i, j] / jnp.sqrt(creg[i] * creg[j]) for i, j in PAIRS])
+    return auto, reg, coh
+
+
+def attitude_psd(
+    att_urad,
+    fs_hz: float,
+    *,
+    nperseg: int,
+    noverlap: int | None = None,
+    drift: DriftSettings | None = None,
+):
+    """Auto PSDs of an attitude history as the loss sees them (drift removed, Welch/Hann).
+
+    Args:
+        att_urad: (n, 3) roll/pitch/yaw [microrad].
+        fs_hz: sample rate [Hz].
+        nperseg, noverlap: Welch segment settings [samples].
+        drift: drift removal (default :class:`DriftSettings`).
+    Returns: NumPy ``(f_hz (nf,), psd (nf, 3))`` [Hz], [microrad^2/Hz].
+    """
+    _check_attitude(att_urad, "attitude_psd", nperseg)
+    y = remove_drift(jnp.asarray(att_urad), fs_hz, drift, axis=0)
+    f, s = cross_spectral_matrix(y, fs_hz, nperseg, noverlap)
+    psd = np.stack([np.real(np.asarray(s[:, i, i])) for i in range(3)], axis=1)
+    return f, psd
+
+
+def prepare_model_output(
+    sim_urad, sensor: str, fs_hz: float, ads: ADSModel | None = None, *, detrend_degree: int = 2
+):
+    """Put a simulated attitude (n, 3) [microrad] into the form of a record's ``sensor``.
+
+    ``corrected``: returned unchanged. ``raw-ads``: the polynomial trend of degree
+    ``detrend_degree`` is removed first (the physical ADS, a high-pass of order >= 2, does not
+    pass a ramp in steady state, and removing it keeps the FFT's periodic extension from
+    seeing a jump), then the forward ADS model :func:`flexjax.sensors.ads_forward` is applied.
+    Differentiable in ``sim_urad`` and the ADS parameters.
+    """
+    if sensor == "corrected":
+        return jnp.asarray(sim_urad)
+    if sensor == "raw-ads":
+        m = ADSModel() if ads is None else ads
+        x = remove_polynomial(jnp.asarray(sim_urad), detrend_degree, axis=0)
+        return m.forward(x, fs_hz, axis=0)
+    raise UserError(f"unknown sensor {sensor!r}; expected 'corrected' or 'raw-ads'")
+
+
+def precompute(
+    rec_urad, fs_hz: float, settings: LossSettings | None = None, *, sensor: str = "corrected"
+) -> RecordSpectra:
+    """Record-side spectra of the loss, computed once per fit.
+
+    Args:
+        rec_urad: (n', 3) record attitude [microrad], as stored (raw or corrected).
+        fs_hz: its sample rate [Hz] (the simulation must use the same).
+        settings: :class:`LossSettings`.
+        sensor: the record's sensor (``corrected`` or ``raw-ads``).
+    """
+    s = LossSettings() if settings is None else settings
+    if sensor not in ("corrected", "raw-ads"):
+        raise UserError(f"unknown sensor {sensor!r}; expected 'corrected' or 'raw-ads'")
+    _check_attitude(rec_urad, "record", s.nperseg)
+    idx = band_indices(fs_hz, s)
+    csm = _band_csm(jnp.asarray(rec_urad), fs_hz, s, idx)
+    auto = jnp.stack([jnp.real(csm[:, i, i]) for i in range(3)])
+    level = jnp.mean(auto, axis=1)
+    # never exactly 0 (an all-zero axis): 1e-9 of the strongest axis, or a tiny absolute value
+    level = jnp.maximum(level, jnp.maximum(1e-9 * jnp.max(level), 1e-300))
+    floor = s.psd_floor_rel * level
+    coh_floor = s.coherency_floor_rel * level
+    _, _, coh = _auto_and_coherency(csm, floor, coh_floor)
+    f = np.fft.rfftfreq(s.nperseg, 1.0 / float(fs_hz))[idx]
+    return RecordSpectra(
+        f_hz=jnp.asarray(f),
+        psd=auto,
+        floor=floor,
+        coh_floor=coh_floor,
+        coherency=coh,
+        fs_hz=float(fs_hz),
+        nperseg=s.nperseg,
+        sensor=sensor,
+    )
+
+
+def precompute_record(record, settings: LossSettings | None = None) -> RecordSpectra:
+    """:func:`precompute` for an :class:`identify.records.Record` (its fs and sensor)."""
+    return precompute(record.attitude_urad, record.fs_hz, settings, sensor=record.sensor)
+
+
+def residuals(sim_urad, rec, fs_hz: float, settings: LossSettings | None = None, *, sensor=None):
+    """Residual vector of the PSD-matching loss (module docstring for the definition).
+
+    Args:
+        sim_urad: (n, 3) simulated true attitude [microrad], JAX array (differentiable).
+        rec: (n', 3) record attitude [microrad] or its :class:`RecordSpectra`.
+        fs_hz: common sample rate [Hz].
+        settings: :class:`LossSettings` (default instance if None).
+        sensor: the record's sensor when ``rec`` is an array (default ``corrected``); taken
+            from ``rec`` when it is a :class:`RecordSpectra`.
+    Returns: 1-D array: 3*nb auto residuals (roll, pitch, yaw), then, with cross terms,
+        3*nb real and 3*nb imaginary coherency residuals.
+    """
+    s = LossSettings() if settings is None else settings
+    if isinstance(rec, RecordSpectra):
+        if sensor is not None and sensor != rec.sensor:
+            raise UserError(f"sensor {sensor!r} disagrees with the precomputed {rec.sensor!r}")
+        if abs(rec.fs_hz - float(fs_hz)) > 1e-9 * rec.fs_hz or rec.nperseg != s.nperseg:
+            raise UserError(
+                f"record spectra were computed at {rec.fs_hz:g} Hz, nperseg {rec.nperseg}; "
+                f"the loss is evaluated at {float(fs_hz):g} Hz, nperseg {s.nperseg}"
+            )
+        rs = rec
+    else:
+        rs = precompute(rec, fs_hz, s, sensor="corrected" if sensor is None else sensor)
+    _check_attitude(sim_urad, "simulation", s.nperseg)
+    idx = band_indices(fs_hz, s)
+    if idx.size != rs.f_hz.shape[0]:
+        raise UserError("record spectra do not match the loss settings' band")
+    x = prepare_model_output(sim_urad, rs.sensor, fs_hz, s.ads, detrend_degree=2)
+    csm = _band_csm(x, fs_hz, s, idx)
+    _, reg, coh = _auto_and_coherency(csm, rs.floor, rs.coh_floor)
+    nb = idx.size
+    w = jnp.asarray(s.axis_weights, dtype=reg.dtype)[:, None]
+    r_auto = w * (jnp.log(reg) - jnp.log(rs.psd + rs.floor[:, None])) / np.sqrt(nb)
+    parts = [r_auto.ravel()]
+    if s.cross_terms:
+        d = (coh - rs.coherency) * (s.cross_weight / np.sqrt(nb))
+        parts += [jnp.real(d).ravel(), jnp.imag(d).ravel()]
+    return jnp.concatenate(parts)
+
+
+def loss(sim_urad, rec, fs_hz: float, settings: LossSettings | None = None, *, sensor=None):
+    """Scalar PSD-matching loss ``0.5 * sum(residuals(...)**2)`` [-]; same arguments."""
+    r = residuals(sim_urad, rec, fs_hz, settings, sensor=sensor)
+    return 0.5 * jnp.sum(r**2)
