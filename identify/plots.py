@@ -119,7 +119,7 @@ def plot_psd(
                     ax.text(
                         fk,
                         1.0,
-                        f" {fk:.4f} Hz" if k == 1 else f" {k}x",
+                        f" {fk:.4f} Hz" if k == 1 else f" {k}x: {fk:.4f}",
                         transform=ax.get_xaxis_transform(),
                         va="bottom",
                         ha="left",
