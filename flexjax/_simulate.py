@@ -1,0 +1,216 @@
+"""Simulation of the stepping response: one jit-compiled entry point, [`simulate`][].
+
+The default solver is diffrax's stiff, L-stable ESDIRK ``Kvaerno5`` with an adaptive PID
+step-size controller at ``rtol = 1e-7`` (the paper: "a tolerance of at least 1e-7 on the
+states"). ``atol = 1e-13`` is ``rtol`` times one microradian (or one microunit of any
+state: positions [m], modal amplitudes [sqrt(kg) m], rates [1/s]), so the error allowed
+on a state at the microradian level of the ADS records is 1e-7 of it. The integrator is
+stopped and restarted at every motor step (``jump_ts``): the torque jumps there.
+"""
+
+from __future__ import annotations
+
+import diffrax
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jaxtyping import Array, Float, Int
+
+from ._eom import Dynamics, make_schedule, rest_state
+from ._kinematics import quat_conjugate, quat_multiply, rotation_vector
+from ._spacecraft import Spacecraft
+from ._steady import periodic_state, step_period
+
+IMPLICIT_SOLVERS = {
+    "kvaerno5": diffrax.Kvaerno5,
+    "kvaerno4": diffrax.Kvaerno4,
+    "kvaerno3": diffrax.Kvaerno3,
+}
+EXPLICIT_SOLVERS = {
+    "tsit5": diffrax.Tsit5,
+    "dopri5": diffrax.Dopri5,
+    "dopri8": diffrax.Dopri8,
+}
+SOLVERS = {**IMPLICIT_SOLVERS, **EXPLICIT_SOLVERS}
+
+
+class SolverConfig(eqx.Module):
+    """Integrator settings (all static: changing them recompiles)."""
+
+    solver: str = eqx.field(static=True, default="kvaerno5")
+    """One of ``SOLVERS``: implicit ``kvaerno5`` (default), ``kvaerno4``, ``kvaerno3``;
+    explicit ``tsit5``, ``dopri5``, ``dopri8`` for comparison."""
+    rtol: float = eqx.field(static=True, default=1e-7)
+    atol: float = eqx.field(static=True, default=1e-13)
+    dt0: float = eqx.field(static=True, default=1e-3)
+    """First step [s]."""
+    max_steps: int = eqx.field(static=True, default=500_000)
+    pcoeff: float = eqx.field(static=True, default=0.0)
+    icoeff: float = eqx.field(static=True, default=1.0)
+
+    def __check_init__(self):
+        if self.solver not in SOLVERS:
+            raise ValueError(f"unknown solver {self.solver!r}; choose one of {sorted(SOLVERS)}")
+
+
+class Simulation(eqx.Module):
+    """What [`simulate`][] returns."""
+
+    t: Float[Array, " n"]
+    """Sample times [s], from 0."""
+    attitude: Float[Array, "n 3"]
+    """Roll, pitch, yaw [rad]: the rotation vector of the bus attitude relative to its
+    attitude at ``t = 0`` (bus-frame components)."""
+    states: Float[Array, "n m"] | None
+    """Full states at the samples (``StateLayout``), if asked for."""
+    result: diffrax.RESULTS
+    num_steps: Int[Array, ""]
+    num_rejected: Int[Array, ""]
+
+    @property
+    def attitude_urad(self) -> Float[Array, "n 3"]:
+        return self.attitude * 1e6
+
+    @property
+    def ok(self) -> Array:
+        return self.result == diffrax.RESULTS.successful
+
+
+class SimulationError(RuntimeError):
+    """The integrator failed (step limit reached, non-finite state, ...)."""
+
+
+def _sample_times_np(duration_s: float, fs_hz: float) -> np.ndarray:
+    n = int(round(duration_s * fs_hz))
+    if n < 2:
+        raise ValueError(f"duration {duration_s} s at {fs_hz} Hz gives fewer than 2 samples")
+    return np.arange(n, dtype=np.float64) / fs_hz
+
+
+def sample_times(duration_s: float, fs_hz: float) -> jnp.ndarray:
+    """``round(duration * fs)`` samples at ``k / fs`` [s], ``k = 0, 1, ...``."""
+    return jnp.asarray(_sample_times_np(duration_s, fs_hz))
+
+
+def _solve(sc, theta0, y0, t_start, t_end, ts, *, first_step, config, motor, damping, adjoint):
+    schedule = make_schedule(sc, t_start, t_end, first_step)
+    dyn = Dynamics(sc, theta0, schedule, motor=motor, damping=damping)
+    controller = diffrax.PIDController(
+        rtol=config.rtol, atol=config.atol, pcoeff=config.pcoeff, icoeff=config.icoeff
+    )
+    jumps = schedule.all_times()
+    if jumps is not None and motor:
+        controller = diffrax.ClipStepSizeController(controller, jump_ts=jumps)
+    return diffrax.diffeqsolve(
+        diffrax.ODETerm(dyn),
+        SOLVERS[config.solver](),
+        t0=t_start,
+        t1=t_end,
+        dt0=config.dt0,
+        y0=y0,
+        saveat=diffrax.SaveAt(ts=ts),
+        stepsize_controller=controller,
+        max_steps=config.max_steps,
+        adjoint=adjoint,
+        throw=False,
+    )
+
+
+@eqx.filter_jit
+def _simulate_jit(sc, theta0, y0, *, duration_s, fs_hz, start, phase_s, config, save_states,
+                  motor, damping, adjoint):
+    ts_np = _sample_times_np(duration_s, fs_hz)
+    ts = jnp.asarray(ts_np)
+    if start == "given":
+        t_start = 0.0
+        first_step = phase_s
+    elif start == "rest":
+        y0 = rest_state(sc)
+        t_start, first_step = 0.0, phase_s
+    elif start == "steady":
+        T = step_period(sc)
+        y0 = periodic_state(sc, theta0)
+        # The periodic state holds just before a step; the record starts `phase_s` before
+        # the first step it contains.
+        t_start = 0.0 if phase_s == 0.0 else phase_s - T
+        first_step = t_start
+    else:
+        raise ValueError(f"start must be 'rest', 'steady' or 'given', got {start!r}")
+    t_end = float(ts_np[-1])  # static: it fixes the step schedule
+    sol = _solve(sc, theta0, y0, t_start, t_end, ts, first_step=first_step, config=config,
+                 motor=motor, damping=damping, adjoint=adjoint)
+    ys = sol.ys
+    q = ys[:, 3:7]
+    q0inv = quat_conjugate(q[0])
+    att = jax.vmap(lambda qq: rotation_vector(quat_multiply(q0inv, qq)))(q)
+    return Simulation(
+        t=ts,
+        attitude=att,
+        states=ys if save_states else None,
+        result=sol.result,
+        num_steps=sol.stats["num_steps"],
+        num_rejected=sol.stats["num_rejected_steps"],
+    )
+
+
+def simulate(
+    spacecraft: Spacecraft,
+    theta0_rad: float | Float[Array, " J"],
+    *,
+    duration_s: float,
+    fs_hz: float,
+    start: str = "steady",
+    phase_s: float = 0.0,
+    y0: Float[Array, " m"] | None = None,
+    config: SolverConfig = SolverConfig(),
+    save_states: bool = False,
+    motor: bool = True,
+    damping: bool = True,
+    adjoint: diffrax.AbstractAdjoint = diffrax.RecursiveCheckpointAdjoint(),
+    throw: bool = True,
+) -> Simulation:
+    """Simulate the attitude response to the stepping of every motor.
+
+    **Arguments:**
+
+    - `spacecraft`: the [`Spacecraft`][] (a PyTree: its arrays may be traced; a new
+      parameter value does not recompile).
+    - `theta0_rad`: start angle of each articulated joint [rad].
+    - `duration_s`, `fs_hz`: record length [s] and sampling rate [Hz]; samples at k / fs.
+    - `start`: ``"steady"`` (periodic steady state, the default), ``"rest"`` or
+      ``"given"`` (then `y0` is the initial state).
+    - `phase_s`: time of the first motor step after t = 0 [s], in [0, period).
+    - `throw`: raise [`SimulationError`][] on solver failure (outside jit); with False,
+      check ``Simulation.ok`` yourself (for vmapped sweeps).
+    """
+    theta0 = jnp.atleast_1d(jnp.asarray(theta0_rad, dtype=float))
+    if theta0.shape != (spacecraft.n_joints,):
+        raise ValueError(f"theta0 needs one angle per joint ({spacecraft.n_joints}), got {theta0.shape}")
+    if start == "given" and y0 is None:
+        raise ValueError("start='given' needs y0")
+    if start != "given":
+        y0 = None
+    if spacecraft.n_joints and not 0.0 <= phase_s < min(float(a.motor.period) for a in spacecraft.articulated):
+        raise ValueError(f"phase_s must lie in [0, step period), got {phase_s}")
+    sim = _simulate_jit(spacecraft, theta0, y0, duration_s=float(duration_s), fs_hz=float(fs_hz),
+                        start=start, phase_s=float(phase_s), config=config,
+                        save_states=save_states, motor=motor, damping=damping, adjoint=adjoint)
+    if throw and not isinstance(sim.result, jax.core.Tracer):
+        if not bool(sim.ok):
+            raise SimulationError(_failure_message(sim, config))
+        if not bool(jnp.all(jnp.isfinite(sim.attitude))):
+            raise SimulationError("the simulation produced non-finite attitudes")
+    return sim
+
+
+def _failure_message(sim: Simulation, config: SolverConfig) -> str:
+    res = sim.result
+    if res == diffrax.RESULTS.max_steps_reached:
+        return (f"the integrator reached its step limit ({config.max_steps} steps, solver "
+                f"{config.solver}, rtol {config.rtol:g}); a stiffer model or a tighter tolerance "
+                "needs a larger max_steps")
+    return f"the integrator failed ({diffrax.RESULTS[res] if hasattr(diffrax.RESULTS, '__getitem__') else res}) with solver {config.solver}"
+
+
+__all__ = ["SOLVERS", "SolverConfig", "Simulation", "SimulationError", "simulate", "sample_times"]
