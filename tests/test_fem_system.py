@@ -1,0 +1,105 @@
+"""System level (Section 2): unconstrained modes, inertance and modal gains, stored
+angular momentum; and the `identify fem` command end to end."""
+
+import argparse
+import json
+import tomllib
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from flexjax import fem
+from identify.commands import fem as fem_cmd
+
+
+@pytest.fixture(scope="module")
+def result():
+    cfg = fem_cmd.load_input(__import__("pathlib").Path(__file__).parents[1] / "data" / "cts_like_array.toml")
+    cfg["mesh"].update(n_along=10, n_across=2)
+    return cfg, fem_cmd.analyse(cfg, 6)
+
+
+def _system(cfg, craft):
+    b = cfg["bus"]
+    apps = [fem.appendage_from_record(a) for a in craft["appendages"]]
+    return fem.hybrid_system(b["mass"], b["r_c"], b["inertia"], apps), apps
+
+
+def test_constrained_frequencies_lie_below_unconstrained(result):
+    # Appendix C: the constrained (bus held) frequencies interlace below the free ones.
+    cfg, res = result
+    system, apps = _system(cfg, res["craft"])
+    fu, _ = fem.unconstrained_modes(system)
+    fu = np.asarray(fu)
+    assert np.all(np.abs(fu[:6]) < 1e-6)  # six rigid-body modes
+    fc = np.sort(np.concatenate([np.sqrt(a.omega2) / (2 * np.pi) for a in apps]))
+    assert np.all(fc <= fu[6:] * (1 + 1e-12))
+    assert np.all(fu[6:-6] <= fc[6:] * (1 + 1e-12))  # Cauchy interlacing (6 constraints)
+    assert np.max(fu[6:] / fc - 1) > 1e-3  # and the coupling is not trivially zero
+
+
+def test_inertance_from_constrained_modes_equals_unconstrained_modal_gains(result):
+    # Eq. (94): the inertance does not depend on the modal expansion.
+    cfg, res = result
+    system, _ = _system(cfg, res["craft"])
+    f, gains = fem.modal_gains(system)
+    Om2 = (2 * np.pi * np.asarray(f)) ** 2
+    Minv = np.linalg.inv(np.asarray(system.M[:6, :6]))
+    for s in (0.3, 1.7j, 2.0 + 0.5j):
+        lhs = np.linalg.inv(s**2 * np.asarray(fem.inertance(system, s)))
+        rhs = Minv / s**2 + np.einsum("k,kij->ij", 1 / (s**2 + Om2), np.asarray(gains))
+        np.testing.assert_allclose(lhs, rhs, rtol=1e-8, atol=1e-12 * np.abs(lhs).max())
+
+
+def test_stored_angular_momentum_limits(result):
+    cfg, res = result
+    system, apps = _system(cfg, res["craft"])
+    fu = np.asarray(fem.unconstrained_modes(system)[0])[6:]
+    # h_s = 0: the unconstrained frequencies.
+    f0 = np.asarray(fem.gyroscopic_frequencies(system, jnp.zeros(3)))
+    np.testing.assert_allclose(f0[f0 > 1e-4], fu, rtol=1e-8)
+    # Rigid spacecraft (no modes): nutation at h_s / sqrt(I_x I_z) about the centre of mass
+    # (Eq. 47; the CTS-like craft is symmetric so the CM is the bus origin).
+    rigid = fem.HybridSystem(M=system.M[:6, :6], K=jnp.zeros((6, 6)))
+    hs = 50.0
+    I = np.asarray(system.M[3:6, 3:6])
+    fn = np.asarray(fem.gyroscopic_frequencies(rigid, jnp.array([0.0, hs, 0.0])))
+    assert fn.max() == pytest.approx(hs / np.sqrt(I[0, 0] * I[2, 2]) / (2 * np.pi), rel=1e-9)
+    # Very large h_s: the bus attitude is held, so the flexible frequencies tend to those
+    # with the bus roll and yaw locked (Section 2.5, w_N >> w_1; the wheel is along pitch).
+    keep = np.r_[0:3, 4, 6 : system.M.shape[0]]  # roll and yaw held; pitch (along h_s) free
+    lam, _ = fem.generalized_eigh(system.K[np.ix_(keep, keep)], system.M[np.ix_(keep, keep)])
+    f_lock = np.asarray(fem.frequencies_hz(lam))[4:]
+    fb = np.asarray(fem.gyroscopic_frequencies(system, jnp.array([0.0, 1e6, 0.0])))
+    flex = fb[(fb > 1e-3) & (fb < 100.0)]
+    np.testing.assert_allclose(flex, f_lock, rtol=1e-4)
+    # and a moderate wheel moves them between the two limits
+    fm = np.asarray(fem.gyroscopic_frequencies(system, jnp.array([0.0, 200.0, 0.0])))
+    assert np.any(np.abs(fm[(fm > 1e-2) & (fm < 100)][: len(fu)] - fu) > 1e-6)
+
+
+def test_identify_fem_end_to_end(tmp_path, capsys):
+    out, png = tmp_path / "cts.toml", tmp_path / "modes.png"
+    ap = argparse.ArgumentParser()
+    fem_cmd.register(ap.add_subparsers())
+    src = tmp_path / "in.toml"
+    text = (__import__("pathlib").Path(__file__).parents[1] / "data" / "cts_like_array.toml").read_text()
+    src.write_text(text.replace("n_along = 20", "n_along = 8").replace("n_across = 4", "n_across = 2"))
+    args = ap.parse_args(["fem", str(src), "--modes", "4", "--out", str(out), "--plot", str(png)])
+    assert args.func(args) == 0
+    summary = json.loads(capsys.readouterr().out)
+    craft = tomllib.loads(out.read_text())
+    assert png.stat().st_size > 1000
+    assert [a["name"] for a in craft["appendages"]] == ["array_north", "array_south"]
+    n, s = craft["appendages"]
+    assert n["joint"] == s["joint"] == "revolute" and n["axis"] == [0.0, 1.0, 0.0]
+    assert len(n["modes"]) == 4 and n["modes"][0]["frequency_hz"] == summary["component"]["frequency_hz"][0]
+    # the south array is the north one turned about x: y and z components change sign
+    np.testing.assert_allclose(s["r_c_m"], np.array(n["r_c_m"]) * [1, -1, -1])
+    np.testing.assert_allclose(s["modes"][1]["h"], np.array(n["modes"][1]["h"]) * [1, -1, -1])
+    # Bad input names the file and the field.
+    src.write_text(text.replace("tension_n = 20.0", "tension_n = -1.0"))
+    args = ap.parse_args(["fem", str(src), "--out", str(out)])
+    with pytest.raises(fem_cmd.UserError, match="array.tension_n"):
+        args.func(args)
