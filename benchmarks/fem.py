@@ -1,0 +1,87 @@
+"""Benchmark: assembly + generalised eigensolution of a ~2000-DOF CTS-like array mesh.
+
+flexjax.fem (jitted: assemble, constrain, Cholesky + eigh, alpha/h) against
+scipy.linalg.eigh(K_c, M_c) on the same reduced matrices, in the same run. Compile
+first, then time (best of --repeat). Reports the eigenvalue agreement.
+
+    python benchmarks/fem.py [--along 44 --across 44 --repeat 5]
+"""
+
+from __future__ import annotations
+
+import argparse
+import platform
+import time
+
+import jax
+
+jax.config.update("jax_enable_x64", True)
+
+import equinox as eqx  # noqa: E402
+import jax.numpy as jnp  # noqa: E402
+import numpy as np  # noqa: E402
+import scipy.linalg  # noqa: E402
+
+from flexjax import fem  # noqa: E402
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--along", type=int, default=44)
+    ap.add_argument("--across", type=int, default=44)
+    ap.add_argument("--repeat", type=int, default=5)
+    a = ap.parse_args()
+    W = 1.2954
+    params = fem.CTSArray(
+        length=6.5532, width=W, sigma=0.6, tension=20.0, boom_EI=1500.0, boom_rho=0.2,
+        tip_mass=2.0, tip_inertia=jnp.diag(jnp.array([2 * W**2 / 12, 2 * W**2 / 12, 2e-3])),
+        transverse_stress=2.0,
+    )
+    mesh = fem.cts_mesh(a.along, a.across, across="free", boom=True)
+    C = np.asarray(fem.cts_constraint(mesh, W))
+
+    @eqx.filter_jit
+    def solve(p):
+        s = fem.cts_structure(p, mesh)
+        return fem.component_modes(s, fem.cts_constraint(mesh, p.width))
+
+    @eqx.filter_jit
+    def reduced(p):
+        s = fem.cts_structure(p, mesh)
+        Cj = fem.cts_constraint(mesh, p.width)
+        return Cj.T @ s.K @ Cj, Cj.T @ s.M @ Cj
+
+    def timed(f):
+        best = np.inf
+        for _ in range(a.repeat):
+            t = time.perf_counter()
+            out = f()
+            jax.block_until_ready(out)
+            best = min(best, time.perf_counter() - t)
+        return best, out
+
+    t0 = time.perf_counter()
+    jax.block_until_ready(solve(params))
+    compile_s = time.perf_counter() - t0
+    jax.block_until_ready(reduced(params))
+    t_jax, modes = timed(lambda: solve(params))
+    t_asm, (Kc, Mc) = timed(lambda: reduced(params))
+    Kc, Mc = np.asarray(Kc), np.asarray(Mc)
+    t_sp, (lam_sp, _) = timed(lambda: scipy.linalg.eigh(Kc, Mc))
+    lam = np.asarray(modes.omega2)
+    rel = np.abs(lam - lam_sp) / np.abs(lam_sp)
+    f = np.asarray(modes.frequency_hz)
+    print(f"machine: {platform.node()} {platform.machine()} {platform.processor()}; jax {jax.__version__} "
+          f"devices {jax.devices()}")
+    print(f"mesh: {a.along} x {a.across} plate elements + {a.along} beam elements; "
+          f"nodal DOFs {mesh.n_dof}, reduced DOFs {C.shape[1]}")
+    print(f"flexjax first call (compile + run): {compile_s:.2f} s")
+    print(f"flexjax assembly + constraints (jit):             {t_asm * 1e3:9.1f} ms")
+    print(f"flexjax assembly + eigensolution + alpha, h (jit): {t_jax * 1e3:9.1f} ms")
+    print(f"scipy.linalg.eigh(K_c, M_c), same matrices:        {t_sp * 1e3:9.1f} ms")
+    print(f"eigenvalues: max rel. difference (lowest 20) {rel[:20].max():.2e}, (all) {rel.max():.2e}")
+    print(f"lowest frequencies [Hz]: {np.array2string(f[:6], precision=5)}")
+
+
+if __name__ == "__main__":
+    main()
