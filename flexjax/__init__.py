@@ -10,6 +10,7 @@ from ._eom import (
     StepSchedule as StepSchedule,
     invariants as invariants,
     make_schedule as make_schedule,
+    periodic_schedule as periodic_schedule,
     rest_state as rest_state,
 )
 from ._kinematics import rotation_vector as rotation_vector

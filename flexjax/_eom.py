@@ -138,19 +138,21 @@ class StepSchedule(eqx.Module):
         return jnp.sort(jnp.concatenate(self.times)) if self.times else None
 
 
-def make_schedule(sc: Spacecraft, t0: float, t1: float, first_step: float = 0.0) -> StepSchedule:
-    """Steps of every motor at ``first_step + k * period`` for ``k >= 0``, within [t0, t1].
+def periodic_schedule(sc: Spacecraft, first_step, n_steps: int) -> StepSchedule:
+    """Steps of every motor at ``first_step + k * period``, ``k = 0 .. n_steps - 1`` [s].
 
-    Pure Python floats (static): the schedule fixes the shape of the compiled solve.
+    ``first_step`` may be traced (a stepping phase to sweep or fit); ``n_steps`` is static.
     """
-    out = []
-    for a in sc.articulated:
-        T = float(a.motor.period)
-        k0 = 0
-        k1 = int((t1 - first_step) // T) + 1
-        ts = [first_step + k * T for k in range(k0, max(k1, 0) + 1) if t0 <= first_step + k * T <= t1]
-        out.append(jnp.asarray(ts if ts else [t1 + 1.0], dtype=float))
-    return StepSchedule(times=tuple(out))
+    first_step = jnp.asarray(first_step, dtype=float)
+    k = jnp.arange(max(int(n_steps), 1), dtype=float)
+    return StepSchedule(times=tuple(first_step + k * float(a.motor.period) for a in sc.articulated))
+
+
+def make_schedule(sc: Spacecraft, t0: float, t1: float, first_step: float = 0.0) -> StepSchedule:
+    """Steps of every motor at ``first_step + k * period`` covering [t0, t1] (floats)."""
+    periods = [float(a.motor.period) for a in sc.articulated] or [1.0]
+    n = int((t1 - first_step) // min(periods)) + 2
+    return periodic_schedule(sc, first_step, n)
 
 
 class Dynamics(eqx.Module):

@@ -17,7 +17,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float, Int
 
-from ._eom import Dynamics, make_schedule, rest_state
+from ._eom import Dynamics, periodic_schedule, rest_state
 from ._kinematics import quat_conjugate, quat_multiply, rotation_vector
 from ._spacecraft import Spacecraft
 from ._steady import periodic_state, step_period
@@ -94,7 +94,9 @@ def sample_times(duration_s: float, fs_hz: float) -> jnp.ndarray:
 
 
 def _solve(sc, theta0, y0, t_start, t_end, ts, *, first_step, config, motor, damping, adjoint):
-    schedule = make_schedule(sc, t_start, t_end, first_step)
+    periods = [float(a.motor.period) for a in sc.articulated] or [1.0]
+    # Enough steps to cover [t_start, t_end] for any phase: t_start >= -period.
+    schedule = periodic_schedule(sc, first_step, int((t_end + max(periods)) // min(periods)) + 2)
     dyn = Dynamics(sc, theta0, schedule, motor=motor, damping=damping)
     controller = diffrax.PIDController(
         rtol=config.rtol, atol=config.atol, pcoeff=config.pcoeff, icoeff=config.icoeff
@@ -117,23 +119,22 @@ def _solve(sc, theta0, y0, t_start, t_end, ts, *, first_step, config, motor, dam
     )
 
 
-@eqx.filter_jit
-def _simulate_jit(sc, theta0, y0, *, duration_s, fs_hz, start, phase_s, config, save_states,
+def _simulate_impl(sc, theta0, y0, *, duration_s, fs_hz, start, phase_s, config, save_states,
                   motor, damping, adjoint):
     ts_np = _sample_times_np(duration_s, fs_hz)
     ts = jnp.asarray(ts_np)
+    t_start = jnp.zeros((), dtype=float)
     if start == "given":
-        t_start = 0.0
         first_step = phase_s
     elif start == "rest":
         y0 = rest_state(sc)
-        t_start, first_step = 0.0, phase_s
+        first_step = phase_s
     elif start == "steady":
         T = step_period(sc)
         y0 = periodic_state(sc, theta0)
         # The periodic state holds just before a step; the record starts `phase_s` before
-        # the first step it contains.
-        t_start = 0.0 if phase_s == 0.0 else phase_s - T
+        # the first step it contains, so start one step earlier when phase_s > 0.
+        t_start = jnp.where(phase_s > 0, phase_s - T, 0.0)
         first_step = t_start
     else:
         raise ValueError(f"start must be 'rest', 'steady' or 'given', got {start!r}")
@@ -152,6 +153,15 @@ def _simulate_jit(sc, theta0, y0, *, duration_s, fs_hz, start, phase_s, config, 
         num_steps=sol.stats["num_steps"],
         num_rejected=sol.stats["num_rejected_steps"],
     )
+
+
+_simulate_counted = eqx.debug.assert_max_traces(_simulate_impl, max_traces=None)
+_simulate_jit = eqx.filter_jit(_simulate_counted)
+
+
+def num_traces() -> int:
+    """How many times [`simulate`][] has been traced (compiled) in this process."""
+    return eqx.debug.get_num_traces(_simulate_counted)
 
 
 def simulate(
@@ -191,10 +201,12 @@ def simulate(
         raise ValueError("start='given' needs y0")
     if start != "given":
         y0 = None
-    if spacecraft.n_joints and not 0.0 <= phase_s < min(float(a.motor.period) for a in spacecraft.articulated):
+    if (spacecraft.n_joints and not isinstance(phase_s, jax.core.Tracer)
+            and not 0.0 <= float(phase_s) < min(float(a.motor.period) for a in spacecraft.articulated)):
         raise ValueError(f"phase_s must lie in [0, step period), got {phase_s}")
+    phase = jnp.asarray(phase_s, dtype=float)
     sim = _simulate_jit(spacecraft, theta0, y0, duration_s=float(duration_s), fs_hz=float(fs_hz),
-                        start=start, phase_s=float(phase_s), config=config,
+                        start=start, phase_s=phase, config=config,
                         save_states=save_states, motor=motor, damping=damping, adjoint=adjoint)
     if throw and not isinstance(sim.result, jax.core.Tracer):
         if not bool(sim.ok):

@@ -39,6 +39,8 @@ def main(argv: list[str] | None = None) -> int:
     except UserError as e:
         print(f"identify {args.command}: error: {e}", file=sys.stderr)
         return 2
+    except BrokenPipeError:  # e.g. `identify ... --json | head`
+        return 0
     except KeyboardInterrupt:
         print(f"identify {args.command}: interrupted", file=sys.stderr)
         return 130

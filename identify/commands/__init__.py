@@ -1,3 +1,5 @@
 """Sub-commands of the ``identify`` CLI, one module each."""
 
-ALL: list = []
+from . import fem, frequencies, plot, psd, simulate, synth
+
+ALL: list = [simulate, synth, frequencies, psd, plot, fem]
