@@ -1,0 +1,392 @@
+"""``identify fit``: the identification loop, its checkpoints and its results.
+
+Minimises the stacked residual of :mod:`identify.objective` (data misfit over the record's
+noise level, plus the prior toward the finite-element values) with
+
+- ``lm`` (default): Levenberg-Marquardt with forward-mode Jacobians through diffrax
+  (13 tangents in one pass); converges in a few iterations on this small, smooth problem;
+- ``lbfgs``: optax L-BFGS with a zoom line search on ``0.5 |r|^2`` (reverse-mode gradients);
+- ``adam``: optax Adam (clipped), for comparison.
+
+After every iteration the state is written atomically to ``checkpoint.json`` in the output
+folder; ``resume=True`` continues from it. An interrupted fit still writes its best
+parameters so far.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+import flexjax as fj
+from flexjax._spacecraft_file import write_text_atomic
+
+from ._errors import UserError
+from .lm import lm_init, lm_step
+from .loss import LossSettings, precompute
+from .objective import Objective, record_noise_scale
+from .parameters import NAMES, ParameterSpace, parameter_space, read_values, values_to_nested
+from .records import Record
+
+METHODS = ("lm", "lbfgs", "adam")
+
+
+@dataclasses.dataclass
+class FitOptions:
+    theta_deg: float
+    free: tuple[str, ...] = NAMES
+    method: str = "lm"
+    model: str = "nonlinear"
+    max_iter: int = 25
+    ftol: float = 1e-4
+    """Stop when the relative decrease of the objective over an accepted step is below this."""
+    gtol: float = 1e-6
+    """Stop when the largest gradient component (u units) is below this."""
+    prior_width: float = 1.0
+    """Prior standard deviation in units of the parameter scale (see identify.parameters)."""
+    sim_duration_s: float | None = None
+    learning_rate: float = 0.05
+    starts: int = 1
+    seed: int = 0
+    solver: fj.SolverConfig = dataclasses.field(default_factory=fj.SolverConfig)
+
+
+@dataclasses.dataclass
+class FitProblem:
+    objective: Objective
+    space: ParameterSpace
+    record: Record
+    initial_values: dict
+    prior_values: dict
+
+
+def build_problem(record: Record, base_nominal: fj.Spacecraft, opts: FitOptions,
+                  start_values: dict | None = None, settings: LossSettings | None = None) -> FitProblem:
+    """Everything the loop needs: parameter space, record spectra, noise level, prior."""
+    if abs(record.theta_deg - opts.theta_deg) > 1e-6:
+        raise UserError(
+            f"{record.name}: the record was taken at theta = {record.theta_deg:g} deg, the fit asks "
+            f"for --theta {opts.theta_deg:g}"
+        )
+    fs = record.fs_hz
+    if settings is None:
+        settings = LossSettings(nperseg=int(round(2048 * fs / 100.0)))
+    if record.n_samples < settings.nperseg:
+        raise UserError(
+            f"{record.name}: {record.n_samples} samples; the spectra need at least one Welch segment "
+            f"of {settings.nperseg} samples ({settings.nperseg / fs:g} s)"
+        )
+    prior_values = read_values(base_nominal)
+    space = parameter_space(base_nominal, opts.free, start=start_values)
+    spectra = precompute(record.attitude_urad, fs, settings, sensor=record.sensor)
+    s0 = record_noise_scale(record.attitude_urad, fs, settings, record.sensor)
+    duration = opts.sim_duration_s or record.duration_s
+    duration = max(duration, settings.nperseg / fs)
+    n = space.n_free
+    obj = Objective(
+        space=space, spectra=spectra, theta0=jnp.array([math.radians(opts.theta_deg)]),
+        prior_width=jnp.full(n, float(opts.prior_width)), u_prior=space.u_of(prior_values),
+        noise_scale=jnp.asarray(s0), settings=settings, duration_s=float(duration),
+        fs_hz=float(fs), model=opts.model, config=opts.solver,
+    )
+    return FitProblem(objective=obj, space=space, record=record,
+                      initial_values=space.as_dict(jnp.zeros(n)), prior_values=prior_values)
+
+
+# ------------------------------------------------------------------------------------
+# Checkpoints
+
+
+def _ckpt_path(out_dir: Path) -> Path:
+    return out_dir / "checkpoint.json"
+
+
+def write_json_atomic(path: Path, obj) -> None:
+    write_text_atomic(path, json.dumps(obj, indent=2) + "\n")
+
+
+def _key(problem: FitProblem, opts: FitOptions) -> dict:
+    return {"record": str(problem.record.path), "theta_deg": opts.theta_deg, "free": list(opts.free),
+            "method": opts.method, "model": opts.model, "prior_width": opts.prior_width}
+
+
+# ------------------------------------------------------------------------------------
+# The loop
+
+
+class Progress:
+    """One line per iteration on stderr: a bar, the data misfit and its reduction."""
+
+    def __init__(self, total: int, stream=sys.stderr, enabled: bool = True):
+        self.total, self.stream, self.enabled = total, stream, enabled
+        self.t0 = time.perf_counter()
+
+    def __call__(self, it: int, misfit: float, start: float, note: str = ""):
+        if not self.enabled:
+            return
+        width = 20
+        k = min(width, round(width * it / max(self.total, 1)))
+        ratio = start / misfit if misfit > 0 else float("inf")
+        print(f"[{'#' * k}{'.' * (width - k)}] iter {it:3d}/{self.total}  misfit {misfit:.4e}  "
+              f"(/{ratio:.3g} of start)  {time.perf_counter() - self.t0:6.1f} s  {note}",
+              file=self.stream, flush=True)
+
+
+def run_fit(problem: FitProblem, opts: FitOptions, out_dir: Path, *, resume: bool = False,
+            progress: Callable | None = None) -> dict:
+    """Run the fit; returns the ``fit.json`` dict (also written, with the checkpoint)."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    obj = problem.objective
+    n = problem.space.n_free
+    t_start = time.perf_counter()
+    ckpt = None
+    if resume and _ckpt_path(out_dir).exists():
+        try:
+            ckpt = json.loads(_ckpt_path(out_dir).read_text())
+        except (OSError, json.JSONDecodeError) as e:
+            raise UserError(f"{_ckpt_path(out_dir)}: unreadable checkpoint ({e})") from None
+        if ckpt.get("key") != _key(problem, opts):
+            raise UserError(f"{_ckpt_path(out_dir)}: the checkpoint is of another fit "
+                            f"({ckpt.get('key')}); use another --out or drop --resume")
+    u0 = jnp.zeros(n)
+    misfit0 = float(obj.data_misfit(u0)[0])
+    history = ckpt["history"] if ckpt else []
+    it0 = ckpt["iteration"] if ckpt else 0
+    u = jnp.asarray(ckpt["best_u"]) if ckpt else u0
+    progress = progress or Progress(opts.max_iter)
+    converged, reason = False, "iteration limit"
+    state_extra: dict = {}
+    best_u, best_cost = u, float("inf")
+    try:
+        if opts.method == "lm":
+            s = lm_init(obj.stacked, u, 1e-3 if not ckpt else ckpt.get("mu", 1e-3))
+            best_u, best_cost = s.u, float(s.cost)
+            if not ckpt:
+                history.append(_hist(0, obj, s.u, float(s.cost), True, "start"))
+                progress(0, history[-1]["data_misfit"], misfit0, "start")
+            it = it0
+            while it < opts.max_iter:
+                it += 1
+                prev = float(s.cost)
+                s = lm_step(obj.stacked, s)
+                acc = bool(s.accepted)
+                note = ("step accepted" if acc else
+                        "step rejected: invalid model (mass matrix not positive definite or solver failure)"
+                        if bool(s.invalid_proposal) else "step rejected: no decrease")
+                history.append(_hist(it, obj, s.u, float(s.cost), acc, note, mu=float(s.mu)))
+                progress(it, history[-1]["data_misfit"], misfit0, f"mu {float(s.mu):.1e}; {note}")
+                best_u, best_cost = s.u, float(s.cost)
+                _save_ckpt(out_dir, problem, opts, it, s.u, best_u, best_cost, history, mu=float(s.mu))
+                if acc and (prev - float(s.cost)) <= opts.ftol * prev:
+                    converged, reason = True, f"relative decrease {(prev - float(s.cost)) / prev:.2e} <= ftol {opts.ftol:g}"
+                    break
+                if float(s.grad_norm) <= opts.gtol:
+                    converged, reason = True, f"gradient {float(s.grad_norm):.2e} <= gtol {opts.gtol:g}"
+                    break
+                if float(s.mu) > 1e12:
+                    converged, reason = True, "no further decrease possible (damping limit)"
+                    break
+            state_extra = {"J": np.asarray(s.J)}
+        else:
+            best_u, best_cost, it, converged, reason = _optax_loop(problem, opts, out_dir, u, it0, history, misfit0, progress)
+    except KeyboardInterrupt:
+        reason = "interrupted"
+        _save_ckpt(out_dir, problem, opts, len(history), best_u, best_u, best_cost, history)
+        result = finish(problem, opts, out_dir, best_u, history, misfit0, False, reason,
+                        time.perf_counter() - t_start, J_stacked=None)
+        raise FitInterrupted(result) from None
+    return finish(problem, opts, out_dir, best_u, history, misfit0, converged, reason,
+                  time.perf_counter() - t_start, J_stacked=state_extra.get("J"))
+
+
+class FitInterrupted(Exception):
+    def __init__(self, result):
+        super().__init__("interrupted")
+        self.result = result
+
+
+def _hist(it, obj, u, cost, accepted, note, **kw):
+    misfit = float(obj.data_misfit(u)[0]) if accepted or it == 0 else None
+    return {"iteration": it, "objective": cost, "data_misfit": misfit, "accepted": accepted, "note": note, **kw}
+
+
+def _save_ckpt(out_dir, problem, opts, it, u, best_u, best_cost, history, **extra):
+    for h in history:
+        if h["data_misfit"] is None:  # rejected step: misfit unchanged
+            prev = [x for x in history if x["data_misfit"] is not None and x["iteration"] < h["iteration"]]
+            h["data_misfit"] = prev[-1]["data_misfit"] if prev else None
+    write_json_atomic(_ckpt_path(out_dir), {
+        "key": _key(problem, opts), "iteration": it, "u": np.asarray(u).tolist(),
+        "best_u": np.asarray(best_u).tolist(), "best_objective": best_cost,
+        "best_parameters": values_to_nested(problem.space.as_dict(best_u)),
+        "history": history, **extra,
+    })
+
+
+def _optax_loop(problem, opts, out_dir, u, it0, history, misfit0, progress):
+    import optax
+
+    obj = problem.objective
+
+    def value(x):
+        r, ok = obj.stacked(x)
+        return jnp.where(ok, 0.5 * jnp.sum(r**2), jnp.inf)
+
+    if opts.method == "adam":
+        opt = optax.chain(optax.clip_by_global_norm(10.0), optax.adam(opts.learning_rate))
+    else:
+        opt = optax.lbfgs()
+    vg = jax.jit(jax.value_and_grad(value))
+    state = opt.init(u)
+
+    @jax.jit
+    def step(x, st):
+        v, g = vg(x)
+        if opts.method == "adam":
+            upd, st = opt.update(g, st, x)
+        else:
+            upd, st = opt.update(g, st, x, value=v, grad=g, value_fn=value)
+        return optax.apply_updates(x, upd), st, v, g
+
+    best_u, best = u, float(vg(u)[0])
+    if not history:
+        history.append(_hist(0, obj, u, best, True, "start"))
+        progress(0, history[-1]["data_misfit"], misfit0, "start")
+    converged, reason, it = False, "iteration limit", it0
+    prev = best
+    while it < opts.max_iter:
+        it += 1
+        x_new, st_new, v, g = step(u, state)
+        v_new = float(vg(x_new)[0])
+        if not math.isfinite(v_new):
+            note = "step rejected: invalid model (mass matrix not positive definite or solver failure)"
+            state = opt.init(u)
+            acc = False
+        else:
+            u, state, acc, note = x_new, st_new, True, "step"
+            if v_new < best:
+                best_u, best = u, v_new
+        history.append(_hist(it, obj, u, v_new if acc else prev, acc, note))
+        progress(it, history[-1]["data_misfit"] or float("nan"), misfit0, note)
+        _save_ckpt(out_dir, problem, opts, it, u, best_u, best, history)
+        if acc and abs(prev - v_new) <= opts.ftol * abs(prev) and opts.method == "lbfgs":
+            converged, reason = True, f"relative change <= ftol {opts.ftol:g}"
+            break
+        if float(jnp.max(jnp.abs(g))) <= opts.gtol:
+            converged, reason = True, "gradient <= gtol"
+            break
+        prev = v_new if acc else prev
+    return best_u, best, it, converged, reason
+
+
+# ------------------------------------------------------------------------------------
+# Results: standard errors, identifiability, files
+
+
+def uncertainty(problem: FitProblem, u, J_stacked=None) -> dict:
+    """Standard errors and the identifiability report at ``u``.
+
+    With ``J_d`` the Jacobian of the data residuals (u units) and ``sigma^2`` the residual
+    variance at the optimum (the noise level the record shows), the information is
+    ``J_d^T J_d / sigma^2`` from the data plus ``1/w^2`` from the prior; the covariance
+    is its inverse, mapped to physical units. The singular vectors of ``J_d / sigma`` are the
+    parameter combinations the record determines (standard deviation ``1/s`` in u units).
+    """
+    obj = problem.objective
+    space = problem.space
+    n = space.n_free
+    if J_stacked is None:
+        from .lm import _jac
+
+        J_stacked = np.asarray(_jac(obj.stacked, u))
+    s0 = float(obj.noise_scale)
+    Jd = np.asarray(J_stacked)[:-n] * s0
+    r, _ = obj.data_residuals(u)
+    r = np.asarray(r)
+    m = r.size
+    sigma2 = float(r @ r) / max(m - n, 1)
+    sigma2 = max(sigma2, 1e-30)
+    info = Jd.T @ Jd / sigma2 + np.diag(1.0 / np.asarray(obj.prior_width) ** 2)
+    cov_u = np.linalg.inv(info)
+    vals = np.asarray(space.values(u))
+    x_free = vals[list(space.free_index)]
+    dxdu = np.array([x * 0.05 if nm == "f_T1_hz" else float(space.scale[i])
+                     for nm, i, x in zip(space.free, space.free_index, x_free)])
+    se = np.sqrt(np.diag(cov_u)) * np.abs(dxdu)
+    se_all = {nm: float("nan") for nm in NAMES}
+    for nm, e in zip(space.free, se):
+        se_all[nm] = float(e)
+    U, sv, Vt = np.linalg.svd(Jd / math.sqrt(sigma2), full_matrices=False)
+    combos = []
+    for k in range(len(sv)):
+        v = Vt[k]
+        order = np.argsort(-np.abs(v))
+        combos.append({
+            "singular_value": float(sv[k]),
+            "std_u": float(1.0 / sv[k]) if sv[k] > 0 else float("inf"),
+            "determined": bool(sv[k] > 0 and 1.0 / sv[k] < 0.1),
+            "loadings": {space.free[i]: float(v[i]) for i in order[:4] if abs(v[i]) > 0.05},
+        })
+    rel = {nm: (se_all[nm] / abs(v) if v != 0 else float("inf")) for nm, v in zip(NAMES, vals)}
+    identifiable = [nm for nm in space.free if rel[nm] < 0.1]
+    return {
+        "standard_errors": se_all, "relative_standard_errors": rel, "identifiable": identifiable,
+        "not_identifiable": [nm for nm in space.free if nm not in identifiable],
+        "residual_rms": math.sqrt(sigma2), "noise_scale_prefit": s0,
+        "combinations": combos,
+    }
+
+
+def finish(problem, opts, out_dir, u, history, misfit0, converged, reason, wall, J_stacked=None) -> dict:
+    obj = problem.objective
+    final = float(obj.data_misfit(u)[0])
+    values = problem.space.as_dict(u)
+    unc = uncertainty(problem, u, J_stacked)
+    result = {
+        "theta_deg": opts.theta_deg,
+        "record": str(problem.record.path) if problem.record.path else None,
+        "model": opts.model,
+        "method": opts.method,
+        "free": list(problem.space.free),
+        "parameters": values_to_nested(values),
+        "initial_parameters": values_to_nested(problem.initial_values),
+        "prior_parameters": values_to_nested(problem.prior_values),
+        "standard_errors": _nested_se(unc["standard_errors"]),
+        "relative_standard_errors": unc["relative_standard_errors"],
+        "identifiable": unc["identifiable"],
+        "not_identifiable": unc["not_identifiable"],
+        "identifiability": {"combinations": unc["combinations"], "residual_rms": unc["residual_rms"],
+                            "noise_scale_prefit": unc["noise_scale_prefit"]},
+        "initial_loss": misfit0,
+        "final_loss": final,
+        "loss_reduction": misfit0 / final if final > 0 else float("inf"),
+        "iterations": max((h["iteration"] for h in history), default=0),
+        "wall_s": wall,
+        "converged": bool(converged),
+        "stop_reason": reason,
+        "prior_width": opts.prior_width,
+        "sim_duration_s": obj.duration_s,
+        "history": history,
+    }
+    write_json_atomic(out_dir / "fit.json", result)
+    sc = problem.space.spacecraft(u)
+    fj.save_spacecraft(out_dir / "fitted_spacecraft.toml", sc, header=(
+        f"Spacecraft fitted by identify fit ({opts.method}, {opts.model}) at theta = {opts.theta_deg:g} deg\n"
+        f"to {problem.record.path}; data misfit {misfit0:.4g} -> {final:.4g}.\n"
+        "Use with: identify simulate --params THIS_FILE"))
+    return result
+
+
+def _nested_se(se: dict) -> dict:
+    out = {g: [se[f"{g}.{a}"] for a in ("x", "y", "z")] for g in ("alpha_IP1", "alpha_T1", "h_IP1", "h_T1")}
+    out["f_T1_hz"] = se["f_T1_hz"]
+    return out

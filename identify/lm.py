@@ -1,0 +1,74 @@
+"""Levenberg-Marquardt on a residual vector, one jitted step at a time.
+
+Each step is a pure JAX function of (objective, state), so a multi-start fit is
+``jax.vmap`` of the same step. Damping follows Nielsen (1999): ``mu`` shrinks by
+``max(1/3, 1 - (2 rho - 1)^3)`` after an accepted step and grows by ``nu`` (doubling)
+after a rejected one; the damping matrix is ``diag(J^T J)`` (Marquardt's scaling), floored.
+A step into an invalid model (mass matrix not positive definite, solver failure) is
+rejected like a step that increases the cost.
+"""
+
+from __future__ import annotations
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+
+
+class LMState(eqx.Module):
+    u: jnp.ndarray
+    r: jnp.ndarray
+    cost: jnp.ndarray
+    J: jnp.ndarray
+    mu: jnp.ndarray
+    nu: jnp.ndarray
+    ok: jnp.ndarray
+    """The current point is valid."""
+    accepted: jnp.ndarray
+    """The last step was accepted."""
+    invalid_proposal: jnp.ndarray
+    """The last proposal was an invalid model."""
+    grad_norm: jnp.ndarray
+
+
+def _jac(fun, u):
+    def f(x):
+        r, _ = fun(x, forward_mode=True)
+        return r
+
+    return jax.jacfwd(f)(u)
+
+
+@eqx.filter_jit
+def lm_init(fun, u, mu0=1e-3):
+    r, ok = fun(u)
+    J = _jac(fun, u)
+    g = J.T @ r
+    return LMState(u=u, r=r, cost=0.5 * r @ r, J=J, mu=jnp.asarray(mu0), nu=jnp.asarray(2.0), ok=ok,
+                   accepted=jnp.asarray(True), invalid_proposal=jnp.asarray(False),
+                   grad_norm=jnp.max(jnp.abs(g)))
+
+
+@eqx.filter_jit
+def lm_step(fun, s: LMState) -> LMState:
+    g = s.J.T @ s.r
+    H = s.J.T @ s.J
+    d = jnp.diag(H)
+    d = jnp.maximum(d, 1e-9 * jnp.max(d) + 1e-12)
+    delta = jnp.linalg.solve(H + s.mu * jnp.diag(d), -g)
+    u_new = s.u + delta
+    r_new, ok_new = fun(u_new)
+    cost_new = 0.5 * r_new @ r_new
+    pred = -(g @ delta + 0.5 * delta @ H @ delta)
+    rho = (s.cost - cost_new) / jnp.maximum(pred, 1e-300)
+    accept = ok_new & jnp.isfinite(cost_new) & (rho > 1e-4) & (cost_new < s.cost)
+    mu_acc = s.mu * jnp.maximum(1.0 / 3.0, 1.0 - (2.0 * rho - 1.0) ** 3)
+    mu = jnp.where(accept, mu_acc, s.mu * s.nu)
+    nu = jnp.where(accept, 2.0, 2.0 * s.nu)
+    u = jnp.where(accept, u_new, s.u)
+    r = jnp.where(accept, r_new, s.r)
+    J = jax.lax.cond(jnp.any(accept), lambda: _jac(fun, u), lambda: s.J)
+    g_new = J.T @ r
+    return LMState(u=u, r=r, cost=jnp.where(accept, cost_new, s.cost), J=J, mu=mu, nu=nu,
+                   ok=jnp.where(accept, ok_new, s.ok), accepted=accept,
+                   invalid_proposal=~ok_new, grad_norm=jnp.max(jnp.abs(g_new)))

@@ -1,0 +1,62 @@
+"""Figures of a fit: record vs initial and fitted model PSDs, time histories, loss history."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from .plots import _save, plot_psd, plot_time
+from .records import Record
+
+
+def _model_record(problem, u, label_sensor: str) -> Record:
+    att, _ = problem.objective.attitude_urad(u)
+    att = np.asarray(att)
+    if problem.record.sensor == "raw-ads":
+        from .loss import prepare_model_output
+
+        att = np.asarray(prepare_model_output(att, "raw-ads", problem.record.fs_hz, problem.objective.settings.ads))
+    t = np.arange(att.shape[0]) / problem.record.fs_hz
+    return Record(t_s=t, attitude_urad=att, fs_hz=problem.record.fs_hz, theta_deg=problem.record.theta_deg,
+                  sensor=problem.record.sensor, meta={"source": label_sensor})
+
+
+def plot_loss_history(history: list[dict], out_png) -> Path:
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(6.4, 3.6))
+    ax = fig.add_subplot(1, 1, 1)
+    it = [h["iteration"] for h in history if h.get("data_misfit") is not None]
+    y = [h["data_misfit"] for h in history if h.get("data_misfit") is not None]
+    ax.semilogy(it, y, "o-", label="data misfit")
+    rej = [h["iteration"] for h in history if not h["accepted"]]
+    if rej:
+        ax.semilogy(rej, [np.interp(r, it, y) for r in rej], "x", color="C3", label="rejected step")
+    ax.set_xlabel("iteration")
+    ax.set_ylabel("data misfit 0.5 |r|^2 [-]")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend()
+    fig.tight_layout()
+    return _save(fig, out_png)
+
+
+def plot_fit_results(problem, result: dict, out_dir: Path) -> list[Path]:
+    import jax.numpy as jnp
+
+    space = problem.space
+    from .parameters import nested_to_values
+
+    u_fit = space.u_of(nested_to_values(result["parameters"]))
+    initial = _model_record(problem, jnp.zeros(space.n_free), "initial model")
+    fitted = _model_record(problem, u_fit, "fitted model")
+    rec = problem.record
+    nper = problem.objective.settings.nperseg
+    files = [
+        plot_psd([(f"record {rec.name}", rec), ("initial model (nominal)", initial), ("fitted model", fitted)],
+                 out_dir / "psd.png", nperseg=nper),
+        plot_time([(f"record {rec.name}", rec), ("fitted model", fitted)], out_dir / "time.png",
+                  window=(0.0, min(10.0, rec.duration_s))),
+        plot_loss_history(result["history"], out_dir / "loss.png"),
+    ]
+    return files
