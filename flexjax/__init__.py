@@ -45,3 +45,8 @@ from ._spacecraft_file import (
     spacecraft_to_dict as spacecraft_to_dict,
 )
 from ._steady import periodic_state as periodic_state
+from ._linear_response import (
+    frequency_response as frequency_response,
+    linear_steady_response as linear_steady_response,
+    state_space as state_space,
+)

@@ -130,9 +130,9 @@ class StepSchedule(eqx.Module):
     def count(self, t) -> Float[Array, " J"]:
         if not self.times:
             return jnp.zeros(0)
-        return jnp.stack([jnp.searchsorted(ts, t, side="right") for ts in self.times]).astype(
-            jnp.result_type(float)
-        )
+        # The number of steps at or before t. A masked sum, not searchsorted: the same count
+        # on either side of every jump, at half the cost of the whole vector field.
+        return jnp.stack([jnp.sum(ts <= t) for ts in self.times]).astype(jnp.result_type(float))
 
     def all_times(self):
         return jnp.sort(jnp.concatenate(self.times)) if self.times else None

@@ -46,8 +46,10 @@ class SolverConfig(eqx.Module):
     dt0: float = eqx.field(static=True, default=1e-3)
     """First step [s]."""
     max_steps: int = eqx.field(static=True, default=500_000)
-    pcoeff: float = eqx.field(static=True, default=0.0)
-    icoeff: float = eqx.field(static=True, default=1.0)
+    pcoeff: float = eqx.field(static=True, default=0.1)
+    """PID controller coefficients: 0.1/0.3 rejects 58 % fewer steps than the I-controller
+    (0/1) on the stepping case at a lower error (benchmarks/README.md)."""
+    icoeff: float = eqx.field(static=True, default=0.3)
 
     def __check_init__(self):
         if self.solver not in SOLVERS:
