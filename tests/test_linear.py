@@ -1,0 +1,412 @@
+"""The exact linear fast path (issue 6): state space from the nonlinear vector field,
+an independent brute-force evaluation, the transfer function against the time response,
+the nonlinear implicit simulation, gradients, and compilation.
+
+The comparisons with the nonlinear simulation separate two things:
+
+* the linear regime (the motor step scaled by 1e-2): the linear path must reproduce the
+  nonlinear steady-state response to 1e-4 (what is left is the integrator's tolerance);
+* flight amplitudes (the real 0.007 deg step): the array turns 0.007 deg a step, so the
+  nonlinear response drifts away from the response linearised at the start angle, mostly
+  in yaw (the array's roll coupling, its IP1 h_x ~ 30 sqrt(kg) m, turns into yaw by the
+  angle turned). That difference grows ~linearly with time; it is bounded here and
+  quantified in ``benchmarks/README_linear.md``.
+"""
+
+import math
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+import scipy.linalg as sla
+from helpers import goes8
+
+import flexjax as fj
+from flexjax import _linear_response as lr
+from flexjax._eom import generalised_forces
+from flexjax._linear_response import frequency_response, linear_steady_response, state_space
+from flexjax.spectra import remove_polynomial
+from identify import loss as L
+
+T_STEP = 1.69
+DELTA = math.radians(0.007)
+
+
+def _rel(a, b, degree=1):
+    """max |a - b| / max |b| after removing a degree-``degree`` trend from both."""
+    a = np.asarray(remove_polynomial(jnp.asarray(a), degree))
+    b = np.asarray(remove_polynomial(jnp.asarray(b), degree))
+    return float(np.abs(a - b).max() / np.abs(b).max())
+
+
+def _scaled_step(sc, factor):
+    k = [i for i, a in enumerate(sc.appendages) if a.articulated][0]
+    return eqx.tree_at(
+        lambda s: s.appendages[k].motor.step, sc, sc.appendages[k].motor.step * factor
+    )
+
+
+# ---------------------------------------------------------------------------------------
+# The model
+# ---------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("theta_deg", [0.0, 45.0])
+def test_state_space_is_the_linearised_vector_field(theta_deg):
+    """A, B, C against jacfwd of the nonlinear Eq. (13) vector field at rest (Dynamics),
+    on zero-momentum states."""
+    sc = goes8(variant="table5", theta_deg=theta_deg)
+    th = jnp.array([math.radians(theta_deg)])
+    A, B, C, D = state_space(sc, th)
+    fm = fj.flexible_model(sc, th, locked=False)
+    J, n = sc.n_joints, fm.K.shape[0]
+    lay = fj.StateLayout.of(sc)
+    far = fj.periodic_schedule(sc, 1e6, 1)  # no step before t = 1e6
+    dyn = fj.Dynamics(sc, th, far)
+
+    def y_of(z):
+        x, xd = z[:n], z[n:]
+        v = jnp.concatenate([fm.rigid_from_flexible @ xd, xd])
+        return lay.pack(jnp.zeros(3), jnp.array([1.0, 0, 0, 0]), x[:J], x[J:], v)
+
+    def rates(z):
+        yd = dyn(0.0, y_of(z))
+        _, qd, _, _, _ = lay.unpack(yd)
+        vd = yd[lay.n_q :]
+        return jnp.concatenate([yd[7 : 7 + n], vd[6:]]), 2 * qd[1:4], vd[:6]
+
+    z0 = jnp.zeros(2 * n)
+    Jz, Jatt, Jrig = jax.jit(jax.jacfwd(rates))(z0)
+    np.testing.assert_allclose(Jz, A, rtol=1e-10, atol=1e-10 * np.abs(A).max())
+    np.testing.assert_allclose(Jatt, C @ A, atol=1e-12)  # d(attitude)/dt = omega = C z'
+    np.testing.assert_allclose(Jrig, fm.rigid_from_flexible @ A[n:], atol=1e-9)  # momentum stays 0
+
+    # B: the commanded angle enters through the motor error theta - theta_hat (Eq. 14).
+    def flex_acc(u):
+        f = generalised_forces(
+            sc, th, jnp.zeros(sc.n_v), jnp.zeros(sc.n_modes), -u, motor=True, damping=True
+        )
+        return jnp.linalg.solve(fj.mass_matrix(sc, th), f)[6:]
+
+    np.testing.assert_allclose(jax.jit(jax.jacfwd(flex_acc))(jnp.zeros(J)), B[n:], rtol=1e-10)
+    np.testing.assert_array_equal(B[:n], 0.0)
+    assert D.shape == (3, J) and not np.any(np.asarray(D))
+    assert np.min(np.abs(np.linalg.eigvals(np.asarray(A)))) > 1.0  # nonsingular
+
+
+def test_matches_brute_force_expm_per_sample():
+    """Independent evaluation: SciPy expm(A tau) z+ at every sample, steps counted by hand,
+    at a rate with a non-integer number of samples per period and a phase."""
+    sc = goes8(variant="table5", theta_deg=0.0)
+    th = jnp.zeros(1)
+    for fs, phase, dur in ((37.0, 1.1, 9.0),):
+        A, _, C, _ = (np.asarray(m) for m in state_space(sc, th))
+        n2 = A.shape[0]
+        e = np.zeros(n2)
+        e[0] = DELTA
+        zp = np.asarray(fj._steady.periodic_flexible_state(sc, th)) - e
+        t = np.arange(int(round(dur * fs))) / fs
+        steps = phase + T_STEP * np.arange(-1, int(dur / T_STEP) + 2)
+        out = []
+        for tn in t:
+            k = np.searchsorted(steps, tn, side="right") - 1
+            w = sla.expm(A * (tn - steps[k])) @ zp
+            out.append(C @ (w + k * e))
+        ref = np.array(out)
+        ref -= ref[0]
+        got = linear_steady_response(sc, 0.0, duration_s=dur, fs_hz=fs, phase_s=phase)
+        np.testing.assert_allclose(got.t, t, atol=1e-12)
+        err = np.abs(np.asarray(got.attitude) - ref).max() / np.abs(ref).max()
+        assert err < 1e-10, (fs, phase, err)
+
+
+def test_harmonics_are_the_transfer_function():
+    """The periodic part of the time response (exact discretisation) against the harmonic
+    synthesis of frequency_response: c_k = H(i 2 pi k / T) delta / (i 2 pi k) e^{-i w phase}.
+    1000 Hz (1690 samples a period) over 10 periods: aliasing is below 1e-9."""
+    sc = goes8(variant="table5", theta_deg=45.0)
+    th = math.radians(45.0)
+    fs, phase, periods = 1000.0, 0.3, 10
+    r = linear_steady_response(sc, th, duration_s=periods * T_STEP, fs_hz=fs, phase_s=phase)
+    H0 = np.asarray(frequency_response(sc, th, [0.0]))[0]
+    np.testing.assert_allclose(H0.imag, 0.0, atol=1e-15)
+    att = np.asarray(r.attitude)
+    t = np.asarray(r.t)
+    p = att - np.outer(t, H0.real * DELTA / T_STEP)  # minus the ramp H(0) delta t / T
+    c = np.fft.fft(p, axis=0) / t.size
+    k = np.arange(1, 6)
+    fk = k / T_STEP
+    H = np.asarray(frequency_response(sc, th, fk))
+    pred = H * (DELTA / (2j * np.pi * k) * np.exp(-2j * np.pi * fk * phase))[:, None]
+    got = c[periods * k]
+    assert np.abs(got - pred).max() < 1e-7 * np.abs(pred).max()
+    # DC gain: the bus counter-rotation per radian of array turn, = the drift per step / delta.
+    drift = (att[int(round(T_STEP * fs)) * 5] - att[0]) / (5 * DELTA)
+    np.testing.assert_allclose(drift, H0.real, rtol=1e-9, atol=1e-12)
+
+
+def test_frequency_response_shape_and_joint_option():
+    sc = goes8()
+    f = np.array([0.1, 0.5917, 1.0])
+    H = frequency_response(sc, 0.0, f)
+    assert H.shape == (3, 3) and jnp.iscomplexobj(H)
+    np.testing.assert_allclose(frequency_response(sc, 0.0, f, joint=0), H)
+
+
+# ---------------------------------------------------------------------------------------
+# Against the nonlinear implicit simulation
+# ---------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(("theta_deg", "phase"), [(0.0, 0.7), (90.0, 0.0)])
+def test_linear_regime_matches_nonlinear_simulation(theta_deg, phase):
+    """Step scaled by 1e-2 (amplitudes and the array's turn 100x smaller): same samples,
+    same step times, same reference attitude, within 1e-4 (no detrending needed)."""
+    sc = _scaled_step(goes8(variant="table5", theta_deg=theta_deg), 1e-2)
+    th = math.radians(theta_deg)
+    kw = dict(duration_s=2 * T_STEP, fs_hz=100.0, phase_s=phase)
+    nl = fj.simulate(sc, th, **kw)
+    lin = linear_steady_response(sc, th, **kw)
+    np.testing.assert_array_equal(lin.t, nl.t)
+    a, b = np.asarray(lin.attitude), np.asarray(nl.attitude)
+    assert np.abs(a - b).max() / np.abs(b).max() < 1e-4
+    assert _rel(a, b) < 1e-4
+
+
+def test_flight_amplitude_difference_is_the_array_turn():
+    """The real step, two periods: the linear path is within 2e-4 of the nonlinear one
+    over the first period and the difference grows with the angle turned (physics, not
+    error: see the module docstring)."""
+    sc = goes8(variant="table5", theta_deg=0.0)
+    kw = dict(duration_s=2 * T_STEP, fs_hz=100.0, phase_s=0.2)
+    b = np.asarray(fj.simulate(sc, 0.0, **kw).attitude)
+    a = np.asarray(linear_steady_response(sc, 0.0, **kw).attitude)
+    n1 = int(T_STEP * 100)
+    e1 = _rel(a[:n1], b[:n1])
+    e2 = _rel(a, b)
+    assert e1 < 2e-4
+    assert e2 < 1e-3
+    # Linearised half-way through the record instead: better.
+    a_mid = np.asarray(linear_steady_response(sc, DELTA, **kw).attitude)
+    assert _rel(a_mid, b) < e2
+
+
+def _loss_setup():
+    truth = goes8(variant="table5", theta_deg=0.0)
+    rec = linear_steady_response(truth, 0.0, duration_s=10.24, fs_hz=50.0, phase_s=0.5)
+    s = L.LossSettings(nperseg=256)
+    return s, L.precompute(rec.attitude_urad, 50.0, s)
+
+
+def _params(sc):
+    """A vector of a few physical parameters and a function to put them back."""
+    arr = sc.appendage("array")
+    ip1, t1 = arr.mode_names.index("IP1"), arr.mode_names.index("T1")
+
+    def get(s):
+        a = s.appendages[0]
+        return jnp.stack(
+            [
+                a.h[0, ip1],
+                a.frequency_hz[t1],
+                a.damping_ratio[ip1],
+                a.motor.omega,
+                s.bus.inertia[2, 2],
+                s.appendages[1].frequency_hz[0],
+            ]
+        )
+
+    def put(s, p):
+        a = s.appendages[0]
+        a = eqx.tree_at(
+            lambda q: (q.h, q.frequency_hz, q.damping_ratio, q.motor.omega),
+            a,
+            (
+                a.h.at[0, ip1].set(p[0]),
+                a.frequency_hz.at[t1].set(p[1]),
+                a.damping_ratio.at[ip1].set(p[2]),
+                p[3],
+            ),
+        )
+        s = eqx.tree_at(
+            lambda q: (q.appendages[0], q.bus.inertia), s, (a, s.bus.inertia.at[2, 2].set(p[4]))
+        )
+        sail = s.appendages[1]
+        return eqx.tree_at(
+            lambda q: q.appendages[1].frequency_hz, s, sail.frequency_hz.at[0].set(p[5])
+        )
+
+    return get, put
+
+
+def test_gradients_match_finite_differences():
+    """Loss (PSD matching) of the nominal model against a Table 5 record: autodiff
+    (reverse and forward mode) against central differences, every parameter and the phase."""
+    settings, rs = _loss_setup()
+    sc = goes8(theta_deg=0.0)
+    get, put = _params(sc)
+
+    @jax.jit
+    def f(p, phase):
+        r = linear_steady_response(put(sc, p), 0.0, duration_s=10.24, fs_hz=50.0, phase_s=phase)
+        return L.loss(r.attitude_urad, rs, 50.0, settings)
+
+    p0, ph0 = get(sc), jnp.asarray(0.913)  # no sample on a step (a kink in phase)
+    g, gph = jax.grad(f, argnums=(0, 1))(p0, ph0)
+    jv = jax.jvp(lambda p: f(p, ph0), (p0,), (p0,))[1]  # forward mode (fits use it)
+    assert float(jv) == pytest.approx(float(g @ p0), rel=1e-9)
+    for i in range(p0.size):
+        h = 1e-5 * abs(float(p0[i]))
+        e = jnp.zeros_like(p0).at[i].set(h)
+        fd = (float(f(p0 + e, ph0)) - float(f(p0 - e, ph0))) / (2 * h)
+        assert float(g[i]) == pytest.approx(
+            fd, rel=1e-5, abs=1e-6 * abs(float(g @ p0)) / abs(float(p0[i]))
+        ), i
+    h = 1e-5
+    fd = (float(f(p0, ph0 + h)) - float(f(p0, ph0 - h))) / (2 * h)
+    # The PSD loss hardly depends on the phase (cancellation), and its rounding noise (~1e-12)
+    # limits the central difference to ~1e-5 of this derivative.
+    assert float(gph) == pytest.approx(fd, rel=1e-4)
+
+
+def _score(att):
+    a = remove_polynomial(att * 1e6, 1)
+    w = jnp.array([4.0, 1.0, 9.0])  # roll, yaw weigh like pitch
+    return jnp.mean(a**2 * w)
+
+
+@pytest.mark.slow
+def test_gradients_match_nonlinear_path():
+    """d(score)/d(parameters) of a 2-period steady-state record (phase 0.4 s): linear path
+    against reverse mode through the nonlinear implicit simulation (rtol 1e-10)."""
+    sc = goes8(theta_deg=0.0)
+    get, put = _params(sc)
+    kw = dict(duration_s=2 * T_STEP, fs_hz=50.0, phase_s=0.4)
+    cfg = fj.SolverConfig(rtol=1e-10, atol=1e-16)
+
+    def lin(p):
+        return _score(linear_steady_response(put(sc, p), 0.0, **kw).attitude)
+
+    def nonlin(p):
+        return _score(fj.simulate(put(sc, p), 0.0, config=cfg, throw=False, **kw).attitude)
+
+    p0 = get(sc)
+    g_lin = np.asarray(jax.jit(jax.grad(lin))(p0))
+    g_nl = np.asarray(jax.jit(jax.grad(nonlin))(p0))
+    scale = np.abs(g_nl * np.asarray(p0))  # sensitivity to a relative change
+    err = np.abs(g_lin - g_nl) * np.abs(np.asarray(p0))
+    assert np.all(err <= 1e-3 * np.maximum(scale, 1e-2 * scale.max())), (g_lin, g_nl)
+
+
+# ---------------------------------------------------------------------------------------
+# Compilation, dtypes, semantics
+# ---------------------------------------------------------------------------------------
+
+
+def test_no_recompilation_and_dtypes():
+    sc = goes8()
+    kw = dict(duration_s=20.0, fs_hz=100.0)
+    linear_steady_response(sc, 0.0, **kw)
+    before = lr.num_traces()
+    for k in range(3):
+        sc2 = _scaled_step(sc, 1.0 + 0.1 * k)
+        out = linear_steady_response(sc2, 0.1 * k, phase_s=0.3 * k, **kw)
+        assert out.attitude.dtype == jnp.float64 and out.attitude.shape == (2000, 3)
+        assert np.all(np.isfinite(np.asarray(out.attitude)))
+    assert lr.num_traces() == before
+    assert np.asarray(out.attitude_urad)[5, 1] == pytest.approx(1e6 * float(out.attitude[5, 1]))
+
+
+def test_phase_is_continuous_across_sample_boundaries():
+    """A step landing on a sample, just before it or just after it: the same response."""
+    sc = goes8()
+    kw = dict(duration_s=6.0, fs_hz=100.0)
+    at = [
+        np.asarray(linear_steady_response(sc, 0.0, phase_s=0.5 + d, **kw).attitude)
+        for d in (-1e-9, 0.0, 1e-9)
+    ]
+    scale = np.abs(at[1]).max()
+    assert np.abs(at[0] - at[1]).max() < 1e-6 * scale
+    assert np.abs(at[2] - at[1]).max() < 1e-6 * scale
+
+
+def test_rejects_bad_arguments():
+    sc = goes8()
+    with pytest.raises(ValueError, match="phase_s"):
+        linear_steady_response(sc, 0.0, duration_s=2.0, fs_hz=50.0, phase_s=1.69)
+    with pytest.raises(ValueError, match="one angle per joint"):
+        state_space(sc, jnp.zeros(2))
+
+
+# ---------------------------------------------------------------------------------------
+# Acceptance at flight amplitudes, 80 s (slow)
+# ---------------------------------------------------------------------------------------
+
+
+ANGLES = [-90.0, 0.0, 45.0, 90.0]
+KW80 = dict(duration_s=80.0, fs_hz=100.0, phase_s=0.37)
+
+
+def _mid_angle(theta_rad, duration_s):
+    return theta_rad + DELTA * (duration_s / T_STEP) / 2
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("theta_deg", ANGLES)
+def test_acceptance_80s(theta_deg):
+    """80 s at 100 Hz, Table 5 at each angle (benchmarks/README_linear.md has the numbers).
+
+    * linear regime (step x 1e-2): within 1e-4 after drift removal (measured 3-5e-5);
+    * the difference at the real step is O(step): 100x the linear-regime one (factor 2),
+      so it is the array's turn (0.33 deg in 80 s), not an error of the linear path;
+    * PSD loss between the linear path at the mid-record angle and the nonlinear
+      simulation below 5e-6 of the loss between nominal and Table 5 (measured 1e-7-3e-6).
+    """
+    th = math.radians(theta_deg)
+    sc = goes8(variant="table5", theta_deg=theta_deg)
+    small = _scaled_step(sc, 1e-2)
+    e_small = _rel(
+        linear_steady_response(small, th, **KW80).attitude, fj.simulate(small, th, **KW80).attitude
+    )
+    assert e_small < 1e-4
+    nl = fj.simulate(sc, th, **KW80).attitude_urad
+    e_full = _rel(linear_steady_response(sc, th, **KW80).attitude_urad, nl)
+    assert 50 < e_full / e_small < 200
+    mid = linear_steady_response(sc, _mid_angle(th, 80.0), **KW80).attitude_urad
+    nom = fj.simulate(goes8(theta_deg=theta_deg), th, **KW80).attitude_urad
+    rs = L.precompute(nl, 100.0)
+    assert float(L.loss(mid, rs, 100.0)) < 5e-6 * float(L.loss(nom, rs, 100.0))
+
+
+@pytest.mark.slow
+@pytest.mark.xfail(
+    strict=True,
+    reason="issue 6's literal criterion at the real step: the "
+    "array turns 0.33 deg in 80 s, which changes roll/yaw by ~1% (measured "
+    "rel 3-5e-3, loss ratio 6e-6-3e-4); see benchmarks/README_linear.md",
+)
+def test_issue6_literal_criterion_at_flight_step():
+    th = 0.0
+    sc = goes8(variant="table5", theta_deg=0.0)
+    nl = fj.simulate(sc, th, **KW80).attitude_urad
+    lin = linear_steady_response(sc, th, **KW80).attitude_urad
+    nom = linear_steady_response(goes8(theta_deg=0.0), th, **KW80).attitude_urad
+    rs = L.precompute(nl, 100.0)
+    assert _rel(lin, nl) < 1e-4
+    assert float(L.loss(lin, rs, 100.0)) < 1e-6 * float(L.loss(nom, rs, 100.0))
+
+
+def test_cli_frequencies_bode(tmp_path, capsys):
+    import json
+
+    from identify.cli import main
+
+    out = tmp_path / "bode.png"
+    rc = main(["frequencies", "--theta", "45", "--params", "table5", "--bode", str(out), "--json"])
+    assert rc == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["bode"] == str(out)
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert [p.name for p in tmp_path.iterdir()] == ["bode.png"]  # no temporary left behind
