@@ -3,7 +3,14 @@
 from __future__ import annotations
 
 import argparse
+import os
 import sys
+
+# equinox's runtime checks compile to host callbacks, and JAX does not put executables with
+# host callbacks in its persistent compilation cache; as NaNs instead (which `simulate`
+# turns into a SimulationError), the compiled simulation is reused across CLI runs. Must
+# be set before equinox is imported.
+os.environ.setdefault("EQX_ON_ERROR", "nan")
 
 
 def _commands():

@@ -55,6 +55,12 @@ class FitOptions:
     """Prior standard deviation in units of the parameter scale (see identify.parameters)."""
     sim_duration_s: float | None = None
     learning_rate: float = 0.05
+    warm_start: str = "linear"
+    """``linear``: first fit with the exact linear fast path (milliseconds a loss), then
+    refine with ``model``; ``none``: fit with ``model`` from the start."""
+    warm_max_iter: int = 60
+    max_step: float = 1.0
+    """LM step cap (max-norm, in scaled units)."""
     starts: int = 1
     seed: int = 0
     solver: fj.SolverConfig = dataclasses.field(default_factory=fj.SolverConfig)
@@ -116,7 +122,8 @@ def write_json_atomic(path: Path, obj) -> None:
 
 def _key(problem: FitProblem, opts: FitOptions) -> dict:
     return {"record": str(problem.record.path), "theta_deg": opts.theta_deg, "free": list(opts.free),
-            "method": opts.method, "model": opts.model, "prior_width": opts.prior_width}
+            "method": opts.method, "model": opts.model, "prior_width": opts.prior_width,
+            "warm_start": opts.warm_start}
 
 
 # ------------------------------------------------------------------------------------
@@ -158,7 +165,7 @@ def run_fit(problem: FitProblem, opts: FitOptions, out_dir: Path, *, resume: boo
             raise UserError(f"{_ckpt_path(out_dir)}: the checkpoint is of another fit "
                             f"({ckpt.get('key')}); use another --out or drop --resume")
     u0 = jnp.zeros(n)
-    misfit0 = float(obj.data_misfit(u0)[0])
+    misfit0 = ckpt["initial_loss"] if ckpt else float(obj.data_misfit(u0)[0])
     history = ckpt["history"] if ckpt else []
     it0 = ckpt["iteration"] if ckpt else 0
     u = jnp.asarray(ckpt["best_u"]) if ckpt else u0
@@ -168,34 +175,29 @@ def run_fit(problem: FitProblem, opts: FitOptions, out_dir: Path, *, resume: boo
     best_u, best_cost = u, float("inf")
     try:
         if opts.method == "lm":
-            s = lm_init(obj.stacked, u, 1e-3 if not ckpt else ckpt.get("mu", 1e-3))
-            best_u, best_cost = s.u, float(s.cost)
-            if not ckpt:
-                history.append(_hist(0, obj, s.u, float(s.cost), True, "start"))
-                progress(0, history[-1]["data_misfit"], misfit0, "start")
-            it = it0
-            while it < opts.max_iter:
-                it += 1
-                prev = float(s.cost)
-                s = lm_step(obj.stacked, s)
-                acc = bool(s.accepted)
-                note = ("step accepted" if acc else
-                        "step rejected: invalid model (mass matrix not positive definite or solver failure)"
-                        if bool(s.invalid_proposal) else "step rejected: no decrease")
-                history.append(_hist(it, obj, s.u, float(s.cost), acc, note, mu=float(s.mu)))
-                progress(it, history[-1]["data_misfit"], misfit0, f"mu {float(s.mu):.1e}; {note}")
-                best_u, best_cost = s.u, float(s.cost)
-                _save_ckpt(out_dir, problem, opts, it, s.u, best_u, best_cost, history, mu=float(s.mu))
-                if acc and (prev - float(s.cost)) <= opts.ftol * prev:
-                    converged, reason = True, f"relative decrease {(prev - float(s.cost)) / prev:.2e} <= ftol {opts.ftol:g}"
-                    break
-                if float(s.grad_norm) <= opts.gtol:
-                    converged, reason = True, f"gradient {float(s.grad_norm):.2e} <= gtol {opts.gtol:g}"
-                    break
-                if float(s.mu) > 1e12:
-                    converged, reason = True, "no further decrease possible (damping limit)"
-                    break
-            state_extra = {"J": np.asarray(s.J)}
+            stage = ckpt.get("stage", "main") if ckpt else None
+            if opts.warm_start == "linear" and opts.model != "linear" and stage != "main":
+                lin = with_model(obj, "linear")
+                u, _, s_warm, wreason = _lm_loop(
+                    lin, u, it0 if stage == "warm" else 0, opts.warm_max_iter, opts, history, misfit0,
+                    progress, out_dir, problem, "warm", ckpt if stage == "warm" else None)
+                warm = {"model": "linear", "parameters": values_to_nested(problem.space.as_dict(u)),
+                        "data_misfit_linear_model": float(lin.data_misfit(u)[0]),
+                        "iterations": sum(1 for h in history if h.get("stage") == "warm") - 1,
+                        "stop_reason": wreason, "final_mu": float(s_warm.mu)}
+                state_extra["warm_start"] = warm
+                ckpt = None
+                it0 = 0
+            elif ckpt and "warm_start" in ckpt:
+                state_extra["warm_start"] = ckpt["warm_start"]
+            # Start the main stage with the damping the warm start ended with: it is already
+            # near the optimum, and a large damping would crawl along the weak directions.
+            mu0 = 10 * state_extra["warm_start"]["final_mu"] if "warm_start" in state_extra else 1e-3
+            best_u, best_cost, s_last, reason = _lm_loop(
+                obj, u, it0, opts.max_iter, opts, history, misfit0, progress, out_dir, problem, "main",
+                ckpt, warm=state_extra.get("warm_start"), mu0=mu0)
+            converged = reason.startswith(("relative", "gradient", "no further"))
+            state_extra["J"] = np.asarray(s_last.J)
         else:
             best_u, best_cost, it, converged, reason = _optax_loop(problem, opts, out_dir, u, it0, history, misfit0, progress)
     except KeyboardInterrupt:
@@ -205,7 +207,52 @@ def run_fit(problem: FitProblem, opts: FitOptions, out_dir: Path, *, resume: boo
                         time.perf_counter() - t_start, J_stacked=None)
         raise FitInterrupted(result) from None
     return finish(problem, opts, out_dir, best_u, history, misfit0, converged, reason,
-                  time.perf_counter() - t_start, J_stacked=state_extra.get("J"))
+                  time.perf_counter() - t_start, J_stacked=state_extra.get("J"),
+                  warm_start=state_extra.get("warm_start"))
+
+
+def with_model(obj: Objective, model: str) -> Objective:
+    """The same objective evaluated with another model (``linear`` or ``nonlinear``)."""
+    fields = {f.name: getattr(obj, f.name) for f in dataclasses.fields(obj)}
+    return Objective(**{**fields, "model": model})
+
+
+def _lm_loop(obj, u, it0, max_iter, opts, history, misfit0, progress, out_dir, problem, stage,
+             ckpt, warm=None, mu0=1e-3):
+    """Levenberg-Marquardt iterations on ``obj`` from ``u``; history entries tagged ``stage``."""
+    s = lm_init(obj.stacked, u, ckpt.get("mu", mu0) if ckpt else mu0)
+    tag = f"{stage} ({obj.model} model)"
+    if hasattr(progress, "total"):
+        progress.total = max_iter
+    if not ckpt:
+        history.append(_hist(it0, obj, s.u, float(s.cost), True, f"start {tag}", r=s.r, stage=stage,
+                             model=obj.model))
+        progress(it0, history[-1]["data_misfit"], misfit0, f"start {tag}")
+    it, reason = it0, "iteration limit"
+    while it < max_iter:
+        it += 1
+        prev = float(s.cost)
+        s = lm_step(obj.stacked, s, opts.max_step)
+        acc = bool(s.accepted)
+        note = ("step accepted" if acc else
+                "step rejected: invalid model (mass matrix not positive definite or solver failure)"
+                if bool(s.invalid_proposal) else "step rejected: no decrease")
+        history.append(_hist(it, obj, s.u, float(s.cost), acc, note, r=s.r,
+                             prev=history[-1]["data_misfit"], mu=float(s.mu), stage=stage,
+                             model=obj.model))
+        progress(it, history[-1]["data_misfit"], misfit0, f"{tag}: mu {float(s.mu):.1e}; {note}")
+        _save_ckpt(out_dir, problem, opts, it, s.u, s.u, float(s.cost), history, mu=float(s.mu),
+                   stage=stage, **({"warm_start": warm} if warm else {}))
+        if acc and (prev - float(s.cost)) <= opts.ftol * prev:
+            reason = f"relative decrease {(prev - float(s.cost)) / prev:.2e} <= ftol {opts.ftol:g}"
+            break
+        if float(s.grad_norm) <= opts.gtol:
+            reason = f"gradient {float(s.grad_norm):.2e} <= gtol {opts.gtol:g}"
+            break
+        if float(s.mu) > 1e8:
+            reason = "no further decrease possible (damping limit)"
+            break
+    return s.u, float(s.cost), s, reason
 
 
 class FitInterrupted(Exception):
@@ -214,20 +261,26 @@ class FitInterrupted(Exception):
         self.result = result
 
 
-def _hist(it, obj, u, cost, accepted, note, **kw):
-    misfit = float(obj.data_misfit(u)[0]) if accepted or it == 0 else None
-    return {"iteration": it, "objective": cost, "data_misfit": misfit, "accepted": accepted, "note": note, **kw}
+def _hist(it, obj, u, cost, accepted, note, *, r=None, prev=None, **kw):
+    """History entry; the data misfit comes from the stacked residual ``r`` when given."""
+    n = obj.space.n_free
+    if not accepted and prev is not None:
+        misfit = prev
+    elif r is not None:
+        rd = np.asarray(r)[:-n] * float(obj.noise_scale)
+        misfit = 0.5 * float(rd @ rd)
+    else:
+        misfit = float(obj.data_misfit(u)[0])
+    return {"iteration": it, "objective": cost, "data_misfit": misfit, "accepted": bool(accepted),
+            "note": note, **kw}
 
 
 def _save_ckpt(out_dir, problem, opts, it, u, best_u, best_cost, history, **extra):
-    for h in history:
-        if h["data_misfit"] is None:  # rejected step: misfit unchanged
-            prev = [x for x in history if x["data_misfit"] is not None and x["iteration"] < h["iteration"]]
-            h["data_misfit"] = prev[-1]["data_misfit"] if prev else None
     write_json_atomic(_ckpt_path(out_dir), {
         "key": _key(problem, opts), "iteration": it, "u": np.asarray(u).tolist(),
         "best_u": np.asarray(best_u).tolist(), "best_objective": best_cost,
         "best_parameters": values_to_nested(problem.space.as_dict(best_u)),
+        "initial_loss": history[0]["data_misfit"] if history else None,
         "history": history, **extra,
     })
 
@@ -275,7 +328,8 @@ def _optax_loop(problem, opts, out_dir, u, it0, history, misfit0, progress):
             u, state, acc, note = x_new, st_new, True, "step"
             if v_new < best:
                 best_u, best = u, v_new
-        history.append(_hist(it, obj, u, v_new if acc else prev, acc, note))
+        history.append(_hist(it, obj, u, v_new if acc else prev, acc, note,
+                             prev=history[-1]["data_misfit"]))
         progress(it, history[-1]["data_misfit"] or float("nan"), misfit0, note)
         _save_ckpt(out_dir, problem, opts, it, u, best_u, best, history)
         if acc and abs(prev - v_new) <= opts.ftol * abs(prev) and opts.method == "lbfgs":
@@ -346,7 +400,8 @@ def uncertainty(problem: FitProblem, u, J_stacked=None) -> dict:
     }
 
 
-def finish(problem, opts, out_dir, u, history, misfit0, converged, reason, wall, J_stacked=None) -> dict:
+def finish(problem, opts, out_dir, u, history, misfit0, converged, reason, wall, J_stacked=None,
+           warm_start=None) -> dict:
     obj = problem.objective
     final = float(obj.data_misfit(u)[0])
     values = problem.space.as_dict(u)
@@ -374,6 +429,10 @@ def finish(problem, opts, out_dir, u, history, misfit0, converged, reason, wall,
         "converged": bool(converged),
         "stop_reason": reason,
         "prior_width": opts.prior_width,
+        "warm_start": warm_start,
+        "models": ("parameters, final_loss, standard_errors: the "
+                   f"{opts.model} model; warm_start: the linear fast path" if warm_start else
+                   f"all numbers from the {opts.model} model"),
         "sim_duration_s": obj.duration_s,
         "history": history,
     }

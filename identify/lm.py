@@ -3,7 +3,10 @@
 Each step is a pure JAX function of (objective, state), so a multi-start fit is
 ``jax.vmap`` of the same step. Damping follows Nielsen (1999): ``mu`` shrinks by
 ``max(1/3, 1 - (2 rho - 1)^3)`` after an accepted step and grows by ``nu`` (doubling)
-after a rejected one; the damping matrix is ``diag(J^T J)`` (Marquardt's scaling), floored.
+after a rejected one. The damping matrix is the identity (Levenberg): the unknowns are
+already scaled (:mod:`identify.parameters`), and Marquardt's ``diag(J^T J)`` scaling lets
+the poorly determined directions take enormous steps (measured: coefficients thrown 400
+scales away into a wrong basin). Steps are also capped at ``max_step`` (u units, max-norm).
 A step into an invalid model (mass matrix not positive definite, solver failure) is
 rejected like a step that increases the cost.
 """
@@ -50,12 +53,12 @@ def lm_init(fun, u, mu0=1e-3):
 
 
 @eqx.filter_jit
-def lm_step(fun, s: LMState) -> LMState:
+def lm_step(fun, s: LMState, max_step: float = 1.0) -> LMState:
     g = s.J.T @ s.r
     H = s.J.T @ s.J
-    d = jnp.diag(H)
-    d = jnp.maximum(d, 1e-9 * jnp.max(d) + 1e-12)
-    delta = jnp.linalg.solve(H + s.mu * jnp.diag(d), -g)
+    scale = jnp.maximum(jnp.max(jnp.diag(H)), 1e-12)
+    delta = jnp.linalg.solve(H + s.mu * scale * jnp.eye(H.shape[0]), -g)
+    delta = delta * jnp.minimum(1.0, max_step / jnp.maximum(jnp.max(jnp.abs(delta)), 1e-300))
     u_new = s.u + delta
     r_new, ok_new = fun(u_new)
     cost_new = 0.5 * r_new @ r_new

@@ -168,7 +168,10 @@ def parameter_space(base: fj.Spacecraft, free: Sequence[str] = NAMES, start: Map
     scale[12] = F_SCALE
     if x0[12] <= 0:
         raise UserError(f"f_T1_hz must be positive, got {x0[12]}")
-    free = tuple(n for n in NAMES if n in set(free))
+    unknown = [n for n in free if n not in NAMES]
+    if unknown:
+        raise UserError(f"unknown parameters {unknown}; expected names from {NAMES}")
+    free = tuple(dict.fromkeys(free))  # the caller's order, without repeats
     return ParameterSpace(
         base=with_values(base, x0), start=jnp.asarray(x0), scale=jnp.asarray(scale), free=free,
         free_index=tuple(NAMES.index(n) for n in free),

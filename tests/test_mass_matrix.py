@@ -1,6 +1,7 @@
 """The mass matrix: Table 4, the hand-typed Eq. (3) of an independent implementation, and
 its structure."""
 
+import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -30,22 +31,26 @@ def test_mass_matrix_matches_hand_typed_eq3(theta_deg, variant):
     sc = goes8(modes={"array": 5, "sail": 5}, variant=variant, theta_deg=theta_deg)
     p = ref.load_params(GOES8, 5, 5, variant=variant, theta_deg=theta_deg)
     th = np.radians(theta_deg)
-    M = np.asarray(fj.mass_matrix(sc, jnp.array([th])))
+    M, _, _, dM = (np.asarray(x) for x in _series_vs_hessian(sc, jnp.array([th])))
     M_ref = ref.mass_matrix(p, th)
     np.testing.assert_allclose(M, M_ref, rtol=0, atol=1e-11 * np.abs(M_ref).max())
-    dM = np.asarray(jax.jacfwd(lambda t: fj.mass_matrix(sc, t))(jnp.array([th]))[..., 0])
     np.testing.assert_allclose(dM, ref.dmass_dtheta(p, th), rtol=0, atol=1e-11 * np.abs(M_ref).max())
     assert np.linalg.eigvalsh(M).min() > 0
 
 
+@eqx.filter_jit
+def _series_vs_hessian(sc, t):
+    ser = mass_matrix_series(sc)
+    dM = jax.jacfwd(lambda x: fj.mass_matrix(sc, x))(t)[..., 0]
+    return ser(t), fj.mass_matrix(sc, t), ser.derivative(t)[0], dM
+
+
 def test_fourier_series_is_exact():
     sc = goes8()
-    ser = mass_matrix_series(sc)
     for th in np.linspace(-3, 3, 7):
-        t = jnp.array([th])
-        np.testing.assert_allclose(ser(t), fj.mass_matrix(sc, t), atol=1e-10)
-        dM = jax.jacfwd(lambda x: fj.mass_matrix(sc, x))(t)[..., 0]
-        np.testing.assert_allclose(ser.derivative(t)[0], dM, atol=1e-10)
+        a, b, da, db = _series_vs_hessian(sc, jnp.array([th]))
+        np.testing.assert_allclose(a, b, atol=1e-10)
+        np.testing.assert_allclose(da, db, atol=1e-10)
 
 
 def test_vector_field_matches_autodiff_definition():
@@ -53,8 +58,10 @@ def test_vector_field_matches_autodiff_definition():
     dyn = fj.Dynamics(sc, jnp.array([0.4]), fj.make_schedule(sc, 0.0, 10.0))
     y = fj.periodic_state(sc, jnp.array([0.4]))
     y = y + 1e-3 * jax.random.normal(jax.random.PRNGKey(0), y.shape)
+    both = eqx.filter_jit(lambda d, t, y: (d(t, y), d.reference(t, y)))
     for t in (0.1, 1.7, 3.5):
-        np.testing.assert_allclose(dyn(t, y), dyn.reference(t, y), rtol=1e-10, atol=1e-12)
+        a, b = both(dyn, t, y)
+        np.testing.assert_allclose(a, b, rtol=1e-10, atol=1e-12)
 
 
 def test_vector_field_matches_independent_rhs():
@@ -85,7 +92,7 @@ def test_mass_matrix_separable_in_joints():
         h=arr.h, frequency_hz=arr.frequency_hz, damping_ratio=arr.damping_ratio,
     )
     sc = fj.Spacecraft(name="two-arrays", bus=base.bus, appendages=(arr, second, sail))
-    ser = mass_matrix_series(sc)
+    f = eqx.filter_jit(lambda sc, t: (mass_matrix_series(sc)(t), fj.mass_matrix(sc, t)))
     for th in ([0.3, -1.0], [2.0, 0.5]):
-        t = jnp.array(th)
-        np.testing.assert_allclose(ser(t), fj.mass_matrix(sc, t), atol=1e-10)
+        a, b = f(sc, jnp.array(th))
+        np.testing.assert_allclose(a, b, atol=1e-10)

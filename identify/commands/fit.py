@@ -26,7 +26,10 @@ def register(subparsers) -> None:
     p.add_argument("--method", choices=("lm", "lbfgs", "adam"), default="lm", help="optimiser (default lm)")
     p.add_argument("--model", choices=("nonlinear", "linear"), default="nonlinear",
                    help="simulation used in the loss (default nonlinear; linear: the exact linear fast path)")
-    p.add_argument("--max-iter", type=int, default=25, help="iteration limit (default 25)")
+    p.add_argument("--warm-start", choices=("linear", "none"), default="linear",
+                   help="first fit with the exact linear fast path, then refine with --model (default linear)")
+    p.add_argument("--max-iter", type=int, default=10, help="iteration limit of the main fit (default 10)")
+    p.add_argument("--warm-max-iter", type=int, default=60, help="iteration limit of the linear warm start (default 60)")
     p.add_argument("--ftol", type=float, default=1e-4, help="stop at this relative decrease per step (default 1e-4)")
     p.add_argument("--gtol", type=float, default=1e-6, help="stop at this gradient size (default 1e-6)")
     p.add_argument("--prior-width", type=float, default=1.0, metavar="W",
@@ -95,7 +98,8 @@ def run(args) -> int:
     opts = FitOptions(theta_deg=args.theta, free=free, method=args.method, model=args.model,
                       max_iter=args.max_iter, ftol=args.ftol, gtol=args.gtol,
                       prior_width=args.prior_width, sim_duration_s=args.sim_duration,
-                      learning_rate=args.learning_rate)
+                      learning_rate=args.learning_rate, warm_start=args.warm_start,
+                      warm_max_iter=args.warm_max_iter)
     out = Path(args.out) if args.out else Path("runs") / (
         f"fit_theta{args.theta:g}_" + datetime.now(timezone.utc).strftime("%Y%m%dT%H%M%S"))
     problem = build_problem(record, base, opts, start_values=_start_values(args.start))

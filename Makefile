@@ -1,0 +1,35 @@
+# Two entry points for a fresh machine (README): `make run` and `make test`.
+PY ?= python3
+VENV ?= .venv
+BIN := $(VENV)/bin
+
+.PHONY: setup run test test-slow bench records clean
+
+setup: $(VENV)/.installed
+
+$(VENV)/.installed: pyproject.toml
+	$(PY) -m venv $(VENV)
+	$(BIN)/pip install --quiet --upgrade pip
+	$(BIN)/pip install --quiet -e ".[test]"
+	touch $@
+
+# The main job: identify the Table 5 parameters from the bundled theta = 0 record.
+run: setup
+	$(BIN)/identify fit --theta 0
+
+# The default test suite (slow tests excluded; `make test-slow` runs those).
+test: setup
+	$(BIN)/python -m pytest
+
+test-slow: setup
+	$(BIN)/python -m pytest -m slow
+
+bench: setup
+	$(BIN)/pip install --quiet -e ".[bench]"
+	$(BIN)/python benchmarks/simulate.py
+
+records: setup
+	PATH=$(abspath $(BIN)):$$PATH bash data/records/make_records.sh
+
+clean:
+	rm -rf $(VENV) runs .pytest_cache

@@ -1,0 +1,99 @@
+"""The identification loop: recovery from a perturbed start, checkpoints, invalid models."""
+
+import json
+import math
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from helpers import goes8
+
+import flexjax as fj
+from identify.fit import FitOptions, build_problem, run_fit
+from identify.loss import LossSettings
+from identify.objective import mass_matrix_ok
+from identify.parameters import parameter_space, read_values, with_values
+from identify.records import Record
+
+FS = 50.0
+DURATION = 12.0
+SETTINGS = LossSettings(nperseg=512)  # 10.24 s at 50 Hz
+FREE = ("h_IP1.x", "h_T1.y", "f_T1_hz")
+
+
+@pytest.fixture(scope="module")
+def truth_record():
+    """A short noise-free steady-state record of the Table 5 model at theta = 0."""
+    sc = goes8(variant="table5", theta_deg=0.0)
+    sim = fj.simulate(sc, 0.0, duration_s=DURATION, fs_hz=FS)
+    rec = Record(t_s=np.asarray(sim.t), attitude_urad=np.asarray(sim.attitude_urad), fs_hz=FS,
+                 theta_deg=0.0, sensor="corrected", meta={"source": "test"})
+    return sc, rec
+
+
+def _problem(truth_record, perturb=(0.9, 1.1, 0.98)):
+    truth_sc, rec = truth_record
+    truth = read_values(truth_sc)
+    start = dict(truth)
+    for n, f in zip(FREE, perturb):
+        start[n] = truth[n] * f
+    base = with_values(truth_sc, jnp.asarray([start[n] for n in read_values(truth_sc)]))
+    opts = FitOptions(theta_deg=0.0, free=FREE, max_iter=12, ftol=1e-6)
+    return build_problem(rec, base, opts, settings=SETTINGS), opts, truth
+
+
+def test_recovers_parameters_from_perturbed_start(truth_record, tmp_path):
+    problem, opts, truth = _problem(truth_record)
+    result = run_fit(problem, opts, tmp_path, progress=lambda *a, **k: None)
+    p = result["parameters"]
+    assert result["final_loss"] < 1e-4 * result["initial_loss"]
+    assert p["h_IP1"][0] == pytest.approx(truth["h_IP1.x"], rel=2e-3)
+    assert p["h_T1"][1] == pytest.approx(truth["h_T1.y"], rel=2e-3)
+    assert p["f_T1_hz"] == pytest.approx(truth["f_T1_hz"], rel=2e-4)
+    # the frozen ones did not move
+    assert p["h_T1"][0] == pytest.approx(truth["h_T1.x"] , rel=0, abs=0)
+    # results on disk: fit.json with the documented keys; a spacecraft file that loads
+    d = json.loads((tmp_path / "fit.json").read_text())
+    for key in ("theta_deg", "parameters", "initial_parameters", "standard_errors", "initial_loss",
+                "final_loss", "iterations", "wall_s", "converged"):
+        assert key in d
+    assert d["standard_errors"]["f_T1_hz"] > 0
+    sc = fj.load_spacecraft(tmp_path / "fitted_spacecraft.toml")
+    assert float(sc.appendage("array").frequency_hz[3]) == pytest.approx(p["f_T1_hz"])
+
+
+def test_checkpoint_and_resume(truth_record, tmp_path):
+    problem, opts, truth = _problem(truth_record)
+    opts.max_iter = 2
+    run_fit(problem, opts, tmp_path, progress=lambda *a, **k: None)
+    ck = json.loads((tmp_path / "checkpoint.json").read_text())
+    assert ck["iteration"] == 2
+    opts.max_iter = 12
+    result = run_fit(problem, opts, tmp_path, resume=True, progress=lambda *a, **k: None)
+    assert result["history"][0]["iteration"] == 0
+    assert result["history"][2]["iteration"] == 2  # continued, not restarted
+    assert result["parameters"]["f_T1_hz"] == pytest.approx(truth["f_T1_hz"], rel=2e-4)
+    # a checkpoint of another fit is refused
+    opts.free = ("h_T1.y",)
+    with pytest.raises(Exception, match="checkpoint is of another fit"):
+        run_fit(problem, opts, tmp_path, resume=True, progress=lambda *a, **k: None)
+
+
+def test_invalid_mass_matrix_is_detected():
+    sc = goes8()
+    space = parameter_space(sc)
+    assert bool(mass_matrix_ok(space.spacecraft(jnp.zeros(13)), jnp.zeros(1)))
+    # h_IP1.x ten times larger than the array inertia allows
+    u = jnp.zeros(13).at[6].set(9.0)
+    assert not bool(mass_matrix_ok(space.spacecraft(u), jnp.zeros(1)))
+
+
+def test_parameter_space_round_trip():
+    sc = goes8()
+    space = parameter_space(sc)
+    vals = read_values(goes8(variant="table5", theta_deg=90.0))
+    u = space.u_of(vals)
+    back = space.as_dict(u)
+    for k, v in vals.items():
+        assert back[k] == pytest.approx(v, rel=1e-12, abs=1e-12)
+    assert math.isfinite(float(jnp.sum(u)))
