@@ -33,8 +33,14 @@ def main() -> None:
     a = ap.parse_args()
     W = 1.2954
     params = fem.CTSArray(
-        length=6.5532, width=W, sigma=0.6, tension=20.0, boom_EI=1500.0, boom_rho=0.2,
-        tip_mass=2.0, tip_inertia=jnp.diag(jnp.array([2 * W**2 / 12, 2 * W**2 / 12, 2e-3])),
+        length=6.5532,
+        width=W,
+        sigma=0.6,
+        tension=20.0,
+        boom_EI=1500.0,
+        boom_rho=0.2,
+        tip_mass=2.0,
+        tip_inertia=jnp.diag(jnp.array([2 * W**2 / 12, 2 * W**2 / 12, 2e-3])),
         transverse_stress=2.0,
     )
     mesh = fem.cts_mesh(a.along, a.across, across="free", boom=True)
@@ -71,15 +77,21 @@ def main() -> None:
     lam = np.asarray(modes.omega2)
     rel = np.abs(lam - lam_sp) / np.abs(lam_sp)
     f = np.asarray(modes.frequency_hz)
-    print(f"machine: {platform.node()} {platform.machine()} {platform.processor()}; jax {jax.__version__} "
-          f"devices {jax.devices()}")
-    print(f"mesh: {a.along} x {a.across} plate elements + {a.along} beam elements; "
-          f"nodal DOFs {mesh.n_dof}, reduced DOFs {C.shape[1]}")
+    print(
+        f"machine: {platform.node()} {platform.machine()} {platform.processor()}; jax {jax.__version__} "
+        f"devices {jax.devices()}"
+    )
+    print(
+        f"mesh: {a.along} x {a.across} plate elements + {a.along} beam elements; "
+        f"nodal DOFs {mesh.n_dof}, reduced DOFs {C.shape[1]}"
+    )
     print(f"flexjax first call (compile + run): {compile_s:.2f} s")
     print(f"flexjax assembly + constraints (jit):             {t_asm * 1e3:9.1f} ms")
     print(f"flexjax assembly + eigensolution + alpha, h (jit): {t_jax * 1e3:9.1f} ms")
     print(f"scipy.linalg.eigh(K_c, M_c), same matrices:        {t_sp * 1e3:9.1f} ms")
-    print(f"eigenvalues: max rel. difference (lowest 20) {rel[:20].max():.2e}, (all) {rel.max():.2e}")
+    print(
+        f"eigenvalues: max rel. difference (lowest 20) {rel[:20].max():.2e}, (all) {rel.max():.2e}"
+    )
     print(f"lowest frequencies [Hz]: {np.array2string(f[:6], precision=5)}")
 
 

@@ -82,8 +82,17 @@ def machine_info() -> dict:
         pass
     info["load"] = load()
     versions = {"python": platform.python_version()}
-    for pkg in ("jax", "jaxlib", "diffrax", "equinox", "lineax", "optimistix", "numpy", "scipy",
-                "casadi"):
+    for pkg in (
+        "jax",
+        "jaxlib",
+        "diffrax",
+        "equinox",
+        "lineax",
+        "optimistix",
+        "numpy",
+        "scipy",
+        "casadi",
+    ):
         try:
             versions[pkg] = importlib.metadata.version(pkg)
         except importlib.metadata.PackageNotFoundError:
@@ -109,8 +118,9 @@ def run_flexjax(sc, duration, solver, rtol=RTOL, atol=ATOL, repeats=2):
     cfg = fj.SolverConfig(solver=solver, rtol=rtol, atol=atol)
 
     def once():
-        sim = fj.simulate(sc, np.radians(THETA_DEG), duration_s=duration, fs_hz=FS_HZ,
-                          start="rest", config=cfg)
+        sim = fj.simulate(
+            sc, np.radians(THETA_DEG), duration_s=duration, fs_hz=FS_HZ, start="rest", config=cfg
+        )
         return jax.block_until_ready(sim)
 
     t0 = time.perf_counter()
@@ -137,8 +147,14 @@ def run_scipy(p, duration, method, rtol=RTOL, atol=ATOL, repeats=1):
         t0 = time.perf_counter()
         _, rpy, _ = ref.simulate(p, THETA_DEG, duration, FS_HZ, method=method, rtol=rtol, atol=atol)
         runs.append(time.perf_counter() - t0)
-    return {"compile_s": 0.0, "run_s": min(runs), "runs_s": runs, "steps": None,
-            "rejected": None, "rpy": rpy}
+    return {
+        "compile_s": 0.0,
+        "run_s": min(runs),
+        "runs_s": runs,
+        "steps": None,
+        "rejected": None,
+        "rpy": rpy,
+    }
 
 
 def run_casadi(p, duration, method, rtol=RTOL, atol=ATOL, repeats=2):
@@ -165,6 +181,7 @@ def run_casadi(p, duration, method, rtol=RTOL, atol=ATOL, repeats=2):
             st = F.stats()
             counts.append((int(st.get("nsteps", 0)), int(st.get("netfails", 0))))
             return res
+
         return call
 
     try:
@@ -176,8 +193,14 @@ def run_casadi(p, duration, method, rtol=RTOL, atol=ATOL, repeats=2):
         steps = rejected = None
     finally:
         obj._integrator = orig
-    return {"compile_s": build_s, "run_s": min(runs), "runs_s": runs, "steps": steps,
-            "rejected": rejected, "rpy": rpy}
+    return {
+        "compile_s": build_s,
+        "run_s": min(runs),
+        "runs_s": runs,
+        "steps": steps,
+        "rejected": rejected,
+        "rpy": rpy,
+    }
 
 
 def rel_error(rpy, ref_rpy) -> float:
@@ -208,8 +231,18 @@ def run_cli(duration) -> dict:
     out = {}
     with tempfile.TemporaryDirectory(prefix="flexjax-cache-") as cache:
         env = dict(os.environ, FLEXJAX_CACHE_DIR=cache)
-        cmd = [exe, "simulate", "--theta", "0", "--duration", f"{duration:g}", "--fs",
-               f"{FS_HZ:g}", "--out", str(Path(cache) / "x.csv")]
+        cmd = [
+            exe,
+            "simulate",
+            "--theta",
+            "0",
+            "--duration",
+            f"{duration:g}",
+            "--fs",
+            f"{FS_HZ:g}",
+            "--out",
+            str(Path(cache) / "x.csv"),
+        ]
         out["command"] = " ".join(cmd[1:-1]) + " x.csv"
         for label in ("cold", "warm"):
             t0 = time.perf_counter()
@@ -235,8 +268,10 @@ def fmt(x, spec):
 def main_benchmark(args) -> dict:
     duration = 10.0 if args.quick else 60.0
     info = machine_info()
-    print(f"GOES-8 stepping benchmark: theta0 = {THETA_DEG:g} deg, N1 = 5, N2 = 2, from rest, "
-          f"{duration:g} s at {FS_HZ:g} Hz, rtol {RTOL:g}, atol {ATOL:g}")
+    print(
+        f"GOES-8 stepping benchmark: theta0 = {THETA_DEG:g} deg, N1 = 5, N2 = 2, from rest, "
+        f"{duration:g} s at {FS_HZ:g} Hz, rtol {RTOL:g}, atol {ATOL:g}"
+    )
     print(f"machine: {info['uname']}")
     print(f"cpu: {info.get('cpu')}, nproc {info['nproc']}, {info['load']}")
     print("versions: " + ", ".join(f"{k} {v}" for k, v in info["versions"].items() if v))
@@ -252,25 +287,42 @@ def main_benchmark(args) -> dict:
     t0 = time.perf_counter()
     tight = run_flexjax(sc, duration, "dopri8", rtol=1e-12, atol=1e-18, repeats=1)
     ref_rpy = tight["rpy"]
-    print(f"reference: flexjax dopri8 rtol 1e-12 atol 1e-18: {tight['steps']} steps, "
-          f"{time.perf_counter() - t0:.1f} s; max |rpy| = {np.abs(ref_rpy).max(axis=0).round(4)} urad")
+    print(
+        f"reference: flexjax dopri8 rtol 1e-12 atol 1e-18: {tight['steps']} steps, "
+        f"{time.perf_counter() - t0:.1f} s; max |rpy| = {np.abs(ref_rpy).max(axis=0).round(4)} urad"
+    )
     check = {}
     if not args.skip_scipy:
         t0 = time.perf_counter()
-        _, rpy853, _ = ref.simulate(p, THETA_DEG, duration, FS_HZ, method="DOP853", rtol=1e-12,
-                                    atol=1e-18)
+        _, rpy853, _ = ref.simulate(
+            p, THETA_DEG, duration, FS_HZ, method="DOP853", rtol=1e-12, atol=1e-18
+        )
         wall = time.perf_counter() - t0
-        check = {"scipy_dop853_s": wall, "rel_diff": rel_error(rpy853, ref_rpy),
-                 "max_abs_diff_urad": float(np.abs(rpy853[: len(ref_rpy)] - ref_rpy).max())}
-        print(f"check: SciPy DOP853 rtol 1e-12 atol 1e-18 on the NumPy reference ({wall:.1f} s) "
-              f"vs flexjax dopri8: rel. diff {check['rel_diff']:.2e} "
-              f"(max {check['max_abs_diff_urad']:.2e} urad)")
+        check = {
+            "scipy_dop853_s": wall,
+            "rel_diff": rel_error(rpy853, ref_rpy),
+            "max_abs_diff_urad": float(np.abs(rpy853[: len(ref_rpy)] - ref_rpy).max()),
+        }
+        print(
+            f"check: SciPy DOP853 rtol 1e-12 atol 1e-18 on the NumPy reference ({wall:.1f} s) "
+            f"vs flexjax dopri8: rel. diff {check['rel_diff']:.2e} "
+            f"(max {check['max_abs_diff_urad']:.2e} urad)"
+        )
     sys.stdout.flush()
 
     plan = [
-        ("flexjax kvaerno5 (implicit, default)", lambda: run_flexjax(sc, duration, "kvaerno5", repeats=args.repeats)),
-        ("flexjax tsit5 (explicit)", lambda: run_flexjax(sc, duration, "tsit5", repeats=args.repeats)),
-        ("flexjax dopri8 (explicit)", lambda: run_flexjax(sc, duration, "dopri8", repeats=args.repeats)),
+        (
+            "flexjax kvaerno5 (implicit, default)",
+            lambda: run_flexjax(sc, duration, "kvaerno5", repeats=args.repeats),
+        ),
+        (
+            "flexjax tsit5 (explicit)",
+            lambda: run_flexjax(sc, duration, "tsit5", repeats=args.repeats),
+        ),
+        (
+            "flexjax dopri8 (explicit)",
+            lambda: run_flexjax(sc, duration, "dopri8", repeats=args.repeats),
+        ),
     ]
     try:
         import casadi  # noqa: F401
@@ -290,9 +342,12 @@ def main_benchmark(args) -> dict:
         r = fn()
         r["rel_error"] = rel_error(r["rpy"], ref_rpy)
         results[name] = r
-        print(f"  {name}: compile/construction {r['compile_s']:.2f} s, run "
-              f"{r['run_s']:.3f} s (runs {', '.join(f'{x:.3f}' for x in r['runs_s'])}), "
-              f"rel. error {r['rel_error']:.1e}  [{load()}]", flush=True)
+        print(
+            f"  {name}: compile/construction {r['compile_s']:.2f} s, run "
+            f"{r['run_s']:.3f} s (runs {', '.join(f'{x:.3f}' for x in r['runs_s'])}), "
+            f"rel. error {r['rel_error']:.1e}  [{load()}]",
+            flush=True,
+        )
 
     scipy_runs = {k.split()[-1]: v["run_s"] for k, v in results.items() if k.startswith("SciPy")}
     if scipy_runs:
@@ -302,8 +357,10 @@ def main_benchmark(args) -> dict:
     else:
         base_name = "BDF"
         base = RECORDED_SCIPY["BDF"] * (duration / 60.0)
-        base_note = (f"SciPy BDF as recorded in issue 2 (45 s for 60 s, scaled to {duration:g} s:"
-                     f" {base:.1f} s); not measured in this run")
+        base_note = (
+            f"SciPy BDF as recorded in issue 2 (45 s for 60 s, scaled to {duration:g} s:"
+            f" {base:.1f} s); not measured in this run"
+        )
 
     cli = {}
     if not args.skip_cli:
@@ -311,39 +368,60 @@ def main_benchmark(args) -> dict:
 
     # Table.
     print()
-    print(f"{duration:g} s of stepping, theta = 0, N1 = 5, N2 = 2, rtol {RTOL:g}, atol {ATOL:g}; "
-          f"{load()}")
+    print(
+        f"{duration:g} s of stepping, theta = 0, N1 = 5, N2 = 2, rtol {RTOL:g}, atol {ATOL:g}; "
+        f"{load()}"
+    )
     hdr = f"{'method':38s} {'compile/constr. s':>17s} {'run s':>8s} {'steps':>7s} {'rejected':>8s} {'rel. error':>10s} {'speed-up':>8s}"
     print(hdr)
     print("-" * len(hdr))
     for name, r in results.items():
         r["speedup"] = base / r["run_s"]
-        print(f"{name:38s} {r['compile_s']:17.2f} {r['run_s']:8.3f} {fmt(r['steps'], '7d')} "
-              f"{fmt(r['rejected'], '8d')} {r['rel_error']:10.1e} {r['speedup']:7.1f}x")
+        print(
+            f"{name:38s} {r['compile_s']:17.2f} {r['run_s']:8.3f} {fmt(r['steps'], '7d')} "
+            f"{fmt(r['rejected'], '8d')} {r['rel_error']:10.1e} {r['speedup']:7.1f}x"
+        )
     print(f"speed-up: against the faster of SciPy Radau and BDF ({base_note}).")
-    print("rel. error: max |rpy - ref| / max |ref| over all samples and axes, ref = flexjax "
-          "dopri8 rtol 1e-12 atol 1e-18.")
+    print(
+        "rel. error: max |rpy - ref| / max |ref| over all samples and axes, ref = flexjax "
+        "dopri8 rtol 1e-12 atol 1e-18."
+    )
     if cli:
         if "cold_s" in cli:
-            print(f"`identify {cli['command']}` (default --start steady) whole process: cold cache {cli['cold_s']:.1f} s"
-                  + (f", warm cache {cli['warm_s']:.1f} s" if "warm_s" in cli else ""))
+            print(
+                f"`identify {cli['command']}` (default --start steady) whole process: cold cache {cli['cold_s']:.1f} s"
+                + (f", warm cache {cli['warm_s']:.1f} s" if "warm_s" in cli else "")
+            )
         if "note" in cli:
             print(f"identify simulate: {cli['note']}")
 
     impl = results.get("flexjax kvaerno5 (implicit, default)")
     if impl is not None:
-        print(f"target 20x vs faster SciPy: kvaerno5 {impl['speedup']:.1f}x "
-              f"({'met' if impl['speedup'] >= 20 else 'NOT met'})")
+        print(
+            f"target 20x vs faster SciPy: kvaerno5 {impl['speedup']:.1f}x "
+            f"({'met' if impl['speedup'] >= 20 else 'NOT met'})"
+        )
     if "warm_s" in cli:
-        print(f"target identify simulate < 20 s: cold {cli['cold_s']:.1f} s "
-              f"({'met' if cli['cold_s'] < 20 else 'not met'}), warm {cli['warm_s']:.1f} s "
-              f"({'met' if cli['warm_s'] < 20 else 'not met'})")
+        print(
+            f"target identify simulate < 20 s: cold {cli['cold_s']:.1f} s "
+            f"({'met' if cli['cold_s'] < 20 else 'not met'}), warm {cli['warm_s']:.1f} s "
+            f"({'met' if cli['warm_s'] < 20 else 'not met'})"
+        )
 
     return {
-        "duration_s": duration, "theta_deg": THETA_DEG, "fs_hz": FS_HZ, "rtol": RTOL,
-        "atol": ATOL, "machine": info, "load_end": load(),
-        "reference": {"method": "flexjax dopri8 rtol 1e-12 atol 1e-18", "steps": tight["steps"],
-                      "max_abs_urad": np.abs(ref_rpy).max(axis=0).tolist(), "scipy_check": check},
+        "duration_s": duration,
+        "theta_deg": THETA_DEG,
+        "fs_hz": FS_HZ,
+        "rtol": RTOL,
+        "atol": ATOL,
+        "machine": info,
+        "load_end": load(),
+        "reference": {
+            "method": "flexjax dopri8 rtol 1e-12 atol 1e-18",
+            "steps": tight["steps"],
+            "max_abs_urad": np.abs(ref_rpy).max(axis=0).tolist(),
+            "scipy_check": check,
+        },
         "speedup_baseline": {"method": f"SciPy {base_name}", "run_s": base, "note": base_note},
         "results": {k: {kk: vv for kk, vv in v.items() if kk != "rpy"} for k, v in results.items()},
         "identify_simulate": cli,
@@ -364,8 +442,10 @@ def profile(args) -> dict:
 
     duration = 10.0 if args.quick else 60.0
     info = machine_info()
-    print(f"profile of the implicit solve: {duration:g} s from rest, theta 0, rtol {RTOL:g}, "
-          f"atol {ATOL:g}")
+    print(
+        f"profile of the implicit solve: {duration:g} s from rest, theta 0, rtol {RTOL:g}, "
+        f"atol {ATOL:g}"
+    )
     print(f"cpu: {info.get('cpu')}, nproc {info['nproc']}, {info['load']}")
     if info["XLA_FLAGS"]:
         print(f"XLA_FLAGS={info['XLA_FLAGS']}")
@@ -386,13 +466,31 @@ def profile(args) -> dict:
 
     bodies = {
         "vector field": lambda d: lambda i, y: y + 1e-9 * d(i * 1e-3, y),
-        "Jacobian (jacfwd of the vector field)": lambda d: lambda i, y: y + 1e-9 * jac(d, i * 1e-3, y)[0],
-        "Jacobian + lineax LU solve of I - h J": lambda d: lambda i, y: y + 1e-9 * lx.linear_solve(
-            lx.MatrixLinearOperator(jnp.eye(lay.size) - 1e-3 * jac(d, i * 1e-3, y)), y, lx.LU()).value,
-        f"LU factor + solve, {lay.size}x{lay.size} (jnp.linalg.solve)": lambda d: lambda i, y: y + 1e-9 * jnp.linalg.solve(A + 1e-12 * y[0], y),
-        f"LU triangular solves only, {lay.size}": lambda d: lambda i, y: y + 1e-9 * jax.scipy.linalg.lu_solve(lu, y),
-        f"mass-matrix solve inside the field, {lay.n_v}x{lay.n_v}": lambda d: lambda i, y: y.at[: lay.n_v].add(
-            1e-9 * jnp.linalg.solve(A[: lay.n_v, : lay.n_v] + 1e-12 * y[0], y[: lay.n_v])),
+        "Jacobian (jacfwd of the vector field)": lambda d: (
+            lambda i, y: y + 1e-9 * jac(d, i * 1e-3, y)[0]
+        ),
+        "Jacobian + lineax LU solve of I - h J": lambda d: (
+            lambda i, y: (
+                y
+                + 1e-9
+                * lx.linear_solve(
+                    lx.MatrixLinearOperator(jnp.eye(lay.size) - 1e-3 * jac(d, i * 1e-3, y)),
+                    y,
+                    lx.LU(),
+                ).value
+            )
+        ),
+        f"LU factor + solve, {lay.size}x{lay.size} (jnp.linalg.solve)": lambda d: (
+            lambda i, y: y + 1e-9 * jnp.linalg.solve(A + 1e-12 * y[0], y)
+        ),
+        f"LU triangular solves only, {lay.size}": lambda d: (
+            lambda i, y: y + 1e-9 * jax.scipy.linalg.lu_solve(lu, y)
+        ),
+        f"mass-matrix solve inside the field, {lay.n_v}x{lay.n_v}": lambda d: (
+            lambda i, y: y.at[: lay.n_v].add(
+                1e-9 * jnp.linalg.solve(A[: lay.n_v, : lay.n_v] + 1e-12 * y[0], y[: lay.n_v])
+            )
+        ),
     }
     print(f"\ncost inside a compiled lax.fori_loop of {N} iterations (min of 3):")
     for name, body in bodies.items():
@@ -410,8 +508,14 @@ def profile(args) -> dict:
     # --- solver variants --------------------------------------------------------------------
     ts_out = fj.sample_times(duration, FS_HZ)
     t_end = float(ts_out[-1])
-    tight = fj.simulate(sc, 0.0, duration_s=duration, fs_hz=FS_HZ, start="rest",
-                        config=fj.SolverConfig(solver="dopri8", rtol=1e-12, atol=1e-18))
+    tight = fj.simulate(
+        sc,
+        0.0,
+        duration_s=duration,
+        fs_hz=FS_HZ,
+        start="rest",
+        config=fj.SolverConfig(solver="dopri8", rtol=1e-12, atol=1e-18),
+    )
     ref_att = np.asarray(tight.attitude)
 
     w = np.ones(lay.size)
@@ -432,12 +536,26 @@ def profile(args) -> dict:
             if norm is not None:
                 kw["norm"] = norm
             c = diffrax.ClipStepSizeController(diffrax.PIDController(**kw), jump_ts=sch.all_times())
-            sol = diffrax.diffeqsolve(diffrax.ODETerm(d), solver, 0.0, t_end, 1e-3, fj.rest_state(sc),
-                                      saveat=diffrax.SaveAt(ts=ts_out), stepsize_controller=c,
-                                      max_steps=500_000, throw=False)
+            sol = diffrax.diffeqsolve(
+                diffrax.ODETerm(d),
+                solver,
+                0.0,
+                t_end,
+                1e-3,
+                fj.rest_state(sc),
+                saveat=diffrax.SaveAt(ts=ts_out),
+                stepsize_controller=c,
+                max_steps=500_000,
+                throw=False,
+            )
             att = jax.vmap(fj.rotation_vector)(sol.ys[:, 3:7])
-            return (att, sol.stats["num_steps"], sol.stats["num_rejected_steps"],
-                    sol.result == diffrax.RESULTS.successful)
+            return (
+                att,
+                sol.stats["num_steps"],
+                sol.stats["num_rejected_steps"],
+                sol.result == diffrax.RESULTS.successful,
+            )
+
         return run
 
     K5 = diffrax.Kvaerno5
@@ -452,16 +570,28 @@ def profile(args) -> dict:
         ("PID 0/1 dtmin 1e-6", K5(), dict(dtmin=1e-6), None),
         ("root_find_max_steps 4", K5(root_find_max_steps=4), {}, None),
         ("root_find_max_steps 6", K5(root_find_max_steps=6), {}, None),
-        ("VeryChord kappa 0.1", K5(root_finder=diffrax.VeryChord(rtol=RTOL, atol=ATOL, kappa=0.1)), {}, None),
-        ("VeryChord kappa 1e-3", K5(root_finder=diffrax.VeryChord(rtol=RTOL, atol=ATOL, kappa=1e-3)), {}, None),
+        (
+            "VeryChord kappa 0.1",
+            K5(root_finder=diffrax.VeryChord(rtol=RTOL, atol=ATOL, kappa=0.1)),
+            {},
+            None,
+        ),
+        (
+            "VeryChord kappa 1e-3",
+            K5(root_finder=diffrax.VeryChord(rtol=RTOL, atol=ATOL, kappa=1e-3)),
+            {},
+            None,
+        ),
         ("error norm ignores R, V", K5(), {}, norm_ignore_RV),
         ("PID 0.1/0.3 + norm ignores R, V", K5(), dict(pcoeff=0.1, icoeff=0.3), norm_ignore_RV),
     ]
     if args.variants:
         keep = [int(i) for i in args.variants.split(",")]
         variants = [variants[i] for i in keep]
-    print(f"\nkvaerno5 variants ({duration:g} s; run = min of {args.repeats}; "
-          "rel. error vs dopri8 rtol 1e-12):")
+    print(
+        f"\nkvaerno5 variants ({duration:g} s; run = min of {args.repeats}; "
+        "rel. error vs dopri8 rtol 1e-12):"
+    )
     for name, solver, kw, norm in variants:
         run = make(solver, kw, norm)
         t0 = time.perf_counter()
@@ -474,13 +604,24 @@ def profile(args) -> dict:
             runs.append(time.perf_counter() - t0)
         att, ns, nr, ok = res
         err = float(np.abs(np.asarray(att) - ref_att).max() / np.abs(ref_att).max())
-        r = {"compile_s": first - min(runs), "run_s": min(runs), "runs_s": runs, "steps": int(ns),
-             "rejected": int(nr), "rel_error": err, "ok": bool(ok),
-             "us_per_step": min(runs) / max(int(ns), 1) * 1e6, "load": load()}
+        r = {
+            "compile_s": first - min(runs),
+            "run_s": min(runs),
+            "runs_s": runs,
+            "steps": int(ns),
+            "rejected": int(nr),
+            "rel_error": err,
+            "ok": bool(ok),
+            "us_per_step": min(runs) / max(int(ns), 1) * 1e6,
+            "load": load(),
+        }
         out["variants"][name] = r
-        print(f"  {name:48s} compile {r['compile_s']:5.1f} s run {r['run_s']:6.3f} s "
-              f"steps {r['steps']:6d} rej {r['rejected']:5d} {r['us_per_step']:6.1f} us/step "
-              f"err {err:.1e}{'' if ok else ' FAILED'}  [{r['load']}]", flush=True)
+        print(
+            f"  {name:48s} compile {r['compile_s']:5.1f} s run {r['run_s']:6.3f} s "
+            f"steps {r['steps']:6d} rej {r['rejected']:5d} {r['us_per_step']:6.1f} us/step "
+            f"err {err:.1e}{'' if ok else ' FAILED'}  [{r['load']}]",
+            flush=True,
+        )
     return out
 
 
@@ -490,11 +631,18 @@ def main(argv=None) -> int:
     ap.add_argument("--skip-scipy", action="store_true", help="skip the SciPy runs (minutes)")
     ap.add_argument("--skip-cli", action="store_true", help="skip the `identify simulate` timing")
     ap.add_argument("--json", metavar="OUT.json", help="write the results as JSON")
-    ap.add_argument("--repeats", type=int, default=2, help="timed runs after compiling (min reported)")
+    ap.add_argument(
+        "--repeats", type=int, default=2, help="timed runs after compiling (min reported)"
+    )
     ap.add_argument("--scipy-repeats", type=int, default=1, help="timed SciPy runs (default 1)")
-    ap.add_argument("--profile", action="store_true",
-                    help="profile the kvaerno5 solve and compare solver settings (instead of the benchmark)")
-    ap.add_argument("--variants", metavar="I,J,...", help="with --profile: only these variants (indices)")
+    ap.add_argument(
+        "--profile",
+        action="store_true",
+        help="profile the kvaerno5 solve and compare solver settings (instead of the benchmark)",
+    )
+    ap.add_argument(
+        "--variants", metavar="I,J,...", help="with --profile: only these variants (indices)"
+    )
     args = ap.parse_args(argv)
     result = profile(args) if args.profile else main_benchmark(args)
     if args.json:

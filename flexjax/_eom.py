@@ -92,7 +92,9 @@ def motor_torques(sc: Spacecraft, dtheta_rel, thetadot):
     return -(om**2 * dtheta_rel + 2 * ze * om * thetadot) * inertia
 
 
-def generalised_forces(sc: Spacecraft, theta, v, eta, motor_dtheta_rel, *, motor: bool, damping: bool):
+def generalised_forces(
+    sc: Spacecraft, theta, v, eta, motor_dtheta_rel, *, motor: bool, damping: bool
+):
     """Right-hand side ``M vdot = f``: ``f = U - D etadot - K eta - G(q, v)``."""
     J = sc.n_joints
     V, w = v[0:3], v[3:6]
@@ -205,7 +207,12 @@ class Dynamics(eqx.Module):
             Mdot_v = jnp.zeros_like(v)
             dT_dtheta = jnp.zeros(0, v.dtype)
         G = Mdot_v + jnp.concatenate(
-            [jnp.cross(w, pV), jnp.cross(w, pw) + jnp.cross(V, pV), -dT_dtheta, jnp.zeros_like(etadot)]
+            [
+                jnp.cross(w, pV),
+                jnp.cross(w, pw) + jnp.cross(V, pV),
+                -dT_dtheta,
+                jnp.zeros_like(etadot),
+            ]
         )
         f_modes = -self.K * eta - (self.D * etadot if self.damping else 0.0)
         if J and self.motor:

@@ -10,18 +10,18 @@ import jax.numpy as jnp
 from jaxtyping import Array, Float
 
 
-def quat_multiply(p: Float[Array, "4"], q: Float[Array, "4"]) -> Float[Array, "4"]:
+def quat_multiply(p: Float[Array, 4], q: Float[Array, 4]) -> Float[Array, 4]:
     """Hamilton product ``p * q``."""
     ps, pv = p[0], p[1:]
     qs, qv = q[0], q[1:]
     return jnp.concatenate([jnp.array([ps * qs - pv @ qv]), ps * qv + qs * pv + jnp.cross(pv, qv)])
 
 
-def quat_conjugate(q: Float[Array, "4"]) -> Float[Array, "4"]:
+def quat_conjugate(q: Float[Array, 4]) -> Float[Array, 4]:
     return q * jnp.array([1.0, -1.0, -1.0, -1.0])
 
 
-def quat_to_matrix(q: Float[Array, "4"]) -> Float[Array, "3 3"]:
+def quat_to_matrix(q: Float[Array, 4]) -> Float[Array, "3 3"]:
     """Rotation matrix of a unit quaternion (bus components -> inertial components)."""
     s, x, y, z = q
     return jnp.array(
@@ -33,12 +33,12 @@ def quat_to_matrix(q: Float[Array, "4"]) -> Float[Array, "3 3"]:
     )
 
 
-def quat_rate(q: Float[Array, "4"], w: Float[Array, "3"]) -> Float[Array, "4"]:
+def quat_rate(q: Float[Array, 4], w: Float[Array, 3]) -> Float[Array, 4]:
     """``dq/dt = q * (0, w) / 2`` with ``w`` the body-frame angular velocity [rad/s]."""
     return 0.5 * quat_multiply(q, jnp.concatenate([jnp.zeros(1, w.dtype), w]))
 
 
-def rotation_vector(q: Float[Array, "4"]) -> Float[Array, "3"]:
+def rotation_vector(q: Float[Array, 4]) -> Float[Array, 3]:
     """Rotation vector (axis times angle) [rad] of a unit quaternion; roll, pitch, yaw for
     the small rotations of the bus. Smooth (and differentiable) at zero rotation."""
     s, qv = q[0], q[1:]

@@ -119,8 +119,9 @@ def state_space(sc: Spacecraft, theta0_rad) -> tuple[Array, Array, Array, Array]
     return A, B, C, jnp.zeros((3, J))
 
 
-def frequency_response(sc: Spacecraft, theta0_rad, f_hz, *, joint: int | None = None
-                       ) -> Complex[Array, "nf 3"]:
+def frequency_response(
+    sc: Spacecraft, theta0_rad, f_hz, *, joint: int | None = None
+) -> Complex[Array, "nf 3"]:
     """Transfer function ``H(i 2 pi f) = C (i 2 pi f I - A)^-1 B`` from the commanded joint
     angle to roll, pitch, yaw [rad/rad] at frequencies ``f_hz`` [Hz] ((nf,) -> (nf, 3)).
 

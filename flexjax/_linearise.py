@@ -55,7 +55,9 @@ class FlexibleModel(eqx.Module):
         return jnp.block([[jnp.zeros((n, n)), jnp.eye(n)], [-MinvK, -MinvD]])
 
 
-def flexible_model(sc: Spacecraft, theta: Float[Array, " J"], *, locked: bool = False) -> FlexibleModel:
+def flexible_model(
+    sc: Spacecraft, theta: Float[Array, " J"], *, locked: bool = False
+) -> FlexibleModel:
     """Linear flexible model at joint angles ``theta`` [rad].
 
     With ``locked=True`` the joints are clamped (not degrees of freedom): Table 4's case.
@@ -73,7 +75,9 @@ def flexible_model(sc: Spacecraft, theta: Float[Array, " J"], *, locked: bool = 
     Mrr, Mrf, Mff = M[:6, :6], M[:6, 6:], M[6:, 6:]
     X = jnp.linalg.solve(Mrr, Mrf)
     M_eff = Mff - Mrf.T @ X
-    return FlexibleModel(M_eff=0.5 * (M_eff + M_eff.T), K=K, D=D, rigid_from_flexible=-X, n_joints=nj)
+    return FlexibleModel(
+        M_eff=0.5 * (M_eff + M_eff.T), K=K, D=D, rigid_from_flexible=-X, n_joints=nj
+    )
 
 
 class SystemModes(eqx.Module):
@@ -106,7 +110,9 @@ def system_modes(sc: Spacecraft, theta, *, locked: bool = True) -> SystemModes:
     Phi = Linv.T @ Y  # M_eff-normalised
     freqs = jnp.sqrt(jnp.clip(lam, 0.0)) / (2 * jnp.pi)
     shapes = jnp.concatenate([fm.rigid_from_flexible @ Phi, Phi], axis=0)
-    flex_labels = (() if locked else tuple(f"{n}.theta" for n in sc.joint_labels())) + sc.mode_labels()
+    flex_labels = (
+        () if locked else tuple(f"{n}.theta" for n in sc.joint_labels())
+    ) + sc.mode_labels()
     labels = ("V.x", "V.y", "V.z", "omega.x", "omega.y", "omega.z") + flex_labels
     share = np.asarray(Phi * (fm.M_eff @ Phi))
     dominant = tuple(flex_labels[int(np.argmax(share[:, k]))] for k in range(share.shape[1]))

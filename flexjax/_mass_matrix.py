@@ -54,7 +54,11 @@ def kinetic_energy(
     """
     V, w, thetadot, etadots = split_speeds(sc, v)
     bus = sc.bus
-    T = 0.5 * bus.mass * (V @ V) + bus.mass * (V @ jnp.cross(w, bus.r_c)) + 0.5 * (w @ bus.inertia @ w)
+    T = (
+        0.5 * bus.mass * (V @ V)
+        + bus.mass * (V @ jnp.cross(w, bus.r_c))
+        + 0.5 * (w @ bus.inertia @ w)
+    )
     k = 0
     for a, etadot in zip(sc.appendages, etadots):
         if a.articulated:
@@ -114,7 +118,9 @@ class MassMatrixSeries(eqx.Module):
 
 
 def _harmonics(theta):
-    return jnp.stack([jnp.cos(theta), jnp.sin(theta), jnp.cos(2 * theta), jnp.sin(2 * theta)], axis=1)
+    return jnp.stack(
+        [jnp.cos(theta), jnp.sin(theta), jnp.cos(2 * theta), jnp.sin(2 * theta)], axis=1
+    )
 
 
 def mass_matrix_series(sc: Spacecraft) -> MassMatrixSeries:

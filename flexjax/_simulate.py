@@ -121,8 +121,21 @@ def _solve(sc, theta0, y0, t_start, t_end, ts, *, first_step, config, motor, dam
     )
 
 
-def _simulate_impl(sc, theta0, y0, *, duration_s, fs_hz, start, phase_s, config, save_states,
-                  motor, damping, adjoint):
+def _simulate_impl(
+    sc,
+    theta0,
+    y0,
+    *,
+    duration_s,
+    fs_hz,
+    start,
+    phase_s,
+    config,
+    save_states,
+    motor,
+    damping,
+    adjoint,
+):
     ts_np = _sample_times_np(duration_s, fs_hz)
     ts = jnp.asarray(ts_np)
     t_start = jnp.zeros((), dtype=float)
@@ -141,8 +154,19 @@ def _simulate_impl(sc, theta0, y0, *, duration_s, fs_hz, start, phase_s, config,
     else:
         raise ValueError(f"start must be 'rest', 'steady' or 'given', got {start!r}")
     t_end = float(ts_np[-1])  # static: it fixes the step schedule
-    sol = _solve(sc, theta0, y0, t_start, t_end, ts, first_step=first_step, config=config,
-                 motor=motor, damping=damping, adjoint=adjoint)
+    sol = _solve(
+        sc,
+        theta0,
+        y0,
+        t_start,
+        t_end,
+        ts,
+        first_step=first_step,
+        config=config,
+        motor=motor,
+        damping=damping,
+        adjoint=adjoint,
+    )
     ys = sol.ys
     q = ys[:, 3:7]
     q0inv = quat_conjugate(q[0])
@@ -175,11 +199,11 @@ def simulate(
     start: str = "steady",
     phase_s: float = 0.0,
     y0: Float[Array, " m"] | None = None,
-    config: SolverConfig = SolverConfig(),
+    config: SolverConfig | None = None,
     save_states: bool = False,
     motor: bool = True,
     damping: bool = True,
-    adjoint: diffrax.AbstractAdjoint = diffrax.RecursiveCheckpointAdjoint(),
+    adjoint: diffrax.AbstractAdjoint | None = None,
     throw: bool = True,
 ) -> Simulation:
     """Simulate the attitude response to the stepping of every motor.
@@ -196,20 +220,38 @@ def simulate(
     - `throw`: raise [`SimulationError`][] on solver failure (outside jit); with False,
       check ``Simulation.ok`` yourself (for vmapped sweeps).
     """
+    config = SolverConfig() if config is None else config
+    adjoint = diffrax.RecursiveCheckpointAdjoint() if adjoint is None else adjoint
     theta0 = jnp.atleast_1d(jnp.asarray(theta0_rad, dtype=float))
     if theta0.shape != (spacecraft.n_joints,):
-        raise ValueError(f"theta0 needs one angle per joint ({spacecraft.n_joints}), got {theta0.shape}")
+        raise ValueError(
+            f"theta0 needs one angle per joint ({spacecraft.n_joints}), got {theta0.shape}"
+        )
     if start == "given" and y0 is None:
         raise ValueError("start='given' needs y0")
     if start != "given":
         y0 = None
-    if (spacecraft.n_joints and not isinstance(phase_s, jax.core.Tracer)
-            and not 0.0 <= float(phase_s) < min(float(a.motor.period) for a in spacecraft.articulated)):
+    if (
+        spacecraft.n_joints
+        and not isinstance(phase_s, jax.core.Tracer)
+        and not 0.0 <= float(phase_s) < min(float(a.motor.period) for a in spacecraft.articulated)
+    ):
         raise ValueError(f"phase_s must lie in [0, step period), got {phase_s}")
     phase = jnp.asarray(phase_s, dtype=float)
-    sim = _simulate_jit(spacecraft, theta0, y0, duration_s=float(duration_s), fs_hz=float(fs_hz),
-                        start=start, phase_s=phase, config=config,
-                        save_states=save_states, motor=motor, damping=damping, adjoint=adjoint)
+    sim = _simulate_jit(
+        spacecraft,
+        theta0,
+        y0,
+        duration_s=float(duration_s),
+        fs_hz=float(fs_hz),
+        start=start,
+        phase_s=phase,
+        config=config,
+        save_states=save_states,
+        motor=motor,
+        damping=damping,
+        adjoint=adjoint,
+    )
     if throw and not isinstance(sim.result, jax.core.Tracer):
         if not bool(sim.ok):
             raise SimulationError(_failure_message(sim, config))
@@ -221,9 +263,11 @@ def simulate(
 def _failure_message(sim: Simulation, config: SolverConfig) -> str:
     res = sim.result
     if res == diffrax.RESULTS.max_steps_reached:
-        return (f"the integrator reached its step limit ({config.max_steps} steps, solver "
-                f"{config.solver}, rtol {config.rtol:g}); a stiffer model or a tighter tolerance "
-                "needs a larger max_steps")
+        return (
+            f"the integrator reached its step limit ({config.max_steps} steps, solver "
+            f"{config.solver}, rtol {config.rtol:g}); a stiffer model or a tighter tolerance "
+            "needs a larger max_steps"
+        )
     return f"the integrator failed ({diffrax.RESULTS[res] if hasattr(diffrax.RESULTS, '__getitem__') else res}) with solver {config.solver}"
 
 

@@ -42,7 +42,7 @@ class Bus(eqx.Module):
 
     mass: Float[Array, ""]
     """Mass [kg]."""
-    r_c: Float[Array, "3"]
+    r_c: Float[Array, 3]
     """Centre of mass from the bus-frame origin, bus frame [m]."""
     inertia: Float[Array, "3 3"]
     """Inertia about the bus-frame origin, bus frame [kg m^2]."""
@@ -57,15 +57,15 @@ class Appendage(eqx.Module):
     """Names of the retained modes (``OP1``, ``IP1``, ...)."""
     mass: Float[Array, ""]
     """Mass [kg]."""
-    r_c: Float[Array, "3"]
+    r_c: Float[Array, 3]
     """Centre of mass from the interface (hinge) point, appendage frame [m]."""
-    interface: Float[Array, "3"]
+    interface: Float[Array, 3]
     """Interface point from the bus-frame origin, bus frame [m] (r_i)."""
     inertia: Float[Array, "3 3"]
     """Inertia about the interface point, appendage frame [kg m^2]."""
     mounting: Float[Array, "3 3"]
     """Appendage-to-bus rotation at joint angle zero [-]."""
-    axis: Float[Array, "3"] | None
+    axis: Float[Array, 3] | None
     """Unit joint axis, bus frame [-]; ``None`` for a rigidly attached appendage."""
     motor: Motor | None
     """The joint's motor (articulated appendages only)."""
@@ -163,13 +163,13 @@ class Spacecraft(eqx.Module):
         return tuple(a.name for a in self.articulated)
 
 
-def skew(r: Float[Array, "3"]) -> Float[Array, "3 3"]:
+def skew(r: Float[Array, 3]) -> Float[Array, "3 3"]:
     """The cross-product matrix: ``skew(a) @ b == cross(a, b)``."""
     z = jnp.zeros_like(r[0])
     return jnp.array([[z, -r[2], r[1]], [r[2], z, -r[0]], [-r[1], r[0], z]])
 
 
-def axis_rotation(axis: Float[Array, "3"], theta) -> Float[Array, "3 3"]:
+def axis_rotation(axis: Float[Array, 3], theta) -> Float[Array, "3 3"]:
     """Right-handed rotation by ``theta`` [rad] about the unit ``axis`` (Rodrigues)."""
     k = skew(axis)
     return jnp.eye(3) + jnp.sin(theta) * k + (1 - jnp.cos(theta)) * (k @ k)

@@ -136,9 +136,10 @@ def spacecraft_from_dict(
         interface = r.array(a, "interface_m", w, (3,))
         inertia = r.inertia(a, "inertia_kg_m2", w)
         mounting = r.array(a, "mounting", w, (3, 3), default=np.eye(3).tolist())
-        if not np.allclose(mounting @ mounting.T, np.eye(3), atol=1e-9) or np.linalg.det(
-            mounting
-        ) < 0:
+        if (
+            not np.allclose(mounting @ mounting.T, np.eye(3), atol=1e-9)
+            or np.linalg.det(mounting) < 0
+        ):
             r.fail(f"{w}mounting", "expected a proper rotation matrix")
         joint = r.get(a, "joint", w, "fixed")
         if joint not in ("fixed", "revolute"):
@@ -159,7 +160,9 @@ def spacecraft_from_dict(
                 zeta=_f(r.number(m, "zeta", mw, nonneg=True)),
                 step=_f(math.radians(r.number(m, "step_deg", mw))),
                 period=r.number(m, "period_s", mw, positive=True),
-                inertia=_f(r.number(m, "inertia_kg_m2", mw, positive=True, default=default_inertia)),
+                inertia=_f(
+                    r.number(m, "inertia_kg_m2", mw, positive=True, default=default_inertia)
+                ),
             )
         zeta_default = r.number(a, "damping_ratio", w, nonneg=True, default=0.005)
         if damping_ratio is not None:
@@ -171,7 +174,9 @@ def spacecraft_from_dict(
         if isinstance(n_keep, bool) or not isinstance(n_keep, int) or n_keep < 0:
             r.fail(f"{w}default_modes", f"expected a non-negative integer, got {n_keep!r}")
         if n_keep > len(modes_t):
-            r.fail(f"{w}modes", f"{n_keep} modes requested for {aname!r}, the file has {len(modes_t)}")
+            r.fail(
+                f"{w}modes", f"{n_keep} modes requested for {aname!r}, the file has {len(modes_t)}"
+            )
         names, alphas, hs, fs, zs = [], [], [], [], []
         ov = overrides.get(aname, {})
         for j, md in enumerate(modes_t[:n_keep]):

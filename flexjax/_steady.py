@@ -41,7 +41,9 @@ def periodic_flexible_state(sc: Spacecraft, theta0) -> jnp.ndarray:
     A = fm.state_matrix()
     n = fm.K.shape[0]
     Phi = jsl.expm(A * T)
-    delta = jnp.zeros(2 * n).at[: sc.n_joints].set(jnp.stack([a.motor.step for a in sc.articulated]))
+    delta = (
+        jnp.zeros(2 * n).at[: sc.n_joints].set(jnp.stack([a.motor.step for a in sc.articulated]))
+    )
     return -jnp.linalg.solve(jnp.eye(2 * n) - Phi, Phi @ delta)
 
 

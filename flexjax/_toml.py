@@ -43,13 +43,18 @@ def _value(v: Any) -> str:
 
 
 def _is_table_array(v: Any) -> bool:
-    return isinstance(v, Sequence) and not isinstance(v, str) and bool(v) and all(
-        isinstance(x, Mapping) for x in v
+    return (
+        isinstance(v, Sequence)
+        and not isinstance(v, str)
+        and bool(v)
+        and all(isinstance(x, Mapping) for x in v)
     )
 
 
 def _emit(table: Mapping[str, Any], prefix: str, out: list[str]) -> None:
-    scalars = {k: v for k, v in table.items() if not isinstance(v, Mapping) and not _is_table_array(v)}
+    scalars = {
+        k: v for k, v in table.items() if not isinstance(v, Mapping) and not _is_table_array(v)
+    }
     for k, v in scalars.items():
         out.append(f"{_key(k)} = {_value(v)}")
     for k, v in table.items():

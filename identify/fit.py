@@ -75,8 +75,13 @@ class FitProblem:
     prior_values: dict
 
 
-def build_problem(record: Record, base_nominal: fj.Spacecraft, opts: FitOptions,
-                  start_values: dict | None = None, settings: LossSettings | None = None) -> FitProblem:
+def build_problem(
+    record: Record,
+    base_nominal: fj.Spacecraft,
+    opts: FitOptions,
+    start_values: dict | None = None,
+    settings: LossSettings | None = None,
+) -> FitProblem:
     """Everything the loop needs: parameter space, record spectra, noise level, prior."""
     if abs(record.theta_deg - opts.theta_deg) > 1e-6:
         raise UserError(
@@ -99,13 +104,25 @@ def build_problem(record: Record, base_nominal: fj.Spacecraft, opts: FitOptions,
     duration = max(duration, settings.nperseg / fs)
     n = space.n_free
     obj = Objective(
-        space=space, spectra=spectra, theta0=jnp.array([math.radians(opts.theta_deg)]),
-        prior_width=jnp.full(n, float(opts.prior_width)), u_prior=space.u_of(prior_values),
-        noise_scale=jnp.asarray(s0), settings=settings, duration_s=float(duration),
-        fs_hz=float(fs), model=opts.model, config=opts.solver,
+        space=space,
+        spectra=spectra,
+        theta0=jnp.array([math.radians(opts.theta_deg)]),
+        prior_width=jnp.full(n, float(opts.prior_width)),
+        u_prior=space.u_of(prior_values),
+        noise_scale=jnp.asarray(s0),
+        settings=settings,
+        duration_s=float(duration),
+        fs_hz=float(fs),
+        model=opts.model,
+        config=opts.solver,
     )
-    return FitProblem(objective=obj, space=space, record=record,
-                      initial_values=space.as_dict(jnp.zeros(n)), prior_values=prior_values)
+    return FitProblem(
+        objective=obj,
+        space=space,
+        record=record,
+        initial_values=space.as_dict(jnp.zeros(n)),
+        prior_values=prior_values,
+    )
 
 
 # ------------------------------------------------------------------------------------
@@ -121,9 +138,15 @@ def write_json_atomic(path: Path, obj) -> None:
 
 
 def _key(problem: FitProblem, opts: FitOptions) -> dict:
-    return {"record": str(problem.record.path), "theta_deg": opts.theta_deg, "free": list(opts.free),
-            "method": opts.method, "model": opts.model, "prior_width": opts.prior_width,
-            "warm_start": opts.warm_start}
+    return {
+        "record": str(problem.record.path),
+        "theta_deg": opts.theta_deg,
+        "free": list(opts.free),
+        "method": opts.method,
+        "model": opts.model,
+        "prior_width": opts.prior_width,
+        "warm_start": opts.warm_start,
+    }
 
 
 # ------------------------------------------------------------------------------------
@@ -143,13 +166,22 @@ class Progress:
         width = 20
         k = min(width, round(width * it / max(self.total, 1)))
         ratio = start / misfit if misfit > 0 else float("inf")
-        print(f"[{'#' * k}{'.' * (width - k)}] iter {it:3d}/{self.total}  misfit {misfit:.4e}  "
-              f"(/{ratio:.3g} of start)  {time.perf_counter() - self.t0:6.1f} s  {note}",
-              file=self.stream, flush=True)
+        print(
+            f"[{'#' * k}{'.' * (width - k)}] iter {it:3d}/{self.total}  misfit {misfit:.4e}  "
+            f"(/{ratio:.3g} of start)  {time.perf_counter() - self.t0:6.1f} s  {note}",
+            file=self.stream,
+            flush=True,
+        )
 
 
-def run_fit(problem: FitProblem, opts: FitOptions, out_dir: Path, *, resume: bool = False,
-            progress: Callable | None = None) -> dict:
+def run_fit(
+    problem: FitProblem,
+    opts: FitOptions,
+    out_dir: Path,
+    *,
+    resume: bool = False,
+    progress: Callable | None = None,
+) -> dict:
     """Run the fit; returns the ``fit.json`` dict (also written, with the checkpoint)."""
     out_dir.mkdir(parents=True, exist_ok=True)
     obj = problem.objective
@@ -162,8 +194,10 @@ def run_fit(problem: FitProblem, opts: FitOptions, out_dir: Path, *, resume: boo
         except (OSError, json.JSONDecodeError) as e:
             raise UserError(f"{_ckpt_path(out_dir)}: unreadable checkpoint ({e})") from None
         if ckpt.get("key") != _key(problem, opts):
-            raise UserError(f"{_ckpt_path(out_dir)}: the checkpoint is of another fit "
-                            f"({ckpt.get('key')}); use another --out or drop --resume")
+            raise UserError(
+                f"{_ckpt_path(out_dir)}: the checkpoint is of another fit "
+                f"({ckpt.get('key')}); use another --out or drop --resume"
+            )
     u0 = jnp.zeros(n)
     misfit0 = ckpt["initial_loss"] if ckpt else float(obj.data_misfit(u0)[0])
     history = ckpt["history"] if ckpt else []
@@ -179,12 +213,27 @@ def run_fit(problem: FitProblem, opts: FitOptions, out_dir: Path, *, resume: boo
             if opts.warm_start == "linear" and opts.model != "linear" and stage != "main":
                 lin = with_model(obj, "linear")
                 u, _, s_warm, wreason = _lm_loop(
-                    lin, u, it0 if stage == "warm" else 0, opts.warm_max_iter, opts, history, misfit0,
-                    progress, out_dir, problem, "warm", ckpt if stage == "warm" else None)
-                warm = {"model": "linear", "parameters": values_to_nested(problem.space.as_dict(u)),
-                        "data_misfit_linear_model": float(lin.data_misfit(u)[0]),
-                        "iterations": sum(1 for h in history if h.get("stage") == "warm") - 1,
-                        "stop_reason": wreason, "final_mu": float(s_warm.mu)}
+                    lin,
+                    u,
+                    it0 if stage == "warm" else 0,
+                    opts.warm_max_iter,
+                    opts,
+                    history,
+                    misfit0,
+                    progress,
+                    out_dir,
+                    problem,
+                    "warm",
+                    ckpt if stage == "warm" else None,
+                )
+                warm = {
+                    "model": "linear",
+                    "parameters": values_to_nested(problem.space.as_dict(u)),
+                    "data_misfit_linear_model": float(lin.data_misfit(u)[0]),
+                    "iterations": sum(1 for h in history if h.get("stage") == "warm") - 1,
+                    "stop_reason": wreason,
+                    "final_mu": float(s_warm.mu),
+                }
                 state_extra["warm_start"] = warm
                 ckpt = None
                 it0 = 0
@@ -192,23 +241,60 @@ def run_fit(problem: FitProblem, opts: FitOptions, out_dir: Path, *, resume: boo
                 state_extra["warm_start"] = ckpt["warm_start"]
             # Start the main stage with the damping the warm start ended with: it is already
             # near the optimum, and a large damping would crawl along the weak directions.
-            mu0 = 10 * state_extra["warm_start"]["final_mu"] if "warm_start" in state_extra else 1e-3
+            mu0 = (
+                10 * state_extra["warm_start"]["final_mu"] if "warm_start" in state_extra else 1e-3
+            )
             best_u, best_cost, s_last, reason = _lm_loop(
-                obj, u, it0, opts.max_iter, opts, history, misfit0, progress, out_dir, problem, "main",
-                ckpt, warm=state_extra.get("warm_start"), mu0=mu0)
+                obj,
+                u,
+                it0,
+                opts.max_iter,
+                opts,
+                history,
+                misfit0,
+                progress,
+                out_dir,
+                problem,
+                "main",
+                ckpt,
+                warm=state_extra.get("warm_start"),
+                mu0=mu0,
+            )
             converged = reason.startswith(("relative", "gradient", "no further"))
             state_extra["J"] = np.asarray(s_last.J)
         else:
-            best_u, best_cost, it, converged, reason = _optax_loop(problem, opts, out_dir, u, it0, history, misfit0, progress)
+            best_u, best_cost, it, converged, reason = _optax_loop(
+                problem, opts, out_dir, u, it0, history, misfit0, progress
+            )
     except KeyboardInterrupt:
         reason = "interrupted"
         _save_ckpt(out_dir, problem, opts, len(history), best_u, best_u, best_cost, history)
-        result = finish(problem, opts, out_dir, best_u, history, misfit0, False, reason,
-                        time.perf_counter() - t_start, J_stacked=None)
+        result = finish(
+            problem,
+            opts,
+            out_dir,
+            best_u,
+            history,
+            misfit0,
+            False,
+            reason,
+            time.perf_counter() - t_start,
+            J_stacked=None,
+        )
         raise FitInterrupted(result) from None
-    return finish(problem, opts, out_dir, best_u, history, misfit0, converged, reason,
-                  time.perf_counter() - t_start, J_stacked=state_extra.get("J"),
-                  warm_start=state_extra.get("warm_start"))
+    return finish(
+        problem,
+        opts,
+        out_dir,
+        best_u,
+        history,
+        misfit0,
+        converged,
+        reason,
+        time.perf_counter() - t_start,
+        J_stacked=state_extra.get("J"),
+        warm_start=state_extra.get("warm_start"),
+    )
 
 
 def with_model(obj: Objective, model: str) -> Objective:
@@ -217,16 +303,41 @@ def with_model(obj: Objective, model: str) -> Objective:
     return Objective(**{**fields, "model": model})
 
 
-def _lm_loop(obj, u, it0, max_iter, opts, history, misfit0, progress, out_dir, problem, stage,
-             ckpt, warm=None, mu0=1e-3):
+def _lm_loop(
+    obj,
+    u,
+    it0,
+    max_iter,
+    opts,
+    history,
+    misfit0,
+    progress,
+    out_dir,
+    problem,
+    stage,
+    ckpt,
+    warm=None,
+    mu0=1e-3,
+):
     """Levenberg-Marquardt iterations on ``obj`` from ``u``; history entries tagged ``stage``."""
     s = lm_init(obj.stacked, u, ckpt.get("mu", mu0) if ckpt else mu0)
     tag = f"{stage} ({obj.model} model)"
     if hasattr(progress, "total"):
         progress.total = max_iter
     if not ckpt:
-        history.append(_hist(it0, obj, s.u, float(s.cost), True, f"start {tag}", r=s.r, stage=stage,
-                             model=obj.model))
+        history.append(
+            _hist(
+                it0,
+                obj,
+                s.u,
+                float(s.cost),
+                True,
+                f"start {tag}",
+                r=s.r,
+                stage=stage,
+                model=obj.model,
+            )
+        )
         progress(it0, history[-1]["data_misfit"], misfit0, f"start {tag}")
     it, reason = it0, "iteration limit"
     while it < max_iter:
@@ -234,15 +345,42 @@ def _lm_loop(obj, u, it0, max_iter, opts, history, misfit0, progress, out_dir, p
         prev = float(s.cost)
         s = lm_step(obj.stacked, s, opts.max_step)
         acc = bool(s.accepted)
-        note = ("step accepted" if acc else
-                "step rejected: invalid model (mass matrix not positive definite or solver failure)"
-                if bool(s.invalid_proposal) else "step rejected: no decrease")
-        history.append(_hist(it, obj, s.u, float(s.cost), acc, note, r=s.r,
-                             prev=history[-1]["data_misfit"], mu=float(s.mu), stage=stage,
-                             model=obj.model))
+        note = (
+            "step accepted"
+            if acc
+            else "step rejected: invalid model (mass matrix not positive definite or solver failure)"
+            if bool(s.invalid_proposal)
+            else "step rejected: no decrease"
+        )
+        history.append(
+            _hist(
+                it,
+                obj,
+                s.u,
+                float(s.cost),
+                acc,
+                note,
+                r=s.r,
+                prev=history[-1]["data_misfit"],
+                mu=float(s.mu),
+                stage=stage,
+                model=obj.model,
+            )
+        )
         progress(it, history[-1]["data_misfit"], misfit0, f"{tag}: mu {float(s.mu):.1e}; {note}")
-        _save_ckpt(out_dir, problem, opts, it, s.u, s.u, float(s.cost), history, mu=float(s.mu),
-                   stage=stage, **({"warm_start": warm} if warm else {}))
+        _save_ckpt(
+            out_dir,
+            problem,
+            opts,
+            it,
+            s.u,
+            s.u,
+            float(s.cost),
+            history,
+            mu=float(s.mu),
+            stage=stage,
+            **({"warm_start": warm} if warm else {}),
+        )
         if acc and (prev - float(s.cost)) <= opts.ftol * prev:
             reason = f"relative decrease {(prev - float(s.cost)) / prev:.2e} <= ftol {opts.ftol:g}"
             break
@@ -271,18 +409,31 @@ def _hist(it, obj, u, cost, accepted, note, *, r=None, prev=None, **kw):
         misfit = 0.5 * float(rd @ rd)
     else:
         misfit = float(obj.data_misfit(u)[0])
-    return {"iteration": it, "objective": cost, "data_misfit": misfit, "accepted": bool(accepted),
-            "note": note, **kw}
+    return {
+        "iteration": it,
+        "objective": cost,
+        "data_misfit": misfit,
+        "accepted": bool(accepted),
+        "note": note,
+        **kw,
+    }
 
 
 def _save_ckpt(out_dir, problem, opts, it, u, best_u, best_cost, history, **extra):
-    write_json_atomic(_ckpt_path(out_dir), {
-        "key": _key(problem, opts), "iteration": it, "u": np.asarray(u).tolist(),
-        "best_u": np.asarray(best_u).tolist(), "best_objective": best_cost,
-        "best_parameters": values_to_nested(problem.space.as_dict(best_u)),
-        "initial_loss": history[0]["data_misfit"] if history else None,
-        "history": history, **extra,
-    })
+    write_json_atomic(
+        _ckpt_path(out_dir),
+        {
+            "key": _key(problem, opts),
+            "iteration": it,
+            "u": np.asarray(u).tolist(),
+            "best_u": np.asarray(best_u).tolist(),
+            "best_objective": best_cost,
+            "best_parameters": values_to_nested(problem.space.as_dict(best_u)),
+            "initial_loss": history[0]["data_misfit"] if history else None,
+            "history": history,
+            **extra,
+        },
+    )
 
 
 def _optax_loop(problem, opts, out_dir, u, it0, history, misfit0, progress):
@@ -321,15 +472,18 @@ def _optax_loop(problem, opts, out_dir, u, it0, history, misfit0, progress):
         x_new, st_new, v, g = step(u, state)
         v_new = float(vg(x_new)[0])
         if not math.isfinite(v_new):
-            note = "step rejected: invalid model (mass matrix not positive definite or solver failure)"
+            note = (
+                "step rejected: invalid model (mass matrix not positive definite or solver failure)"
+            )
             state = opt.init(u)
             acc = False
         else:
             u, state, acc, note = x_new, st_new, True, "step"
             if v_new < best:
                 best_u, best = u, v_new
-        history.append(_hist(it, obj, u, v_new if acc else prev, acc, note,
-                             prev=history[-1]["data_misfit"]))
+        history.append(
+            _hist(it, obj, u, v_new if acc else prev, acc, note, prev=history[-1]["data_misfit"])
+        )
         progress(it, history[-1]["data_misfit"] or float("nan"), misfit0, note)
         _save_ckpt(out_dir, problem, opts, it, u, best_u, best, history)
         if acc and abs(prev - v_new) <= opts.ftol * abs(prev) and opts.method == "lbfgs":
@@ -367,14 +521,23 @@ def uncertainty(problem: FitProblem, u, J_stacked=None) -> dict:
     r, _ = obj.data_residuals(u)
     r = np.asarray(r)
     m = r.size
-    sigma2 = float(r @ r) / max(m - n, 1)
-    sigma2 = max(sigma2, 1e-30)
+    # The noise level of one residual: the larger of the residual RMS at the optimum and the
+    # record's own half-vs-half estimate. The residuals are strongly correlated (nine
+    # spectral blocks from three signals, Hann leakage between bins, overlapping segments)
+    # and the fit absorbs part of the noise, so RSS / (m - p) alone understates it (on the
+    # bundled theta = 0 record by 2.6x, making a 1.5-sigma error look like 4 sigma).
+    sigma2_fit = float(r @ r) / max(m - n, 1)
+    sigma2 = max(sigma2_fit, s0**2, 1e-30)
     info = Jd.T @ Jd / sigma2 + np.diag(1.0 / np.asarray(obj.prior_width) ** 2)
     cov_u = np.linalg.inv(info)
     vals = np.asarray(space.values(u))
     x_free = vals[list(space.free_index)]
-    dxdu = np.array([x * 0.05 if nm == "f_T1_hz" else float(space.scale[i])
-                     for nm, i, x in zip(space.free, space.free_index, x_free)])
+    dxdu = np.array(
+        [
+            x * 0.05 if nm == "f_T1_hz" else float(space.scale[i])
+            for nm, i, x in zip(space.free, space.free_index, x_free)
+        ]
+    )
     se = np.sqrt(np.diag(cov_u)) * np.abs(dxdu)
     se_all = {nm: float("nan") for nm in NAMES}
     for nm, e in zip(space.free, se):
@@ -384,24 +547,41 @@ def uncertainty(problem: FitProblem, u, J_stacked=None) -> dict:
     for k in range(len(sv)):
         v = Vt[k]
         order = np.argsort(-np.abs(v))
-        combos.append({
-            "singular_value": float(sv[k]),
-            "std_u": float(1.0 / sv[k]) if sv[k] > 0 else float("inf"),
-            "determined": bool(sv[k] > 0 and 1.0 / sv[k] < 0.1),
-            "loadings": {space.free[i]: float(v[i]) for i in order[:4] if abs(v[i]) > 0.05},
-        })
+        combos.append(
+            {
+                "singular_value": float(sv[k]),
+                "std_u": float(1.0 / sv[k]) if sv[k] > 0 else float("inf"),
+                "determined": bool(sv[k] > 0 and 1.0 / sv[k] < 0.1),
+                "loadings": {space.free[i]: float(v[i]) for i in order[:4] if abs(v[i]) > 0.05},
+            }
+        )
     rel = {nm: (se_all[nm] / abs(v) if v != 0 else float("inf")) for nm, v in zip(NAMES, vals)}
     identifiable = [nm for nm in space.free if rel[nm] < 0.1]
     return {
-        "standard_errors": se_all, "relative_standard_errors": rel, "identifiable": identifiable,
+        "standard_errors": se_all,
+        "relative_standard_errors": rel,
+        "identifiable": identifiable,
         "not_identifiable": [nm for nm in space.free if nm not in identifiable],
-        "residual_rms": math.sqrt(sigma2), "noise_scale_prefit": s0,
+        "residual_rms": math.sqrt(sigma2_fit),
+        "noise_scale_prefit": s0,
+        "noise_level_used": math.sqrt(sigma2),
         "combinations": combos,
     }
 
 
-def finish(problem, opts, out_dir, u, history, misfit0, converged, reason, wall, J_stacked=None,
-           warm_start=None) -> dict:
+def finish(
+    problem,
+    opts,
+    out_dir,
+    u,
+    history,
+    misfit0,
+    converged,
+    reason,
+    wall,
+    J_stacked=None,
+    warm_start=None,
+) -> dict:
     obj = problem.objective
     final = float(obj.data_misfit(u)[0])
     values = problem.space.as_dict(u)
@@ -419,8 +599,12 @@ def finish(problem, opts, out_dir, u, history, misfit0, converged, reason, wall,
         "relative_standard_errors": unc["relative_standard_errors"],
         "identifiable": unc["identifiable"],
         "not_identifiable": unc["not_identifiable"],
-        "identifiability": {"combinations": unc["combinations"], "residual_rms": unc["residual_rms"],
-                            "noise_scale_prefit": unc["noise_scale_prefit"]},
+        "identifiability": {
+            "combinations": unc["combinations"],
+            "residual_rms": unc["residual_rms"],
+            "noise_scale_prefit": unc["noise_scale_prefit"],
+            "noise_level_used": unc["noise_level_used"],
+        },
         "initial_loss": misfit0,
         "final_loss": final,
         "loss_reduction": misfit0 / final if final > 0 else float("inf"),
@@ -430,22 +614,33 @@ def finish(problem, opts, out_dir, u, history, misfit0, converged, reason, wall,
         "stop_reason": reason,
         "prior_width": opts.prior_width,
         "warm_start": warm_start,
-        "models": ("parameters, final_loss, standard_errors: the "
-                   f"{opts.model} model; warm_start: the linear fast path" if warm_start else
-                   f"all numbers from the {opts.model} model"),
+        "models": (
+            "parameters, final_loss, standard_errors: the "
+            f"{opts.model} model; warm_start: the linear fast path"
+            if warm_start
+            else f"all numbers from the {opts.model} model"
+        ),
         "sim_duration_s": obj.duration_s,
         "history": history,
     }
     write_json_atomic(out_dir / "fit.json", result)
     sc = problem.space.spacecraft(u)
-    fj.save_spacecraft(out_dir / "fitted_spacecraft.toml", sc, header=(
-        f"Spacecraft fitted by identify fit ({opts.method}, {opts.model}) at theta = {opts.theta_deg:g} deg\n"
-        f"to {problem.record.path}; data misfit {misfit0:.4g} -> {final:.4g}.\n"
-        "Use with: identify simulate --params THIS_FILE"))
+    fj.save_spacecraft(
+        out_dir / "fitted_spacecraft.toml",
+        sc,
+        header=(
+            f"Spacecraft fitted by identify fit ({opts.method}, {opts.model}) at theta = {opts.theta_deg:g} deg\n"
+            f"to {problem.record.path}; data misfit {misfit0:.4g} -> {final:.4g}.\n"
+            "Use with: identify simulate --params THIS_FILE"
+        ),
+    )
     return result
 
 
 def _nested_se(se: dict) -> dict:
-    out = {g: [se[f"{g}.{a}"] for a in ("x", "y", "z")] for g in ("alpha_IP1", "alpha_T1", "h_IP1", "h_T1")}
+    out = {
+        g: [se[f"{g}.{a}"] for a in ("x", "y", "z")]
+        for g in ("alpha_IP1", "alpha_T1", "h_IP1", "h_T1")
+    }
     out["f_T1_hz"] = se["f_T1_hz"]
     return out

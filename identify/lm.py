@@ -47,9 +47,18 @@ def lm_init(fun, u, mu0=1e-3):
     r, ok = fun(u)
     J = _jac(fun, u)
     g = J.T @ r
-    return LMState(u=u, r=r, cost=0.5 * r @ r, J=J, mu=jnp.asarray(mu0), nu=jnp.asarray(2.0), ok=ok,
-                   accepted=jnp.asarray(True), invalid_proposal=jnp.asarray(False),
-                   grad_norm=jnp.max(jnp.abs(g)))
+    return LMState(
+        u=u,
+        r=r,
+        cost=0.5 * r @ r,
+        J=J,
+        mu=jnp.asarray(mu0),
+        nu=jnp.asarray(2.0),
+        ok=ok,
+        accepted=jnp.asarray(True),
+        invalid_proposal=jnp.asarray(False),
+        grad_norm=jnp.max(jnp.abs(g)),
+    )
 
 
 @eqx.filter_jit
@@ -72,6 +81,15 @@ def lm_step(fun, s: LMState, max_step: float = 1.0) -> LMState:
     r = jnp.where(accept, r_new, s.r)
     J = jax.lax.cond(jnp.any(accept), lambda: _jac(fun, u), lambda: s.J)
     g_new = J.T @ r
-    return LMState(u=u, r=r, cost=jnp.where(accept, cost_new, s.cost), J=J, mu=mu, nu=nu,
-                   ok=jnp.where(accept, ok_new, s.ok), accepted=accept,
-                   invalid_proposal=~ok_new, grad_norm=jnp.max(jnp.abs(g_new)))
+    return LMState(
+        u=u,
+        r=r,
+        cost=jnp.where(accept, cost_new, s.cost),
+        J=J,
+        mu=mu,
+        nu=nu,
+        ok=jnp.where(accept, ok_new, s.ok),
+        accepted=accept,
+        invalid_proposal=~ok_new,
+        grad_norm=jnp.max(jnp.abs(g_new)),
+    )

@@ -18,7 +18,6 @@ import math
 
 import diffrax
 import equinox as eqx
-import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -56,12 +55,23 @@ class Objective(eqx.Module):
         if self.model == "linear":
             from flexjax import linear_steady_response
 
-            att = linear_steady_response(sc, self.theta0, duration_s=self.duration_s, fs_hz=self.fs_hz).attitude_urad
+            att = linear_steady_response(
+                sc, self.theta0, duration_s=self.duration_s, fs_hz=self.fs_hz
+            ).attitude_urad
             ok = valid
         else:
-            adjoint = diffrax.ForwardMode() if forward_mode else diffrax.RecursiveCheckpointAdjoint()
-            sim = fj.simulate(sc, self.theta0, duration_s=self.duration_s, fs_hz=self.fs_hz,
-                              config=self.config, adjoint=adjoint, throw=False)
+            adjoint = (
+                diffrax.ForwardMode() if forward_mode else diffrax.RecursiveCheckpointAdjoint()
+            )
+            sim = fj.simulate(
+                sc,
+                self.theta0,
+                duration_s=self.duration_s,
+                fs_hz=self.fs_hz,
+                config=self.config,
+                adjoint=adjoint,
+                throw=False,
+            )
             att = sim.attitude_urad
             ok = valid & sim.ok
         ok = ok & jnp.all(jnp.isfinite(att))
@@ -88,7 +98,9 @@ def mass_matrix_ok(sc: fj.Spacecraft, theta0) -> jnp.ndarray:
     return jnp.linalg.eigvalsh(M)[0] > 1e-9 * jnp.trace(M)
 
 
-def record_noise_scale(rec_urad: np.ndarray, fs_hz: float, settings: LossSettings, sensor: str) -> float:
+def record_noise_scale(
+    rec_urad: np.ndarray, fs_hz: float, settings: LossSettings, sensor: str
+) -> float:
     """RMS noise of one data residual, estimated from the record alone.
 
     The two halves of the record are compared through the same residuals: for a steady
@@ -104,11 +116,17 @@ def record_noise_scale(rec_urad: np.ndarray, fs_hz: float, settings: LossSetting
     sb = precompute(b, fs_hz, settings, sensor=sensor)
     sa = precompute(a, fs_hz, settings, sensor=sensor)
     # compare a's spectra to b's: build a pseudo-"simulation" residual through the same code
-    r = np.concatenate([
-        np.asarray(jnp.log(sa.psd + sb.floor[:, None]) - jnp.log(sb.psd + sb.floor[:, None])).ravel()
-        / math.sqrt(sa.psd.shape[1]),
-    ])
+    r = np.concatenate(
+        [
+            np.asarray(
+                jnp.log(sa.psd + sb.floor[:, None]) - jnp.log(sb.psd + sb.floor[:, None])
+            ).ravel()
+            / math.sqrt(sa.psd.shape[1]),
+        ]
+    )
     if settings.cross_terms:
-        d = np.asarray(sa.coherency - sb.coherency) * (settings.cross_weight / math.sqrt(sa.psd.shape[1]))
+        d = np.asarray(sa.coherency - sb.coherency) * (
+            settings.cross_weight / math.sqrt(sa.psd.shape[1])
+        )
         r = np.concatenate([r, d.real.ravel(), d.imag.ravel()])
     return max(float(np.sqrt(np.mean(r**2))) / 2.0, 1e-6)

@@ -57,7 +57,9 @@ def _mode_index(app: fj.Appendage, mode: str) -> int:
     try:
         return app.mode_names.index(mode)
     except ValueError:
-        raise UserError(f"the {app.name!r} model has no mode {mode!r} (modes {app.mode_names})") from None
+        raise UserError(
+            f"the {app.name!r} model has no mode {mode!r} (modes {app.mode_names})"
+        ) from None
 
 
 def read_values(sc: fj.Spacecraft) -> dict[str, float]:
@@ -155,7 +157,9 @@ def with_values(sc: fj.Spacecraft, x) -> fj.Spacecraft:
     return eqx.tree_at(lambda s: s.appendages[k[0]], sc, a)
 
 
-def parameter_space(base: fj.Spacecraft, free: Sequence[str] = NAMES, start: Mapping[str, float] | None = None) -> ParameterSpace:
+def parameter_space(
+    base: fj.Spacecraft, free: Sequence[str] = NAMES, start: Mapping[str, float] | None = None
+) -> ParameterSpace:
     """The space of the ``free`` parameters around ``start`` (default: ``base``'s values)."""
     v0 = read_values(base)
     if start is not None:
@@ -173,6 +177,9 @@ def parameter_space(base: fj.Spacecraft, free: Sequence[str] = NAMES, start: Map
         raise UserError(f"unknown parameters {unknown}; expected names from {NAMES}")
     free = tuple(dict.fromkeys(free))  # the caller's order, without repeats
     return ParameterSpace(
-        base=with_values(base, x0), start=jnp.asarray(x0), scale=jnp.asarray(scale), free=free,
+        base=with_values(base, x0),
+        start=jnp.asarray(x0),
+        scale=jnp.asarray(scale),
+        free=free,
         free_index=tuple(NAMES.index(n) for n in free),
     )

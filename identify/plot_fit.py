@@ -16,10 +16,20 @@ def _model_record(problem, u, label_sensor: str) -> Record:
     if problem.record.sensor == "raw-ads":
         from .loss import prepare_model_output
 
-        att = np.asarray(prepare_model_output(att, "raw-ads", problem.record.fs_hz, problem.objective.settings.ads))
+        att = np.asarray(
+            prepare_model_output(
+                att, "raw-ads", problem.record.fs_hz, problem.objective.settings.ads
+            )
+        )
     t = np.arange(att.shape[0]) / problem.record.fs_hz
-    return Record(t_s=t, attitude_urad=att, fs_hz=problem.record.fs_hz, theta_deg=problem.record.theta_deg,
-                  sensor=problem.record.sensor, meta={"source": label_sensor})
+    return Record(
+        t_s=t,
+        attitude_urad=att,
+        fs_hz=problem.record.fs_hz,
+        theta_deg=problem.record.theta_deg,
+        sensor=problem.record.sensor,
+        meta={"source": label_sensor},
+    )
 
 
 def plot_loss_history(history: list[dict], out_png) -> Path:
@@ -53,10 +63,20 @@ def plot_fit_results(problem, result: dict, out_dir: Path) -> list[Path]:
     rec = problem.record
     nper = problem.objective.settings.nperseg
     files = [
-        plot_psd([(f"record {rec.name}", rec), ("initial model (nominal)", initial), ("fitted model", fitted)],
-                 out_dir / "psd.png", nperseg=nper),
-        plot_time([(f"record {rec.name}", rec), ("fitted model", fitted)], out_dir / "time.png",
-                  window=(0.0, min(10.0, rec.duration_s))),
+        plot_psd(
+            [
+                (f"record {rec.name}", rec),
+                ("initial model (nominal)", initial),
+                ("fitted model", fitted),
+            ],
+            out_dir / "psd.png",
+            nperseg=nper,
+        ),
+        plot_time(
+            [(f"record {rec.name}", rec), ("fitted model", fitted)],
+            out_dir / "time.png",
+            window=(0.0, min(10.0, rec.duration_s)),
+        ),
         plot_loss_history(result["history"], out_dir / "loss.png"),
     ]
     return files

@@ -33,7 +33,10 @@ def add_model_arguments(p: argparse.ArgumentParser) -> None:
         help="modes kept per appendage, by name (for spacecraft files with other appendages)",
     )
     p.add_argument(
-        "--damping", type=float, metavar="ZETA", help="modal damping ratio of every mode (default 0.005)"
+        "--damping",
+        type=float,
+        metavar="ZETA",
+        help="modal damping ratio of every mode (default 0.005)",
     )
 
 
@@ -45,7 +48,9 @@ def _mode_counts(args) -> dict[str, int]:
             try:
                 counts[name.strip()] = int(n)
             except ValueError:
-                raise UserError(f"--modes {args.modes!r}: expected NAME=N,... e.g. array=5,sail=2") from None
+                raise UserError(
+                    f"--modes {args.modes!r}: expected NAME=N,... e.g. array=5,sail=2"
+                ) from None
     for flag, name, lo, hi in (("array_modes", "array", 1, 5), ("sail_modes", "sail", 0, 5)):
         n = getattr(args, flag, None)
         if n is not None:

@@ -1,7 +1,9 @@
 """Loss landscapes: the data misfit and its gradient over a 1-D or 2-D parameter grid.
 
-The grid is evaluated with ``jax.vmap`` (in chunks, to bound memory), through the exact
-linear fast path by default (milliseconds a point) or the nonlinear simulation.
+The grid is evaluated in one compiled ``jax.lax.map`` per chunk (a batched ``vmap`` over
+spacecraft parameters measured 16x slower per point on the CPU: the batched matrix
+exponentials and small solves vectorise badly), through the exact linear fast path by
+default (milliseconds a point) or the nonlinear simulation.
 """
 
 from __future__ import annotations
@@ -47,7 +49,7 @@ def _batch_value_and_grad(obj: Objective, U):
         (m, ok), g = jax.value_and_grad(f, has_aux=True)(u)
         return m, g, ok
 
-    return jax.vmap(one)(U)
+    return jax.lax.map(one, U)
 
 
 def landscape(obj: Objective, grids: Sequence[np.ndarray], chunk: int = 256):
@@ -118,8 +120,15 @@ def plot_landscape(names, grids, misfit, out_png, marks: dict | None = None):
         if bad.any():
             ax.plot(X[bad], Y[bad], "x", color="r", ms=3, label="invalid model")
         for label, v in (marks or {}).items():
-            ax.plot(v[0], v[1], "o" if label == "start" else "*", ms=9, label=label,
-                    color="w" if label == "start" else "C3", mec="k")
+            ax.plot(
+                v[0],
+                v[1],
+                "o" if label == "start" else "*",
+                ms=9,
+                label=label,
+                color="w" if label == "start" else "C3",
+                mec="k",
+            )
         ax.set_xlabel(names[0])
         ax.set_ylabel(names[1])
         ax.legend(fontsize=8, loc="best")

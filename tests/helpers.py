@@ -9,7 +9,18 @@ GOES8 = ROOT / "data" / "goes8.toml"
 
 # Tadikonda (1997) Table 4, "present method" (computed with N1 = 7, N2 = 5): the ten
 # frequencies that N1 = N2 = 5 can reproduce [Hz].
-TABLE4_PRESENT = [0.19950, 0.25791, 0.33056, 0.97920, 1.11905, 1.14354, 1.81379, 1.82298, 1.85410, 2.59547]
+TABLE4_PRESENT = [
+    0.19950,
+    0.25791,
+    0.33056,
+    0.97920,
+    1.11905,
+    1.14354,
+    1.81379,
+    1.82298,
+    1.85410,
+    2.59547,
+]
 
 
 def goes8(**kwargs) -> fj.Spacecraft:

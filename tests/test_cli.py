@@ -32,8 +32,19 @@ def test_frequencies_json_reproduces_table4():
 
 def test_simulate_writes_a_valid_record(tmp_path):
     out = tmp_path / "sim.csv"
-    _run("simulate", "--theta", "45", "--params", "table5", "--duration", "4", "--fs", "50",
-         "--out", str(out))
+    _run(
+        "simulate",
+        "--theta",
+        "45",
+        "--params",
+        "table5",
+        "--duration",
+        "4",
+        "--fs",
+        "50",
+        "--out",
+        str(out),
+    )
     rec = read_record(out)
     assert rec.n_samples == 200 and rec.fs_hz == 50.0 and rec.theta_deg == 45.0
     assert rec.sensor == "corrected" and rec.meta["params"] == "table5"

@@ -38,9 +38,15 @@ def _axial_char(omega, P):
     a, b = np.sqrt(t + r), np.sqrt(r - t)
     L = LEN
     # w = A (cosh a y - cos b y) + B (sinh a y - (a/b) sin b y)
-    d2 = [a**2 * np.cosh(a * L) + b**2 * np.cos(b * L), a**2 * np.sinh(a * L) + a * b * np.sin(b * L)]
+    d2 = [
+        a**2 * np.cosh(a * L) + b**2 * np.cos(b * L),
+        a**2 * np.sinh(a * L) + a * b * np.sin(b * L),
+    ]
     d1 = [a * np.sinh(a * L) + b * np.sin(b * L), a * np.cosh(a * L) - a * np.cos(b * L)]
-    d3 = [a**3 * np.sinh(a * L) - b**3 * np.sin(b * L), a**3 * np.cosh(a * L) + a * b**2 * np.cos(b * L)]
+    d3 = [
+        a**3 * np.sinh(a * L) - b**3 * np.sin(b * L),
+        a**3 * np.cosh(a * L) + a * b**2 * np.cos(b * L),
+    ]
     s = [d3[i] - (P / EI) * d1[i] for i in range(2)]
     return (d2[0] * s[1] - d2[1] * s[0]) / np.cosh(a * L) ** 2
 
@@ -48,12 +54,17 @@ def _axial_char(omega, P):
 def _axial_exact(P, k):
     grid = np.linspace(0.05, 2 * np.pi * 40.0, 4000)
     vals = _axial_char(grid, P)
-    roots = [brentq(_axial_char, grid[i], grid[i + 1], args=(P,))
-             for i in range(len(grid) - 1) if vals[i] * vals[i + 1] < 0]
+    roots = [
+        brentq(_axial_char, grid[i], grid[i + 1], args=(P,))
+        for i in range(len(grid) - 1)
+        if vals[i] * vals[i + 1] < 0
+    ]
     return np.array(roots[:k]) / (2 * np.pi)
 
 
-@pytest.mark.parametrize("P", [300.0, -100.0])  # tension, compression (P_cr = pi^2 EI / 4L^2 = 137 N)
+@pytest.mark.parametrize(
+    "P", [300.0, -100.0]
+)  # tension, compression (P_cr = pi^2 EI / 4L^2 = 137 N)
 def test_beam_under_axial_load_matches_frequency_equation(P):
     ref = _axial_exact(P, 4)
     np.testing.assert_allclose(_axial_exact(0.0, 4), _exact(4), rtol=1e-9)

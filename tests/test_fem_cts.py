@@ -16,8 +16,16 @@ J_TIP = jnp.diag(jnp.array([TIP * W**2 / 12, TIP * W**2 / 8, 0.0]))
 
 
 def _params(**kw):
-    d = dict(length=L, width=W, sigma=SIGMA, tension=P, boom_EI=EI, boom_rho=RHO,
-             tip_mass=TIP, tip_inertia=J_TIP)
+    d = dict(
+        length=L,
+        width=W,
+        sigma=SIGMA,
+        tension=P,
+        boom_EI=EI,
+        boom_rho=RHO,
+        tip_mass=TIP,
+        tip_inertia=J_TIP,
+    )
     d.update(kw)
     return fem.CTSArray(**d)
 
@@ -35,8 +43,14 @@ def _twist_fraction(mesh, s, modes):
 
 def _tip_roots(ratio, k):
     """Roots of x tan x = ratio (string / torsional string with an end inertia)."""
-    return np.array([brentq(lambda x: x * np.tan(x) - ratio, n * np.pi + 1e-12, n * np.pi + np.pi / 2 - 1e-12)
-                     for n in range(k)])
+    return np.array(
+        [
+            brentq(
+                lambda x: x * np.tan(x) - ratio, n * np.pi + 1e-12, n * np.pi + np.pi / 2 - 1e-12
+            )
+            for n in range(k)
+        ]
+    )
 
 
 def _continuum(k):

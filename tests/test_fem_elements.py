@@ -16,8 +16,25 @@ def _gauss(f, h):
 
 def _hermite(s, L):
     x = s / L
-    N = np.array([1 - 3 * x**2 + 2 * x**3, L * (x - 2 * x**2 + x**3), 3 * x**2 - 2 * x**3, L * (-(x**2) + x**3)])
-    dN = np.array([-6 * x + 6 * x**2, L * (1 - 4 * x + 3 * x**2), 6 * x - 6 * x**2, L * (-2 * x + 3 * x**2)]) / L
+    N = np.array(
+        [
+            1 - 3 * x**2 + 2 * x**3,
+            L * (x - 2 * x**2 + x**3),
+            3 * x**2 - 2 * x**3,
+            L * (-(x**2) + x**3),
+        ]
+    )
+    dN = (
+        np.array(
+            [
+                -6 * x + 6 * x**2,
+                L * (1 - 4 * x + 3 * x**2),
+                6 * x - 6 * x**2,
+                L * (-2 * x + 3 * x**2),
+            ]
+        )
+        / L
+    )
     d2N = np.array([-6 + 12 * x, L * (-4 + 6 * x), 6 - 12 * x, L * (-2 + 6 * x)]) / L**2
     return N, dN, d2N
 
@@ -38,7 +55,9 @@ def test_plate_matrices_from_bilinear_shape_functions():
     x, w = G
 
     def N(z, y):  # node order of Fig. 8: (z0,y0), (z0+a,y0), (z0,y0+e), (z0+a,y0+e)
-        return np.array([(1 - z / a) * (1 - y / e), z / a * (1 - y / e), (1 - z / a) * y / e, z / a * y / e])
+        return np.array(
+            [(1 - z / a) * (1 - y / e), z / a * (1 - y / e), (1 - z / a) * y / e, z / a * y / e]
+        )
 
     def dN(z, y):
         dz = np.array([-(1 - y / e), 1 - y / e, -y / e, y / e]) / a

@@ -15,7 +15,9 @@ from identify.commands import fem as fem_cmd
 
 @pytest.fixture(scope="module")
 def result():
-    cfg = fem_cmd.load_input(__import__("pathlib").Path(__file__).parents[1] / "data" / "cts_like_array.toml")
+    cfg = fem_cmd.load_input(
+        __import__("pathlib").Path(__file__).parents[1] / "data" / "cts_like_array.toml"
+    )
     cfg["mesh"].update(n_along=10, n_across=2)
     return cfg, fem_cmd.analyse(cfg, 6)
 
@@ -84,8 +86,12 @@ def test_identify_fem_end_to_end(tmp_path, capsys):
     ap = argparse.ArgumentParser()
     fem_cmd.register(ap.add_subparsers())
     src = tmp_path / "in.toml"
-    text = (__import__("pathlib").Path(__file__).parents[1] / "data" / "cts_like_array.toml").read_text()
-    src.write_text(text.replace("n_along = 20", "n_along = 8").replace("n_across = 4", "n_across = 2"))
+    text = (
+        __import__("pathlib").Path(__file__).parents[1] / "data" / "cts_like_array.toml"
+    ).read_text()
+    src.write_text(
+        text.replace("n_along = 20", "n_along = 8").replace("n_across = 4", "n_across = 2")
+    )
     args = ap.parse_args(["fem", str(src), "--modes", "4", "--out", str(out), "--plot", str(png)])
     assert args.func(args) == 0
     summary = json.loads(capsys.readouterr().out)
@@ -94,7 +100,10 @@ def test_identify_fem_end_to_end(tmp_path, capsys):
     assert [a["name"] for a in craft["appendages"]] == ["array_north", "array_south"]
     n, s = craft["appendages"]
     assert n["joint"] == s["joint"] == "revolute" and n["axis"] == [0.0, 1.0, 0.0]
-    assert len(n["modes"]) == 4 and n["modes"][0]["frequency_hz"] == summary["component"]["frequency_hz"][0]
+    assert (
+        len(n["modes"]) == 4
+        and n["modes"][0]["frequency_hz"] == summary["component"]["frequency_hz"][0]
+    )
     # the south array is the north one turned about x: y and z components change sign
     np.testing.assert_allclose(s["r_c_m"], np.array(n["r_c_m"]) * [1, -1, -1])
     np.testing.assert_allclose(s["modes"][1]["h"], np.array(n["modes"][1]["h"]) * [1, -1, -1])

@@ -26,8 +26,14 @@ def truth_record():
     """A short noise-free steady-state record of the Table 5 model at theta = 0."""
     sc = goes8(variant="table5", theta_deg=0.0)
     sim = fj.simulate(sc, 0.0, duration_s=DURATION, fs_hz=FS)
-    rec = Record(t_s=np.asarray(sim.t), attitude_urad=np.asarray(sim.attitude_urad), fs_hz=FS,
-                 theta_deg=0.0, sensor="corrected", meta={"source": "test"})
+    rec = Record(
+        t_s=np.asarray(sim.t),
+        attitude_urad=np.asarray(sim.attitude_urad),
+        fs_hz=FS,
+        theta_deg=0.0,
+        sensor="corrected",
+        meta={"source": "test"},
+    )
     return sc, rec
 
 
@@ -38,7 +44,8 @@ def _problem(truth_record, perturb=(0.9, 1.1, 0.98)):
     for n, f in zip(FREE, perturb):
         start[n] = truth[n] * f
     base = with_values(truth_sc, jnp.asarray([start[n] for n in read_values(truth_sc)]))
-    opts = FitOptions(theta_deg=0.0, free=FREE, max_iter=12, ftol=1e-6)
+    # Near the truth already: the nonlinear LM alone (no linear warm start) is the test.
+    opts = FitOptions(theta_deg=0.0, free=FREE, max_iter=8, ftol=1e-6, warm_start="none")
     return build_problem(rec, base, opts, settings=SETTINGS), opts, truth
 
 
@@ -51,11 +58,20 @@ def test_recovers_parameters_from_perturbed_start(truth_record, tmp_path):
     assert p["h_T1"][1] == pytest.approx(truth["h_T1.y"], rel=2e-3)
     assert p["f_T1_hz"] == pytest.approx(truth["f_T1_hz"], rel=2e-4)
     # the frozen ones did not move
-    assert p["h_T1"][0] == pytest.approx(truth["h_T1.x"] , rel=0, abs=0)
+    assert p["h_T1"][0] == pytest.approx(truth["h_T1.x"], rel=0, abs=0)
     # results on disk: fit.json with the documented keys; a spacecraft file that loads
     d = json.loads((tmp_path / "fit.json").read_text())
-    for key in ("theta_deg", "parameters", "initial_parameters", "standard_errors", "initial_loss",
-                "final_loss", "iterations", "wall_s", "converged"):
+    for key in (
+        "theta_deg",
+        "parameters",
+        "initial_parameters",
+        "standard_errors",
+        "initial_loss",
+        "final_loss",
+        "iterations",
+        "wall_s",
+        "converged",
+    ):
         assert key in d
     assert d["standard_errors"]["f_T1_hz"] > 0
     sc = fj.load_spacecraft(tmp_path / "fitted_spacecraft.toml")
@@ -63,7 +79,12 @@ def test_recovers_parameters_from_perturbed_start(truth_record, tmp_path):
 
 
 def test_checkpoint_and_resume(truth_record, tmp_path):
+    """The checkpoint machinery (with the linear fast path, so that it is quick)."""
+    from identify.fit import with_model
+
     problem, opts, truth = _problem(truth_record)
+    problem.objective = with_model(problem.objective, "linear")
+    opts.model = "linear"
     opts.max_iter = 2
     run_fit(problem, opts, tmp_path, progress=lambda *a, **k: None)
     ck = json.loads((tmp_path / "checkpoint.json").read_text())
@@ -72,7 +93,7 @@ def test_checkpoint_and_resume(truth_record, tmp_path):
     result = run_fit(problem, opts, tmp_path, resume=True, progress=lambda *a, **k: None)
     assert result["history"][0]["iteration"] == 0
     assert result["history"][2]["iteration"] == 2  # continued, not restarted
-    assert result["parameters"]["f_T1_hz"] == pytest.approx(truth["f_T1_hz"], rel=2e-4)
+    assert result["parameters"]["f_T1_hz"] == pytest.approx(truth["f_T1_hz"], rel=2e-3)
     # a checkpoint of another fit is refused
     opts.free = ("h_T1.y",)
     with pytest.raises(Exception, match="checkpoint is of another fit"):

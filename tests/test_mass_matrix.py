@@ -34,7 +34,9 @@ def test_mass_matrix_matches_hand_typed_eq3(theta_deg, variant):
     M, _, _, dM = (np.asarray(x) for x in _series_vs_hessian(sc, jnp.array([th])))
     M_ref = ref.mass_matrix(p, th)
     np.testing.assert_allclose(M, M_ref, rtol=0, atol=1e-11 * np.abs(M_ref).max())
-    np.testing.assert_allclose(dM, ref.dmass_dtheta(p, th), rtol=0, atol=1e-11 * np.abs(M_ref).max())
+    np.testing.assert_allclose(
+        dM, ref.dmass_dtheta(p, th), rtol=0, atol=1e-11 * np.abs(M_ref).max()
+    )
     assert np.linalg.eigvalsh(M).min() > 0
 
 
@@ -76,7 +78,10 @@ def test_vector_field_matches_independent_rhs():
     t = 2.0  # two steps taken (at 0 and 1.69 s)
     theta_hat = theta0 + 2 * np.radians(0.007)
     np.testing.assert_allclose(
-        np.asarray(dyn(t, jnp.asarray(y))), ref.rhs(t, y, p, theta0, theta_hat), rtol=1e-9, atol=1e-12
+        np.asarray(dyn(t, jnp.asarray(y))),
+        ref.rhs(t, y, p, theta0, theta_hat),
+        rtol=1e-9,
+        atol=1e-12,
     )
 
 
@@ -86,10 +91,19 @@ def test_mass_matrix_separable_in_joints():
     arr = base.appendage("array")
     sail = base.appendage("sail")
     second = fj.Appendage(
-        name="array2", mode_names=arr.mode_names, mass=arr.mass, r_c=-arr.r_c,
-        interface=arr.interface * jnp.array([1.0, -1.0, 1.0]), inertia=arr.inertia,
-        mounting=jnp.eye(3), axis=jnp.array([0.0, 1.0, 0.0]), motor=arr.motor, alpha=arr.alpha,
-        h=arr.h, frequency_hz=arr.frequency_hz, damping_ratio=arr.damping_ratio,
+        name="array2",
+        mode_names=arr.mode_names,
+        mass=arr.mass,
+        r_c=-arr.r_c,
+        interface=arr.interface * jnp.array([1.0, -1.0, 1.0]),
+        inertia=arr.inertia,
+        mounting=jnp.eye(3),
+        axis=jnp.array([0.0, 1.0, 0.0]),
+        motor=arr.motor,
+        alpha=arr.alpha,
+        h=arr.h,
+        frequency_hz=arr.frequency_hz,
+        damping_ratio=arr.damping_ratio,
     )
     sc = fj.Spacecraft(name="two-arrays", bus=base.bus, appendages=(arr, second, sail))
     f = eqx.filter_jit(lambda sc, t: (mass_matrix_series(sc)(t), fj.mass_matrix(sc, t)))

@@ -28,7 +28,9 @@ def test_agrees_with_independent_scipy_implementation(theta_deg, variant):
     """10 s of stepping from rest: flexjax (Kvaerno5, rtol 1e-7) vs NumPy/SciPy DOP853."""
     sc = goes8(variant=variant, theta_deg=theta_deg)
     p = ref.load_params(GOES8, 5, 2, variant=variant, theta_deg=theta_deg)
-    t_ref, rpy_ref, _ = ref.simulate(p, theta_deg, 10.0, 100.0, method="DOP853", rtol=1e-11, atol=1e-15)
+    t_ref, rpy_ref, _ = ref.simulate(
+        p, theta_deg, 10.0, 100.0, method="DOP853", rtol=1e-11, atol=1e-15
+    )
     sim = fj.simulate(sc, math.radians(theta_deg), duration_s=10.0, fs_hz=100.0, start="rest")
     n = sim.t.shape[0]
     np.testing.assert_allclose(sim.t, t_ref[:n], atol=1e-12)
@@ -53,8 +55,18 @@ def test_conservation_without_motor_and_damping():
     y0 = jnp.asarray(y0)
     theta0 = jnp.array([0.2])
     cfg = fj.SolverConfig(solver="kvaerno5", rtol=1e-12, atol=1e-16, max_steps=2_000_000)
-    sim = fj.simulate(sc, theta0, duration_s=20.0, fs_hz=2.0, start="given", y0=y0, config=cfg,
-                      save_states=True, motor=False, damping=False)
+    sim = fj.simulate(
+        sc,
+        theta0,
+        duration_s=20.0,
+        fs_hz=2.0,
+        start="given",
+        y0=y0,
+        config=cfg,
+        save_states=True,
+        motor=False,
+        damping=False,
+    )
     P0, H0, E0 = fj.invariants(sc, theta0, y0)
     for y in sim.states[1:]:
         P, H, E = fj.invariants(sc, theta0, y)
@@ -92,12 +104,21 @@ def test_from_rest_converges_to_steady_state():
     sc = goes8(damping_ratio=0.05)
     n = int(round(T_STEP * 100))
     k_end = 60
-    sim = fj.simulate(sc, 0.0, duration_s=k_end * T_STEP + 0.01, fs_hz=100.0, start="rest",
-                      save_states=True, config=fj.SolverConfig(solver="dopri8"))
+    sim = fj.simulate(
+        sc,
+        0.0,
+        duration_s=k_end * T_STEP + 0.01,
+        fs_hz=100.0,
+        start="rest",
+        save_states=True,
+        config=fj.SolverConfig(solver="dopri8"),
+    )
     # Compare with the periodic state at the current angle theta0 + k delta (the array
     # turns 0.007 deg a step, which changes M(theta) and so the periodic state slowly).
-    errs = [_rel(_flex(sim.states[k * n], k), _flex(fj.periodic_state(sc, jnp.array([k * DELTA])), 0))
-            for k in (1, 20, 40, k_end)]
+    errs = [
+        _rel(_flex(sim.states[k * n], k), _flex(fj.periodic_state(sc, jnp.array([k * DELTA])), 0))
+        for k in (1, 20, 40, k_end)
+    ]
     assert errs[0] > 0.2  # far from it at first
     assert errs[1] > errs[2] > errs[3]
     assert errs[3] < 1e-5
@@ -118,8 +139,9 @@ def test_phase_shifts_the_steps():
 
 
 def _score(sc, duration=1.5):
-    sim = fj.simulate(sc, 0.0, duration_s=duration, fs_hz=50.0,
-                      config=fj.SolverConfig(rtol=1e-10, atol=1e-16))
+    sim = fj.simulate(
+        sc, 0.0, duration_s=duration, fs_hz=50.0, config=fj.SolverConfig(rtol=1e-10, atol=1e-16)
+    )
     a = sim.attitude_urad
     a = a - jnp.mean(a, axis=0)
     return jnp.sum(a**2) / a.shape[0]
@@ -139,15 +161,19 @@ def test_gradients_match_finite_differences():
     sc = goes8()
     grads = jax.grad(_score)(sc).appendages[0]
     arr = sc.appendage("array")
-    for (i, j) in ((0, 1), (1, 3)):  # h_IP1 x, h_T1 y
+    for i, j in ((0, 1), (1, 3)):  # h_IP1 x, h_T1 y
         x0 = float(arr.h[i, j])
         eps = 1e-4 * max(1.0, abs(x0))
-        fd = (float(_score(_with(sc, h_entry=((i, j), x0 + eps))))
-              - float(_score(_with(sc, h_entry=((i, j), x0 - eps))))) / (2 * eps)
+        fd = (
+            float(_score(_with(sc, h_entry=((i, j), x0 + eps))))
+            - float(_score(_with(sc, h_entry=((i, j), x0 - eps))))
+        ) / (2 * eps)
         assert float(grads.h[i, j]) == pytest.approx(fd, rel=2e-4, abs=1e-6 * abs(fd) + 1e-12)
     f0 = float(arr.frequency_hz[3])
     eps = 1e-5
-    fd = (float(_score(_with(sc, f_T1=f0 + eps))) - float(_score(_with(sc, f_T1=f0 - eps)))) / (2 * eps)
+    fd = (float(_score(_with(sc, f_T1=f0 + eps))) - float(_score(_with(sc, f_T1=f0 - eps)))) / (
+        2 * eps
+    )
     assert np.isfinite(float(grads.frequency_hz[3]))
     assert float(grads.frequency_hz[3]) == pytest.approx(fd, rel=2e-4)
 
@@ -168,5 +194,7 @@ def test_solver_failure_is_a_clear_error():
     sc = goes8()
     with pytest.raises(fj.SimulationError, match="step limit"):
         fj.simulate(sc, 0.0, duration_s=2.0, fs_hz=50.0, config=fj.SolverConfig(max_steps=20))
-    sim = fj.simulate(sc, 0.0, duration_s=2.0, fs_hz=50.0, config=fj.SolverConfig(max_steps=20), throw=False)
+    sim = fj.simulate(
+        sc, 0.0, duration_s=2.0, fs_hz=50.0, config=fj.SolverConfig(max_steps=20), throw=False
+    )
     assert sim.result == diffrax.RESULTS.max_steps_reached

@@ -74,7 +74,12 @@ def test_not_toml(tmp_path):
 
 
 def test_table5_variant_rows():
-    for theta, ip1_hx, t1_f in ((-90.0, 30.2520, 1.8325), (0.0, 30.2520, 1.8325), (45.0, 26.8907, 1.79), (90.0, 26.8907, 1.79)):
+    for theta, ip1_hx, t1_f in (
+        (-90.0, 30.2520, 1.8325),
+        (0.0, 30.2520, 1.8325),
+        (45.0, 26.8907, 1.79),
+        (90.0, 26.8907, 1.79),
+    ):
         a = fj.load_spacecraft(GOES8, variant="table5", theta_deg=theta).appendage("array")
         assert a.h[0, 1] == pytest.approx(ip1_hx)
         assert a.frequency_hz[3] == pytest.approx(t1_f)

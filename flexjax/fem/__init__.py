@@ -30,6 +30,9 @@ from ._elements import plate_initial_stress_stiffness as plate_initial_stress_st
 from ._elements import plate_mass as plate_mass
 from ._elements import rigid_body_mass as rigid_body_mass
 from ._elements import skew as skew
+from ._export import appendage_from_record as appendage_from_record
+from ._export import appendage_record as appendage_record
+from ._export import mode_names as mode_names
 from ._modes import ComponentModes as ComponentModes
 from ._modes import component_modes as component_modes
 from ._modes import modal_sums as modal_sums
@@ -41,6 +44,3 @@ from ._system import hybrid_system as hybrid_system
 from ._system import inertance as inertance
 from ._system import modal_gains as modal_gains
 from ._system import unconstrained_modes as unconstrained_modes
-from ._export import appendage_from_record as appendage_from_record
-from ._export import appendage_record as appendage_record
-from ._export import mode_names as mode_names

@@ -162,9 +162,21 @@ def cts_mesh(n_along: int, n_across: int, across: str = "chord", boom: bool = Tr
             P[blanket[j, i], blanket[j, nz - i]] = 1.0
     P[tip_theta, tip_theta] = -1.0
     return CTSMesh(
-        n_along=ny, n_across=nz, across=across, boom=boom, n_dof=n, boom_u=boom_u,
-        boom_s=boom_s, blanket=blanket, tip_theta=tip_theta, tip_u=tip_u, eta=eta,
-        zeta=zeta, C=C, free=free, mirror=P,
+        n_along=ny,
+        n_across=nz,
+        across=across,
+        boom=boom,
+        n_dof=n,
+        boom_u=boom_u,
+        boom_s=boom_s,
+        blanket=blanket,
+        tip_theta=tip_theta,
+        tip_u=tip_u,
+        eta=eta,
+        zeta=zeta,
+        C=C,
+        free=free,
+        mirror=P,
     )
 
 
@@ -196,7 +208,11 @@ def cts_structure(params: CTSArray, mesh: CTSMesh) -> Structure:
     mp = plate_mass(params.sigma, a, e)
     bl = mesh.blanket
     dofs = np.array(
-        [[bl[j, i], bl[j, i + 1], bl[j + 1, i], bl[j + 1, i + 1]] for j in range(ny) for i in range(nz)]
+        [
+            [bl[j, i], bl[j, i + 1], bl[j + 1, i], bl[j + 1, i + 1]]
+            for j in range(ny)
+            for i in range(nz)
+        ]
     )
     ne = dofs.shape[0]
     K = K + assemble(n, jnp.broadcast_to(kp, (ne, 4, 4)), dofs)
@@ -207,7 +223,10 @@ def cts_structure(params: CTSArray, mesh: CTSMesh) -> Structure:
         )
         mb = beam_mass(params.boom_rho, e)
         bd = np.array(
-            [[mesh.boom_u[j], mesh.boom_s[j], mesh.boom_u[j + 1], mesh.boom_s[j + 1]] for j in range(ny)]
+            [
+                [mesh.boom_u[j], mesh.boom_s[j], mesh.boom_u[j + 1], mesh.boom_s[j + 1]]
+                for j in range(ny)
+            ]
         )
         K = K + assemble(n, jnp.broadcast_to(kb, (ny, 4, 4)), bd)
         M = M + assemble(n, jnp.broadcast_to(mb, (ny, 4, 4)), bd)

@@ -30,7 +30,9 @@ def mode_names(twist_fraction) -> list[str]:
     return names
 
 
-def appendage_record(name, modes, mass, r_c, inertia, interface, rotation=None, names=None, **extra):
+def appendage_record(
+    name, modes, mass, r_c, inertia, interface, rotation=None, names=None, **extra
+):
     """A ``[[appendages]]`` dict from component modes and rigid properties.
 
     modes: `ComponentModes` (alpha, h, frequency_hz); mass [kg]; r_c (3,) [m] and
@@ -52,7 +54,12 @@ def appendage_record(name, modes, mass, r_c, inertia, interface, rotation=None, 
     }
     rec.update(extra)
     rec["modes"] = [
-        {"name": names[j], "alpha": alpha[j].tolist(), "h": h[j].tolist(), "frequency_hz": float(f[j])}
+        {
+            "name": names[j],
+            "alpha": alpha[j].tolist(),
+            "h": h[j].tolist(),
+            "frequency_hz": float(f[j]),
+        }
         for j in range(len(f))
     ]
     return rec

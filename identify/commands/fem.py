@@ -27,7 +27,12 @@ def register(subparsers) -> None:
         description=__doc__.split("\n\n")[1] if __doc__ else None,
     )
     p.add_argument("file", help="finite-element input (TOML), e.g. data/cts_like_array.toml")
-    p.add_argument("--modes", type=int, default=None, help="modes to keep per array (default: [modal].default_modes)")
+    p.add_argument(
+        "--modes",
+        type=int,
+        default=None,
+        help="modes to keep per array (default: [modal].default_modes)",
+    )
     p.add_argument("--out", required=True, help="spacecraft file to write (TOML, GOES-8 schema)")
     p.add_argument("--plot", default=None, help="write a PNG of the mode shapes")
     p.set_defaults(func=run)
@@ -120,13 +125,19 @@ def load_input(path: Path) -> dict:
         r.fail("mesh.across", f"expected 'chord', 'twist' or 'free', got {across!r}")
     if across == "free" and arr["transverse_stress"] <= 0:
         r.fail("array.transverse_stress_n_m", "must be positive with mesh.across = 'free'")
-    mesh = dict(n_along=r.integer(m, "n_along", "mesh."), n_across=r.integer(m, "n_across", "mesh."), across=across)
+    mesh = dict(
+        n_along=r.integer(m, "n_along", "mesh."),
+        n_across=r.integer(m, "n_across", "mesh."),
+        across=across,
+    )
     b = r.table(data, "bus")
     bus = dict(
         mass=r.num(b, "mass_kg", "bus.", positive=True),
         r_c=r.vec(b, "r_c_m", "bus.", (3,)),
         inertia=r.vec(b, "inertia_kg_m2", "bus.", (3, 3)),
-        wheel=r.vec(b, "wheel_momentum_n_m_s", "bus.", (3,)) if "wheel_momentum_n_m_s" in b else None,
+        wheel=r.vec(b, "wheel_momentum_n_m_s", "bus.", (3,))
+        if "wheel_momentum_n_m_s" in b
+        else None,
     )
     arrays = data.get("arrays")
     if not isinstance(arrays, list) or not arrays or not all(isinstance(x, dict) for x in arrays):
@@ -147,8 +158,19 @@ def load_input(path: Path) -> dict:
         damping_ratio=r.num(md, "damping_ratio", "modal.", nonneg=True, default=0.005),
     )
     mo = r.table(data, "motor")
-    motor = {k: r.num(mo, k, "motor.", positive=(k != "step_deg")) for k in ("omega_rad_s", "zeta", "step_deg", "period_s")}
-    return dict(name=str(data.get("name", path.stem)), array=arr, mesh=mesh, bus=bus, arrays=mounts, modal=modal, motor=motor)
+    motor = {
+        k: r.num(mo, k, "motor.", positive=(k != "step_deg"))
+        for k in ("omega_rad_s", "zeta", "step_deg", "period_s")
+    }
+    return dict(
+        name=str(data.get("name", path.stem)),
+        array=arr,
+        mesh=mesh,
+        bus=bus,
+        arrays=mounts,
+        modal=modal,
+        motor=motor,
+    )
 
 
 def analyse(cfg: dict, n_modes: int) -> dict:
@@ -162,10 +184,19 @@ def analyse(cfg: dict, n_modes: int) -> dict:
     w, p, d = a["width"], a["tip_mass"], a["tip_depth"]
     J_tip = jnp.diag(jnp.array([p * (w**2 + d**2) / 12, p * w**2 / 12, p * d**2 / 12]))
     params = fem.CTSArray(
-        length=a["length"], width=w, sigma=a["sigma"], tension=a["tension"], boom_EI=a["boom_EI"],
-        boom_rho=a["boom_rho"], tip_mass=p, tip_inertia=J_tip, transverse_stress=a["transverse_stress"],
+        length=a["length"],
+        width=w,
+        sigma=a["sigma"],
+        tension=a["tension"],
+        boom_EI=a["boom_EI"],
+        boom_rho=a["boom_rho"],
+        tip_mass=p,
+        tip_inertia=J_tip,
+        transverse_stress=a["transverse_stress"],
     )
-    mesh = fem.cts_mesh(cfg["mesh"]["n_along"], cfg["mesh"]["n_across"], cfg["mesh"]["across"], boom=True)
+    mesh = fem.cts_mesh(
+        cfg["mesh"]["n_along"], cfg["mesh"]["n_across"], cfg["mesh"]["across"], boom=True
+    )
     n_q = mesh.C.shape[1]
     if n_modes > n_q:
         raise UserError(f"--modes {n_modes}: the mesh has only {n_q} degrees of freedom")
@@ -183,19 +214,35 @@ def analyse(cfg: dict, n_modes: int) -> dict:
         motor["inertia_kg_m2"] = float(inertia[1, 1])
         apps.append(
             fem.appendage_record(
-                mt["name"], modes, mass, r_c, inertia, mt["interface"], rotation=C, names=names,
-                joint="revolute", axis=[0.0, 1.0, 0.0], default_modes=min(cfg["modal"]["default_modes"], n_modes),
-                damping_ratio=cfg["modal"]["damping_ratio"], motor=motor,
+                mt["name"],
+                modes,
+                mass,
+                r_c,
+                inertia,
+                mt["interface"],
+                rotation=C,
+                names=names,
+                joint="revolute",
+                axis=[0.0, 1.0, 0.0],
+                default_modes=min(cfg["modal"]["default_modes"], n_modes),
+                damping_ratio=cfg["modal"]["damping_ratio"],
+                motor=motor,
             )
         )
     bus = cfg["bus"]
     craft = {
         "schema": "flexjax.spacecraft/1",
         "name": cfg["name"],
-        "bus": {"mass_kg": bus["mass"], "r_c_m": bus["r_c"].tolist(), "inertia_kg_m2": bus["inertia"].tolist()},
+        "bus": {
+            "mass_kg": bus["mass"],
+            "r_c_m": bus["r_c"].tolist(),
+            "inertia_kg_m2": bus["inertia"].tolist(),
+        },
         "appendages": apps,
     }
-    system = fem.hybrid_system(bus["mass"], bus["r_c"], bus["inertia"], [fem.appendage_from_record(x) for x in apps])
+    system = fem.hybrid_system(
+        bus["mass"], bus["r_c"], bus["inertia"], [fem.appendage_from_record(x) for x in apps]
+    )
     f_unc, _ = fem.unconstrained_modes(system)
     summary = {
         "component": {
@@ -232,8 +279,22 @@ def plot_modes(result: dict, path: Path) -> None:
         ax = axes[0, j]
         u = phi[mesh.blanket, j]
         vmax = np.abs(u).max() or 1.0
-        im = ax.imshow(u, origin="lower", extent=[-w / 2, w / 2, 0, L], aspect="auto", cmap="RdBu_r", vmin=-vmax, vmax=vmax)
-        ax.plot(phi[mesh.boom_u, j] / vmax * w / 4, mesh.eta * L, "k-", lw=1.5, label="boom u_x (scaled)")
+        im = ax.imshow(
+            u,
+            origin="lower",
+            extent=[-w / 2, w / 2, 0, L],
+            aspect="auto",
+            cmap="RdBu_r",
+            vmin=-vmax,
+            vmax=vmax,
+        )
+        ax.plot(
+            phi[mesh.boom_u, j] / vmax * w / 4,
+            mesh.eta * L,
+            "k-",
+            lw=1.5,
+            label="boom u_x (scaled)",
+        )
         ax.set_title(f"{names[j]}  {float(modes.frequency_hz[j]):.3f} Hz", fontsize=9)
         ax.set_xlabel("z [m]")
     axes[0, 0].set_ylabel("y [m] (along the array)")

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import json
 import sys
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from pathlib import Path
 
 from identify._errors import UserError
@@ -18,28 +18,86 @@ def register(subparsers) -> None:
         "loss. Without --record, fits the bundled Table 5 record of the angle given.",
     )
     p.add_argument("--theta", type=float, required=True, metavar="DEG", help="array angle [deg]")
-    p.add_argument("--record", metavar="FILE", help="record (.csv/.npz); default: data/records/goes8_theta<DEG>_table5.csv")
-    p.add_argument("--out", metavar="DIR", help="output folder (default runs/fit_theta<DEG>_<time>)")
-    p.add_argument("--free", default="all", metavar="LIST",
-                   help="free parameters, e.g. h_T1,f_T1_hz or h_IP1.x,h_T1 (default all 13)")
-    p.add_argument("--start", metavar="FILE", help="start values: a fit.json or a spacecraft TOML (default: nominal Table 2)")
-    p.add_argument("--method", choices=("lm", "lbfgs", "adam"), default="lm", help="optimiser (default lm)")
-    p.add_argument("--model", choices=("nonlinear", "linear"), default="nonlinear",
-                   help="simulation used in the loss (default nonlinear; linear: the exact linear fast path)")
-    p.add_argument("--warm-start", choices=("linear", "none"), default="linear",
-                   help="first fit with the exact linear fast path, then refine with --model (default linear)")
-    p.add_argument("--max-iter", type=int, default=10, help="iteration limit of the main fit (default 10)")
-    p.add_argument("--warm-max-iter", type=int, default=60, help="iteration limit of the linear warm start (default 60)")
-    p.add_argument("--ftol", type=float, default=1e-4, help="stop at this relative decrease per step (default 1e-4)")
-    p.add_argument("--gtol", type=float, default=1e-6, help="stop at this gradient size (default 1e-6)")
-    p.add_argument("--prior-width", type=float, default=1.0, metavar="W",
-                   help="prior standard deviation, in units of each parameter's scale (the finite-element "
-                        "value, or a tenth of the mode's largest coefficient; 5 %% for f_T1) (default 1)")
-    p.add_argument("--sim-duration", type=float, metavar="S", help="simulated length [s] (default: the record's)")
+    p.add_argument(
+        "--record",
+        metavar="FILE",
+        help="record (.csv/.npz); default: data/records/goes8_theta<DEG>_table5.csv",
+    )
+    p.add_argument(
+        "--out", metavar="DIR", help="output folder (default runs/fit_theta<DEG>_<time>)"
+    )
+    p.add_argument(
+        "--free",
+        default="all",
+        metavar="LIST",
+        help="free parameters, e.g. h_T1,f_T1_hz or h_IP1.x,h_T1 (default all 13)",
+    )
+    p.add_argument(
+        "--start",
+        metavar="FILE",
+        help="start values: a fit.json or a spacecraft TOML (default: nominal Table 2)",
+    )
+    p.add_argument(
+        "--method", choices=("lm", "lbfgs", "adam"), default="lm", help="optimiser (default lm)"
+    )
+    p.add_argument(
+        "--model",
+        choices=("nonlinear", "linear"),
+        default="nonlinear",
+        help="simulation used in the loss (default nonlinear; linear: the exact linear fast path)",
+    )
+    p.add_argument(
+        "--warm-start",
+        choices=("linear", "none"),
+        default="linear",
+        help="first fit with the exact linear fast path, then refine with --model (default linear)",
+    )
+    p.add_argument(
+        "--max-iter", type=int, default=10, help="iteration limit of the main fit (default 10)"
+    )
+    p.add_argument(
+        "--warm-max-iter",
+        type=int,
+        default=60,
+        help="iteration limit of the linear warm start (default 60)",
+    )
+    p.add_argument(
+        "--ftol",
+        type=float,
+        default=1e-4,
+        help="stop at this relative decrease per step (default 1e-4)",
+    )
+    p.add_argument(
+        "--gtol", type=float, default=1e-6, help="stop at this gradient size (default 1e-6)"
+    )
+    p.add_argument(
+        "--prior-width",
+        type=float,
+        default=1.0,
+        metavar="W",
+        help="prior standard deviation, in units of each parameter's scale (the finite-element "
+        "value, or a tenth of the mode's largest coefficient; 5 %% for f_T1) (default 1)",
+    )
+    p.add_argument(
+        "--sim-duration",
+        type=float,
+        metavar="S",
+        help="simulated length [s] (default: the record's)",
+    )
     p.add_argument("--window", metavar="START:END", help="use only this part of the record [s]")
-    p.add_argument("--fs-model", type=float, default=100.0, metavar="HZ",
-                   help="rate the model runs at; records at other rates are resampled with an anti-alias filter (default 100)")
-    p.add_argument("--learning-rate", type=float, default=0.05, help="Adam step size in scaled units (default 0.05)")
+    p.add_argument(
+        "--fs-model",
+        type=float,
+        default=100.0,
+        metavar="HZ",
+        help="rate the model runs at; records at other rates are resampled with an anti-alias filter (default 100)",
+    )
+    p.add_argument(
+        "--learning-rate",
+        type=float,
+        default=0.05,
+        help="Adam step size in scaled units (default 0.05)",
+    )
     p.add_argument("--resume", action="store_true", help="continue from the checkpoint in --out")
     p.add_argument("--no-plots", action="store_true", help="skip the figures")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
@@ -95,23 +153,46 @@ def run(args) -> int:
         base = fj.load_spacecraft(default_spacecraft_file())
     except fj.SpacecraftFileError as e:
         raise UserError(str(e)) from None
-    opts = FitOptions(theta_deg=args.theta, free=free, method=args.method, model=args.model,
-                      max_iter=args.max_iter, ftol=args.ftol, gtol=args.gtol,
-                      prior_width=args.prior_width, sim_duration_s=args.sim_duration,
-                      learning_rate=args.learning_rate, warm_start=args.warm_start,
-                      warm_max_iter=args.warm_max_iter)
-    out = Path(args.out) if args.out else Path("runs") / (
-        f"fit_theta{args.theta:g}_" + datetime.now(timezone.utc).strftime("%Y%m%dT%H%M%S"))
+    opts = FitOptions(
+        theta_deg=args.theta,
+        free=free,
+        method=args.method,
+        model=args.model,
+        max_iter=args.max_iter,
+        ftol=args.ftol,
+        gtol=args.gtol,
+        prior_width=args.prior_width,
+        sim_duration_s=args.sim_duration,
+        learning_rate=args.learning_rate,
+        warm_start=args.warm_start,
+        warm_max_iter=args.warm_max_iter,
+    )
+    out = (
+        Path(args.out)
+        if args.out
+        else Path("runs")
+        / (f"fit_theta{args.theta:g}_" + datetime.now(UTC).strftime("%Y%m%dT%H%M%S"))
+    )
     problem = build_problem(record, base, opts, start_values=_start_values(args.start))
-    print(f"fitting {len(free)} parameters ({', '.join(free) if len(free) < 13 else 'all 13'}) "
-          f"to {rec_path} at theta = {args.theta:g} deg: {args.method}, {args.model} model, "
-          f"{problem.objective.duration_s:g} s simulated; output in {out}", file=sys.stderr)
+    print(
+        f"fitting {len(free)} parameters ({', '.join(free) if len(free) < 13 else 'all 13'}) "
+        f"to {rec_path} at theta = {args.theta:g} deg: {args.method}, {args.model} model, "
+        f"{problem.objective.duration_s:g} s simulated; output in {out}",
+        file=sys.stderr,
+    )
     try:
-        result = run_fit(problem, opts, out, resume=args.resume,
-                         progress=Progress(opts.max_iter, enabled=not args.quiet))
+        result = run_fit(
+            problem,
+            opts,
+            out,
+            resume=args.resume,
+            progress=Progress(opts.max_iter, enabled=not args.quiet),
+        )
     except FitInterrupted as e:
-        print(f"interrupted: best parameters so far written to {out}/fit.json; continue with --resume",
-              file=sys.stderr)
+        print(
+            f"interrupted: best parameters so far written to {out}/fit.json; continue with --resume",
+            file=sys.stderr,
+        )
         _summary(e.result, out)
         return 130
     if not args.no_plots:
@@ -124,20 +205,31 @@ def run(args) -> int:
 
 
 def _summary(result: dict, out: Path) -> None:
-    print(f"data misfit {result['initial_loss']:.4e} -> {result['final_loss']:.4e} "
-          f"(/{result['loss_reduction']:.3g}) in {result['iterations']} iterations, "
-          f"{result['wall_s']:.1f} s; converged: {result['converged']} ({result['stop_reason']})",
-          file=sys.stderr)
+    print(
+        f"data misfit {result['initial_loss']:.4e} -> {result['final_loss']:.4e} "
+        f"(/{result['loss_reduction']:.3g}) in {result['iterations']} iterations, "
+        f"{result['wall_s']:.1f} s; converged: {result['converged']} ({result['stop_reason']})",
+        file=sys.stderr,
+    )
     rel = result["relative_standard_errors"]
     p0, p = result["initial_parameters"], result["parameters"]
     se = result["standard_errors"]
-    print(f"{'parameter':<12} {'start':>10} {'fitted':>10} {'std err':>10}  identifiable", file=sys.stderr)
+    print(
+        f"{'parameter':<12} {'start':>10} {'fitted':>10} {'std err':>10}  identifiable",
+        file=sys.stderr,
+    )
     for g in ("alpha_IP1", "alpha_T1", "h_IP1", "h_T1"):
         for i, a in enumerate("xyz"):
             n = f"{g}.{a}"
-            print(f"{n:<12} {p0[g][i]:10.4f} {p[g][i]:10.4f} {se[g][i]:10.3g}  "
-                  f"{'yes' if n in result['identifiable'] else 'no'}", file=sys.stderr)
-    print(f"{'f_T1_hz':<12} {p0['f_T1_hz']:10.4f} {p['f_T1_hz']:10.4f} {se['f_T1_hz']:10.3g}  "
-          f"{'yes' if 'f_T1_hz' in result['identifiable'] else 'no'}", file=sys.stderr)
+            print(
+                f"{n:<12} {p0[g][i]:10.4f} {p[g][i]:10.4f} {se[g][i]:10.3g}  "
+                f"{'yes' if n in result['identifiable'] else 'no'}",
+                file=sys.stderr,
+            )
+    print(
+        f"{'f_T1_hz':<12} {p0['f_T1_hz']:10.4f} {p['f_T1_hz']:10.4f} {se['f_T1_hz']:10.3g}  "
+        f"{'yes' if 'f_T1_hz' in result['identifiable'] else 'no'}",
+        file=sys.stderr,
+    )
     print(f"results: {out / 'fit.json'}, {out / 'fitted_spacecraft.toml'}", file=sys.stderr)
     del rel

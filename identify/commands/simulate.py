@@ -20,20 +20,36 @@ def register(subparsers) -> None:
         "and write roll, pitch, yaw [microrad] in the project's record format.",
     )
     p.add_argument("--theta", type=float, required=True, metavar="DEG", help="array angle [deg]")
-    p.add_argument("--duration", type=float, default=80.0, metavar="S", help="record length [s] (default 80)")
-    p.add_argument("--fs", type=float, default=100.0, metavar="HZ", help="sample rate [Hz] (default 100)")
+    p.add_argument(
+        "--duration", type=float, default=80.0, metavar="S", help="record length [s] (default 80)"
+    )
+    p.add_argument(
+        "--fs", type=float, default=100.0, metavar="HZ", help="sample rate [Hz] (default 100)"
+    )
     p.add_argument(
         "--start",
         choices=("steady", "rest"),
         default="steady",
         help="initial state: the periodic steady state of the stepping (default) or rest",
     )
-    p.add_argument("--phase", type=float, default=0.0, metavar="S", help="time of the first step after t = 0 [s]")
+    p.add_argument(
+        "--phase",
+        type=float,
+        default=0.0,
+        metavar="S",
+        help="time of the first step after t = 0 [s]",
+    )
     add_model_arguments(p)
-    p.add_argument("--solver", default="kvaerno5", help="kvaerno5 (default, implicit), kvaerno3/4, tsit5, dopri5, dopri8")
+    p.add_argument(
+        "--solver",
+        default="kvaerno5",
+        help="kvaerno5 (default, implicit), kvaerno3/4, tsit5, dopri5, dopri8",
+    )
     p.add_argument("--rtol", type=float, default=1e-7, help="relative tolerance (default 1e-7)")
     p.add_argument("--atol", type=float, default=1e-13, help="absolute tolerance (default 1e-13)")
-    p.add_argument("--out", default="simulation.csv", metavar="FILE.csv", help="record to write (.csv or .npz)")
+    p.add_argument(
+        "--out", default="simulation.csv", metavar="FILE.csv", help="record to write (.csv or .npz)"
+    )
     p.add_argument("--plot", metavar="FILE.png", help="also plot the time histories")
     p.set_defaults(func=run)
 
@@ -50,7 +66,7 @@ def simulate_record(args, sc, theta_deg: float):
     try:
         sim = fj.simulate(
             sc,
-            math.radians(theta_deg),
+            [math.radians(theta_deg)] * sc.n_joints,  # every joint starts at --theta
             duration_s=args.duration,
             fs_hz=args.fs,
             start=args.start,
@@ -73,8 +89,12 @@ def simulate_record(args, sc, theta_deg: float):
         "num_steps": str(int(sim.num_steps)),
     }
     rec = Record(
-        t_s=np.asarray(sim.t), attitude_urad=att, fs_hz=args.fs, theta_deg=theta_deg,
-        sensor="corrected", meta=meta,
+        t_s=np.asarray(sim.t),
+        attitude_urad=att,
+        fs_hz=args.fs,
+        theta_deg=theta_deg,
+        sensor="corrected",
+        meta=meta,
     )
     return rec, sim, wall
 
@@ -85,7 +105,7 @@ def run(args) -> int:
     if not args.duration > 0 or not args.fs > 0:
         raise UserError("--duration and --fs must be positive")
     sc = load_model(args, args.theta)
-    check_physical(sc, math.radians(args.theta))
+    check_physical(sc, [math.radians(args.theta)] * sc.n_joints)
     print(
         f"simulating {args.duration:g} s at theta = {args.theta:g} deg ({args.params}, "
         f"{', '.join(f'{a.name} {a.n_modes} modes' for a in sc.appendages)}, {args.solver}, "

@@ -6,7 +6,7 @@ import csv
 import io
 import sys
 import time
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from pathlib import Path
 
 from identify._errors import UserError
@@ -20,17 +20,42 @@ def register(subparsers) -> None:
         "two of the fit parameters (others at their start values), write CSV and a plot.",
     )
     p.add_argument("--theta", type=float, required=True, metavar="DEG", help="array angle [deg]")
-    p.add_argument("--param", action="append", required=True, metavar="NAME",
-                   help="parameter, e.g. h_T1.x or f_T1_hz (give one or two)")
-    p.add_argument("--values", action="append", required=True, metavar="A:B:N",
-                   help="values of the matching --param: A:B:N or v1,v2,...")
+    p.add_argument(
+        "--param",
+        action="append",
+        required=True,
+        metavar="NAME",
+        help="parameter, e.g. h_T1.x or f_T1_hz (give one or two)",
+    )
+    p.add_argument(
+        "--values",
+        action="append",
+        required=True,
+        metavar="A:B:N",
+        help="values of the matching --param: A:B:N or v1,v2,...",
+    )
     p.add_argument("--record", metavar="FILE", help="record (default: the bundled Table 5 record)")
-    p.add_argument("--start", metavar="FILE", help="values of the other parameters: fit.json or spacecraft TOML")
-    p.add_argument("--model", choices=("linear", "nonlinear"), default="linear",
-                   help="model (default linear: the exact linear fast path)")
-    p.add_argument("--sim-duration", type=float, metavar="S", help="simulated length [s] (default: the record's)")
+    p.add_argument(
+        "--start",
+        metavar="FILE",
+        help="values of the other parameters: fit.json or spacecraft TOML",
+    )
+    p.add_argument(
+        "--model",
+        choices=("linear", "nonlinear"),
+        default="linear",
+        help="model (default linear: the exact linear fast path)",
+    )
+    p.add_argument(
+        "--sim-duration",
+        type=float,
+        metavar="S",
+        help="simulated length [s] (default: the record's)",
+    )
     p.add_argument("--out", metavar="DIR", help="output folder (default runs/sweep_<time>)")
-    p.add_argument("--chunk", type=int, default=256, help="grid points per vmapped batch (default 256)")
+    p.add_argument(
+        "--chunk", type=int, default=256, help="grid points per vmapped batch (default 256)"
+    )
     p.set_defaults(func=run)
 
 
@@ -59,14 +84,22 @@ def run(args) -> int:
     rec_path = Path(args.record) if args.record else _default_record(args.theta)
     record = read_record(rec_path)
     base = fj.load_spacecraft(default_spacecraft_file())
-    opts = FitOptions(theta_deg=args.theta, free=tuple(names), model=args.model,
-                      sim_duration_s=args.sim_duration)
+    opts = FitOptions(
+        theta_deg=args.theta, free=tuple(names), model=args.model, sim_duration_s=args.sim_duration
+    )
     problem = build_problem(record, base, opts, start_values=_start_values(args.start))
-    out = Path(args.out) if args.out else Path("runs") / ("sweep_" + datetime.now(timezone.utc).strftime("%Y%m%dT%H%M%S"))
+    out = (
+        Path(args.out)
+        if args.out
+        else Path("runs") / ("sweep_" + datetime.now(UTC).strftime("%Y%m%dT%H%M%S"))
+    )
     out.mkdir(parents=True, exist_ok=True)
     npts = int(np.prod([len(g) for g in grids]))
-    print(f"sweeping {' x '.join(f'{n} ({len(g)})' for n, g in zip(names, grids))} = {npts} points, "
-          f"{args.model} model, record {rec_path}", file=sys.stderr)
+    print(
+        f"sweeping {' x '.join(f'{n} ({len(g)})' for n, g in zip(names, grids))} = {npts} points, "
+        f"{args.model} model, record {rec_path}",
+        file=sys.stderr,
+    )
     t0 = time.perf_counter()
     mesh, misfit, grad, ok = landscape(problem.objective, grids, chunk=args.chunk)
     wall = time.perf_counter() - t0
@@ -74,20 +107,32 @@ def run(args) -> int:
     w = csv.writer(buf, lineterminator="\n")
     w.writerow(names + ["data_misfit"] + [f"dmisfit_d_{n}" for n in names] + ["valid"])
     for idx in np.ndindex(misfit.shape):
-        w.writerow([repr(float(m[idx])) for m in mesh] + [repr(float(misfit[idx]))]
-                   + [repr(float(grad[idx][k])) for k in range(len(names))] + [int(ok[idx])])
+        w.writerow(
+            [repr(float(m[idx])) for m in mesh]
+            + [repr(float(misfit[idx]))]
+            + [repr(float(grad[idx][k])) for k in range(len(names))]
+            + [int(ok[idx])]
+        )
     from flexjax._spacecraft_file import write_text_atomic
 
-    write_text_atomic(out / "sweep.csv", f"# theta_deg: {args.theta!r}\n# record: {rec_path}\n# model: {args.model}\n" + buf.getvalue())
+    write_text_atomic(
+        out / "sweep.csv",
+        f"# theta_deg: {args.theta!r}\n# record: {rec_path}\n# model: {args.model}\n"
+        + buf.getvalue(),
+    )
     start = read_values(problem.space.base)
     marks = {"start": [start[n] for n in names]}
     if np.isfinite(misfit).any():
         k = np.unravel_index(np.nanargmin(misfit), misfit.shape)
         marks["grid minimum"] = [float(m[k]) for m in mesh]
     png = plot_landscape(names, grids, misfit, out / "sweep.png", marks=marks)
-    print(f"{npts} points in {wall:.1f} s (compilation included); wrote {out / 'sweep.csv'}, {png}",
-          file=sys.stderr)
+    print(
+        f"{npts} points in {wall:.1f} s (compilation included); wrote {out / 'sweep.csv'}, {png}",
+        file=sys.stderr,
+    )
     if "grid minimum" in marks:
-        print(f"grid minimum: {dict(zip(names, marks['grid minimum']))}, misfit {np.nanmin(misfit):.4e}",
-              file=sys.stderr)
+        print(
+            f"grid minimum: {dict(zip(names, marks['grid minimum']))}, misfit {np.nanmin(misfit):.4e}",
+            file=sys.stderr,
+        )
     return 0

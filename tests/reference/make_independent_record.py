@@ -116,8 +116,13 @@ def period_map(p, theta0, z) -> np.ndarray:
     """z(T-) with theta offset reduced by delta, from z(0-) (step at t = 0)."""
     T, delta = p["step_period_s"], p["step_rad"]
     sol = solve_ivp(
-        ref.rhs, (0.0, T), full_state(p, theta0, z), method="DOP853",
-        rtol=SHOOT_RTOL, atol=ATOL, args=(p, theta0, theta0 + delta),
+        ref.rhs,
+        (0.0, T),
+        full_state(p, theta0, z),
+        method="DOP853",
+        rtol=SHOOT_RTOL,
+        atol=ATOL,
+        args=(p, theta0, theta0 + delta),
     )
     if not sol.success:
         raise RuntimeError(sol.message)
@@ -170,13 +175,16 @@ def main() -> None:
     z, F, hist = steady_state(p, theta0)
     t1 = time.perf_counter()
     print("shooting |F|_inf per iteration: " + ", ".join(f"{h:.3g}" for h in hist))
-    print(f"fixed-point residual |F|_inf = {np.max(np.abs(F)):.3g}, |z|_inf = "
-          f"{np.max(np.abs(z)):.3g} (relative {np.max(np.abs(F)) / np.max(np.abs(z)):.3g}); "
-          f"{t1 - t0:.1f} s")
+    print(
+        f"fixed-point residual |F|_inf = {np.max(np.abs(F)):.3g}, |z|_inf = "
+        f"{np.max(np.abs(z)):.3g} (relative {np.max(np.abs(F)) / np.max(np.abs(z)):.3g}); "
+        f"{t1 - t0:.1f} s"
+    )
 
     y0 = full_state(p, theta0, z)
-    t, rpy, _ = ref.simulate(p, THETA0_DEG, DURATION_S, FS_HZ, y0=y0, method="DOP853",
-                             rtol=SIM_RTOL, atol=ATOL)
+    t, rpy, _ = ref.simulate(
+        p, THETA0_DEG, DURATION_S, FS_HZ, y0=y0, method="DOP853", rtol=SIM_RTOL, atol=ATOL
+    )
     n = int(round(DURATION_S * FS_HZ))  # project convention: k / fs, k = 0 .. n-1
     t, rpy = t[:n], rpy[:n]
     att = rpy + np.random.default_rng(SEED).normal(0.0, NOISE_URAD, size=rpy.shape)
