@@ -210,21 +210,17 @@ def run_fit(
     try:
         if opts.method == "lm":
             stage = ckpt.get("stage", "main") if ckpt else None
+
+            def stage_loop(o, u, it, n, name, ck, **kw):
+                return _lm_loop(
+                    o, u, it, n, opts, history, misfit0, progress, out_dir, problem, name, ck, **kw
+                )
+
             if opts.warm_start == "linear" and opts.model != "linear" and stage != "main":
                 lin = with_model(obj, "linear")
-                u, _, s_warm, wreason = _lm_loop(
-                    lin,
-                    u,
-                    it0 if stage == "warm" else 0,
-                    opts.warm_max_iter,
-                    opts,
-                    history,
-                    misfit0,
-                    progress,
-                    out_dir,
-                    problem,
-                    "warm",
-                    ckpt if stage == "warm" else None,
+                warm_ck = ckpt if stage == "warm" else None
+                u, _, s_warm, wreason = stage_loop(
+                    lin, u, it0 if warm_ck else 0, opts.warm_max_iter, "warm", warm_ck
                 )
                 warm = {
                     "model": "linear",
@@ -244,17 +240,11 @@ def run_fit(
             mu0 = (
                 10 * state_extra["warm_start"]["final_mu"] if "warm_start" in state_extra else 1e-3
             )
-            best_u, best_cost, s_last, reason = _lm_loop(
+            best_u, best_cost, s_last, reason = stage_loop(
                 obj,
                 u,
                 it0,
                 opts.max_iter,
-                opts,
-                history,
-                misfit0,
-                progress,
-                out_dir,
-                problem,
                 "main",
                 ckpt,
                 warm=state_extra.get("warm_start"),
