@@ -4,6 +4,7 @@ import json
 import shutil
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -11,7 +12,13 @@ from helpers import ROOT, TABLE4_PRESENT
 
 from identify.records import read_record
 
-EXE = shutil.which("identify") or [sys.executable, "-m", "identify.cli"]
+# The console script installed next to this interpreter (the venv's), else on PATH.
+_BESIDE = Path(sys.executable).with_name("identify")
+EXE = (
+    str(_BESIDE)
+    if _BESIDE.exists()
+    else (shutil.which("identify") or [sys.executable, "-m", "identify.cli"])
+)
 
 
 def _run(*args, check=True):
