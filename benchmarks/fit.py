@@ -22,17 +22,21 @@ nonlinear model):
    ``0.5 |stacked|^2`` (reverse mode, diffrax ``RecursiveCheckpointAdjoint``), and the
    forward-mode Jacobian of the stacked residual (``identify.lm._jac``: 13 tangents in one
    pass, what LM uses), for the nonlinear model and the linear fast path, at u = 0. Also the
-   2-point finite-difference Jacobian (SciPy's default step) against the forward-mode one.
+   error of 2-point finite-difference Jacobians (SciPy's formula, steps ``--fd-steps``)
+   against the forward-mode one: through an adaptive-step solver at rtol 1e-7, SciPy's
+   default step (sqrt(eps) = 1.5e-8) differentiates the solver's error control.
 4. **The same fit driven by finite differences**: ``scipy.optimize.least_squares``
    (``method="trf"``, ``jac="2-point"``, ``x_scale=1``, ``ftol`` = the fit's 1e-4, ``gtol`` =
    the fit's 1e-6) on the stacked residual (a NumPy wrapper around a jitted
-   ``obj.stacked``), from u = 0, for the nonlinear model (bounded by ``--fd-max-nfev``) and
-   for the linear fast path (cheap, to compare iteration counts with LM's warm stage).
+   ``obj.stacked``; an invalid model returns residuals of 1e3), from u = 0: for the linear
+   fast path (cheap: iteration counts against LM's warm stage) and for the nonlinear model,
+   with SciPy's default step and with the scanned step of smallest Jacobian error
+   (``--fd-diff-steps``), each bounded by ``--fd-max-nfev`` and ``--fd-max-minutes``.
 
-    python benchmarks/fit.py                       # everything (tens of minutes on 2 cores)
+    python benchmarks/fit.py                       # everything (about an hour on 2 cores)
     python benchmarks/fit.py --quick               # smoke run: 25 s simulated, few iterations
-    python benchmarks/fit.py --skip-cli --skip-fd  # in-process fit and gradient costs only
-    python benchmarks/fit.py --fd-max-nfev 5       # bound the nonlinear finite-difference fit
+    python benchmarks/fit.py --skip-cli --skip-fd  # in-process fits and gradient costs only
+    python benchmarks/fit.py --fd-max-minutes 5    # bound each nonlinear finite-difference fit
     python benchmarks/fit.py --json out.json
 
 Times are wall-clock seconds on this machine; the load average is printed before and after,
@@ -42,6 +46,7 @@ since a shared machine inflates every number.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import importlib.metadata
 import json
 import math
@@ -178,19 +183,21 @@ class CompileClock:
     )
 
     def __init__(self):
-        self.spans: list[tuple[float, float]] = []
+        self.spans: list[tuple[float, float, str, str]] = []
         self.lock = threading.Lock()
         jax.monitoring.register_event_time_span_listener(self._listen)
 
     def _listen(self, event, start_time, end_time, **kw):
         if event in self.EVENTS:
             with self.lock:
-                self.spans.append((start_time, end_time))
+                self.spans.append((start_time, end_time, event, str(kw.get("fun_name", "?"))))
 
     def between(self, t0: float, t1: float) -> float:
         """Seconds of compilation inside ``[t0, t1]`` (``time.time()`` stamps)."""
         with self.lock:
-            spans = sorted((max(a, t0), min(b, t1)) for a, b in self.spans if b > t0 and a < t1)
+            spans = sorted(
+                (max(a, t0), min(b, t1)) for a, b, _, _ in self.spans if b > t0 and a < t1
+            )
         total, cur_a, cur_b = 0.0, None, None
         for a, b in spans:
             if cur_b is None or a > cur_b:
@@ -202,6 +209,17 @@ class CompileClock:
         if cur_b is not None:
             total += cur_b - cur_a
         return total
+
+    def backend_compiles(self, t0: float, t1: float, k: int = 3) -> list[tuple[str, float, int]]:
+        """The ``k`` modules with the most XLA compile seconds in ``[t0, t1]``: (name, s, count)."""
+        acc: dict[str, list] = {}
+        with self.lock:
+            for a, b, ev, name in self.spans:
+                if ev.endswith("backend_compile_duration") and a >= t0 and b <= t1:
+                    e = acc.setdefault(name, [0.0, 0])
+                    e[0] += b - a
+                    e[1] += 1
+        return sorted(((nm, v[0], v[1]) for nm, v in acc.items()), key=lambda x: -x[1])[:k]
 
 
 CLOCK = CompileClock()
@@ -345,7 +363,7 @@ def run_cli(args) -> dict:
                     "initial_misfit": fit["initial_loss"],
                     "final_misfit": fit["final_loss"],
                     "reduction": fit["loss_reduction"],
-                    "iterations_main": fit["iterations"],
+                    "iterations_main": stage_iterations(fit["history"], "main"),
                     "iterations_warm": warm.get("iterations"),
                     "converged": fit["converged"],
                     "stop_reason": fit["stop_reason"],
@@ -362,6 +380,12 @@ def run_cli(args) -> dict:
 # ---------------------------------------------------------------------------------------
 # 2. The same fit in this process, compilation measured
 # ---------------------------------------------------------------------------------------
+
+
+def stage_iterations(history: list[dict], stage: str) -> int:
+    """Iterations of one stage (fit.json's ``iterations`` is the largest over both stages)."""
+    its = [h["iteration"] for h in history if h.get("stage", "main") == stage]
+    return max(its) - min(its) if its else 0
 
 
 class Recorder:
@@ -407,7 +431,13 @@ def timed_fit(problem, opts, label: str) -> dict:
         )
         stage = marks[k]["stage"] if k < len(marks) else "finish"
         intervals.append(
-            {"what": what, "stage": stage, "wall_s": b - a, "compile_s": CLOCK.between(a, b)}
+            {
+                "what": what,
+                "stage": stage,
+                "wall_s": b - a,
+                "compile_s": CLOCK.between(a, b),
+                "top_xla_compiles": CLOCK.backend_compiles(a, b),
+            }
         )
     stages = {}
     for iv in intervals:
@@ -433,8 +463,11 @@ def timed_fit(problem, opts, label: str) -> dict:
         "run_s": t1 - t0 - total_compile,
         "initial_misfit": res["initial_loss"],
         "final_misfit": res["final_loss"],
+        "final_objective": min(
+            h["objective"] for h in res["history"] if h.get("stage", "main") == "main"
+        ),
         "reduction": res["loss_reduction"],
-        "iterations_main": res["iterations"],
+        "iterations_main": stage_iterations(res["history"], "main"),
         "iterations_warm": warm.get("iterations"),
         "warm_misfit_linear_model": warm.get("data_misfit_linear_model"),
         "converged": res["converged"],
@@ -488,13 +521,17 @@ def _stacked(o, u):
     return o.stacked(u)
 
 
-def fd_jacobian(o, u: np.ndarray) -> tuple[np.ndarray, float]:
-    """SciPy's 2-point Jacobian (step sqrt(eps) max(1, |u|)) of the stacked residual; seconds."""
+SCIPY_STEP = math.sqrt(np.finfo(float).eps)
+"""SciPy's default relative step for ``jac="2-point"`` (``diff_step=None``)."""
+
+
+def fd_jacobian(o, u: np.ndarray, rel_step: float) -> tuple[np.ndarray, float]:
+    """SciPy's 2-point Jacobian of the stacked residual (step ``rel_step * max(1, |u|)``); s."""
     t0 = time.perf_counter()
     r0 = np.asarray(_stacked(o, jnp.asarray(u))[0])
     cols = []
     for j in range(u.size):
-        h = math.sqrt(np.finfo(float).eps) * max(1.0, abs(u[j]))
+        h = rel_step * (1.0 if u[j] >= 0 else -1.0) * max(1.0, abs(u[j]))
         x = u.copy()
         x[j] += h
         h = x[j] - u[j]
@@ -502,7 +539,7 @@ def fd_jacobian(o, u: np.ndarray) -> tuple[np.ndarray, float]:
     return np.stack(cols, axis=1), time.perf_counter() - t0
 
 
-def costs(obj, repeats: int, with_fd_jac: bool) -> dict:
+def costs(obj, repeats: int, fd_steps: list[float]) -> dict:
     out = {}
     n = obj.space.n_free
     u = jnp.zeros(n)
@@ -517,36 +554,48 @@ def costs(obj, repeats: int, with_fd_jac: bool) -> dict:
             print(
                 f"    {name:8s} first {first:8.3f} s   best of {repeats} {best:8.4f} s", flush=True
             )
-        # consistency: the gradient against J^T r from the forward-mode Jacobian
+        # consistency: the reverse-mode gradient against J^T r from the forward-mode Jacobian
         r = np.asarray(_stacked(o, u)[0])
         J = np.asarray(row.pop("jacfwd_value"))
         g = np.asarray(row.pop("grad_value"))
         row.pop("forward_value")
         gJ = J.T @ r
         row["grad_vs_JTr_rel"] = float(np.max(np.abs(g - gJ)) / max(np.max(np.abs(gJ)), 1e-300))
-        f = row["forward"]["best_s"]
-        row["ratio_grad_forward"] = row["grad"]["best_s"] / f
-        row["ratio_jacfwd_forward"] = row["jacfwd"]["best_s"] / f
-        row["ratio_fdjac_jacfwd"] = (n + 1) * f / row["jacfwd"]["best_s"]
+        fwd = row["forward"]["best_s"]
+        row["ratio_grad_forward"] = row["grad"]["best_s"] / fwd
+        row["ratio_jacfwd_forward"] = row["jacfwd"]["best_s"] / fwd
+        row["ratio_fdjac_jacfwd"] = (n + 1) * fwd / row["jacfwd"]["best_s"]
         row["residuals"] = int(r.size)
-        if with_fd_jac:
-            Jfd, t_fd = fd_jacobian(o, np.zeros(n))
-            colerr = np.linalg.norm(Jfd - J, axis=0) / np.maximum(np.linalg.norm(J, axis=0), 1e-300)
-            row["fd_jacobian"] = {
+        # accuracy of 2-point finite differences against the forward-mode Jacobian
+        row["fd_jacobian"] = []
+        for step in fd_steps:
+            Jfd, t_fd = fd_jacobian(o, np.zeros(n), step)
+            col = np.linalg.norm(Jfd - J, axis=0) / np.maximum(np.linalg.norm(J, axis=0), 1e-300)
+            e = {
+                "rel_step": step,
                 "wall_s": t_fd,
-                "max_col_rel_err": float(colerr.max()),
-                "median_col_rel_err": float(np.median(colerr)),
+                "rel_err": float(np.linalg.norm(Jfd - J) / np.linalg.norm(J)),
+                "max_col_rel_err": float(col.max()),
+                "median_col_rel_err": float(np.median(col)),
                 "grad_rel_err": float(
                     np.linalg.norm(Jfd.T @ r - gJ) / max(np.linalg.norm(gJ), 1e-300)
                 ),
             }
+            row["fd_jacobian"].append(e)
             print(
-                f"    2-point FD Jacobian {t_fd:.2f} s; column errors vs forward mode: max "
-                f"{colerr.max():.2e}, median {np.median(colerr):.2e}",
+                f"    2-point FD Jacobian, step {step:.3g}: {t_fd:.2f} s; error vs forward mode "
+                f"{e['rel_err']:.2e} (columns: median {e['median_col_rel_err']:.2e}, max "
+                f"{e['max_col_rel_err']:.2e}); gradient {e['grad_rel_err']:.2e}",
                 flush=True,
             )
         out[model] = row
     return out
+
+
+def best_fd_step(costs_res: dict | None, model: str = "nonlinear") -> float | None:
+    """The scanned step with the smallest Jacobian error (None without a scan)."""
+    rows = (costs_res or {}).get(model, {}).get("fd_jacobian") or []
+    return min(rows, key=lambda e: e["rel_err"])["rel_step"] if rows else None
 
 
 # ---------------------------------------------------------------------------------------
@@ -554,80 +603,130 @@ def costs(obj, repeats: int, with_fd_jac: bool) -> dict:
 # ---------------------------------------------------------------------------------------
 
 
-def fd_fit(obj, model: str, max_nfev: int | None, diff_step: float | None, u0=None) -> dict:
+class _OutOfTime(Exception):
+    pass
+
+
+def fd_fit(
+    obj, model: str, max_nfev: int | None, diff_step: float | None, max_s: float | None, label: str
+) -> dict:
+    """``least_squares`` trf / 2-point from u = 0, bounded by ``max_nfev`` and ``max_s``.
+
+    ``diff_step=None``: SciPy's own ``jac="2-point"``. A number: the same 2-point formula with
+    the step ``diff_step * max(1, |u|)``, as a Jacobian callable (SciPy's ``diff_step`` is
+    relative to ``|u|`` alone and falls back to 1.5e-8 where ``u = 0``, i.e. at the start).
+    """
     from scipy.optimize import least_squares
 
     o = with_model(obj, model)
     n = o.space.n_free
-    x0 = np.zeros(n) if u0 is None else np.asarray(u0, dtype=float)
+    x0 = np.zeros(n)
+    step = SCIPY_STEP if diff_step is None else diff_step
     print(
-        f"\n[finite-difference fit: {model} model, least_squares trf 2-point, max_nfev {max_nfev}]  "
-        f"(load {load()})",
+        f"\n[finite-difference fit: {label}: {model} model, least_squares trf 2-point, step "
+        f"{step:.3g}, max_nfev {max_nfev}, budget {max_s if max_s else '-'} s]  (load {load()})",
         flush=True,
     )
     t0 = time.perf_counter()
-    r0 = jax.block_until_ready(_stacked(o, jnp.asarray(x0)))
+    jax.block_until_ready(_stacked(o, jnp.asarray(x0)))
     first = time.perf_counter() - t0
     t0 = time.perf_counter()
-    r0, ok0 = jax.block_until_ready(_stacked(o, jnp.asarray(x0)))
+    jax.block_until_ready(_stacked(o, jnp.asarray(x0)))
     one = time.perf_counter() - t0
-    bad = 1e3  # residual entries for an invalid model (the stacked ones are O(1)-O(10))
-    calls = {"n": 0, "invalid": 0, "best": float("inf")}
+    bad = 1e3  # residual entries for an invalid model (the valid ones are O(0.1)-O(10))
+    st = {"calls": 0, "invalid": 0, "best": float("inf"), "best_x": x0.copy(), "trace": []}
+    t_start = time.perf_counter()
+    last = {"x": None, "r": None}
 
-    def fun(x):
-        calls["n"] += 1
+    def residual(x):
+        if max_s is not None and time.perf_counter() - t_start > max_s:
+            raise _OutOfTime
+        st["calls"] += 1
         r, ok = _stacked(o, jnp.asarray(x))
         r = np.asarray(r)
         if not bool(ok):
-            calls["invalid"] += 1
-            return np.full(r.shape, bad)
-        c = 0.5 * float(r @ r)
-        if c < calls["best"]:
-            calls["best"] = c
+            st["invalid"] += 1
+            return np.full(r.shape, bad), None
+        return r, 0.5 * float(r @ r)
+
+    def fun(x):
+        r, c = residual(x)
+        if c is not None and c < st["best"]:
+            st["best"], st["best_x"] = c, np.array(x, dtype=float)
+        st["trace"].append([round(time.perf_counter() - t_start, 3), c])
+        last["x"], last["r"] = np.array(x, dtype=float), r
         return r
 
-    t0 = time.perf_counter()
-    res = least_squares(
-        fun,
-        x0,
-        jac="2-point",
-        method="trf",
-        x_scale=1.0,
-        ftol=FTOL,
-        gtol=GTOL,
-        max_nfev=max_nfev,
-        diff_step=diff_step,
-    )
-    wall = time.perf_counter() - t0
+    def jac(x):
+        x = np.asarray(x, dtype=float)
+        r0 = last["r"] if last["x"] is not None and np.array_equal(last["x"], x) else residual(x)[0]
+        cols = []
+        for j in range(n):
+            h = diff_step * (1.0 if x[j] >= 0 else -1.0) * max(1.0, abs(x[j]))
+            xj = x.copy()
+            xj[j] += h
+            cols.append((residual(xj)[0] - r0) / (xj[j] - x[j]))
+        return np.stack(cols, axis=1)
+
+    try:
+        res = least_squares(
+            fun,
+            x0,
+            jac="2-point" if diff_step is None else jac,
+            method="trf",
+            x_scale=1.0,
+            ftol=FTOL,
+            gtol=GTOL,
+            max_nfev=max_nfev,
+        )
+        x, stop = (
+            res.x,
+            {
+                "status": int(res.status),
+                "message": str(res.message),
+                "nfev": int(res.nfev),
+                "njev": int(res.njev) if res.njev is not None else None,
+                "optimality": float(res.optimality),
+            },
+        )
+    except _OutOfTime:
+        x = st["best_x"]
+        stop = {
+            "status": None,
+            "message": f"wall-time budget of {max_s:g} s spent (best point kept)",
+            "nfev": None,
+            "njev": None,
+            "optimality": None,
+        }
+    wall = time.perf_counter() - t_start
     misfit0 = float(_misfit(o, jnp.asarray(x0))[0])
-    misfit = float(_misfit(o, jnp.asarray(res.x))[0])
+    misfit = float(_misfit(o, jnp.asarray(x))[0])
     out = {
+        "label": label,
         "model": model,
+        "rel_step": step,
         "compile_s": max(first - one, 0.0),
         "one_residual_s": one,
         "wall_s": wall,
-        "calls": calls["n"],
-        "invalid_calls": calls["invalid"],
-        "nfev": int(res.nfev),
-        "njev": int(res.njev) if res.njev is not None else None,
-        "status": int(res.status),
-        "message": str(res.message),
+        "calls": st["calls"],
+        "invalid_calls": st["invalid"],
+        **stop,
         "initial_misfit": misfit0,
         "final_misfit": misfit,
         "reduction": misfit0 / misfit if misfit > 0 else None,
-        "objective": float(res.cost),
-        "optimality": float(res.optimality),
         "max_nfev": max_nfev,
-        "diff_step": diff_step,
-        "x": res.x.tolist(),
+        "max_s": max_s,
+        "x": np.asarray(x).tolist(),
+        "trace": st["trace"],
         "load_after": load(),
     }
     if model != "nonlinear":
-        nl = with_model(obj, "nonlinear")
-        out["nonlinear_misfit_at_x"] = float(_misfit(nl, jnp.asarray(res.x))[0])
+        out["nonlinear_misfit_at_x"] = float(
+            _misfit(with_model(obj, "nonlinear"), jnp.asarray(x))[0]
+        )
     print(
-        f"    {calls['n']} residual calls ({res.nfev} steps, {res.njev} Jacobians) in {wall:.1f} s; "
-        f"misfit {misfit0:.4e} -> {misfit:.4e}; {res.message}",
+        f"    {st['calls']} residual calls ({stop['nfev']} steps, {stop['njev']} Jacobians) in "
+        f"{wall:.1f} s; misfit {misfit0:.4e} -> {misfit:.4e}; {stop['message']}",
         flush=True,
     )
     return out
@@ -709,13 +808,13 @@ def report(res: dict) -> str:
                 f"| {name} | {s['calls']} | {f(s['wall_s'])} | {f(s['compile_s'])} | {f(s['run_s'])} | "
                 f"{s['lm_steps']} | {f(s['mean_step_run_s'], '.3f')} |"
             )
-        L.append(
-            "   first intervals: "
-            + "; ".join(
-                f"{iv['what']}: {iv['wall_s']:.1f} s ({iv['compile_s']:.1f} compile)"
-                for iv in r["intervals"][:3]
-            )
-        )
+        for iv in r["intervals"]:
+            if iv["compile_s"] > 0.5:
+                top = ", ".join(f"{nm} {t:.1f} s" for nm, t, _ in iv["top_xla_compiles"])
+                L.append(
+                    f"   {iv['what']}: {iv['wall_s']:.1f} s, of which compile {iv['compile_s']:.1f} s"
+                    + (f" (XLA: {top})" if top else "")
+                )
     if "costs" in res:
         L.append("")
         L.append(
@@ -723,22 +822,33 @@ def report(res: dict) -> str:
             f"{res['settings']['repeats']}; compile = first call - best)"
         )
         L.append(
-            "| model | forward s | reverse grad s | jacfwd (13 tangents) s | grad / fwd | jacfwd / fwd | FD jac (14 fwd) / jacfwd | compile fwd / grad / jacfwd s | grad vs J^T r | FD jac col. err max / median |"
+            "| model | forward s | reverse grad s | jacfwd (13 tangents) s | grad / fwd | jacfwd / fwd "
+            "| FD Jacobian (14 fwd) / jacfwd | compile fwd / grad / jacfwd s | grad vs J^T r |"
         )
-        L.append("|---|---:|---:|---:|---:|---:|---:|---|---:|---|")
+        L.append("|---|---:|---:|---:|---:|---:|---:|---|---:|")
         for model, r in res["costs"].items():
-            fd = r.get("fd_jacobian")
             L.append(
                 f"| {model} | {r['forward']['best_s']:.4g} | {r['grad']['best_s']:.4g} | {r['jacfwd']['best_s']:.4g} | "
                 f"{r['ratio_grad_forward']:.2f} | {r['ratio_jacfwd_forward']:.2f} | {r['ratio_fdjac_jacfwd']:.2f} | "
                 f"{r['forward']['compile_s']:.1f} / {r['grad']['compile_s']:.1f} / {r['jacfwd']['compile_s']:.1f} | "
-                f"{r['grad_vs_JTr_rel']:.1e} | "
-                + (
-                    f"{fd['max_col_rel_err']:.1e} / {fd['median_col_rel_err']:.1e} |"
-                    if fd
-                    else "- |"
-                )
+                f"{r['grad_vs_JTr_rel']:.1e} |"
             )
+        if any(r.get("fd_jacobian") for r in res["costs"].values()):
+            L.append("")
+            L.append(
+                "   2-point finite-difference Jacobian vs forward mode at u = 0 (relative errors; "
+                f"SciPy's default step is {SCIPY_STEP:.3g})"
+            )
+            L.append(
+                "| model | step | \\|J_fd - J\\| / \\|J\\| | column median | column max | J^T r |"
+            )
+            L.append("|---|---:|---:|---:|---:|---:|")
+            for model, r in res["costs"].items():
+                for e in r.get("fd_jacobian", []):
+                    L.append(
+                        f"| {model} | {e['rel_step']:.3g} | {e['rel_err']:.2e} | {e['median_col_rel_err']:.2e} | "
+                        f"{e['max_col_rel_err']:.2e} | {e['grad_rel_err']:.2e} |"
+                    )
     if "fd" in res:
         L.append("")
         L.append(
@@ -746,22 +856,94 @@ def report(res: dict) -> str:
             f"ftol {FTOL:g}, gtol {GTOL:g}, from u = 0"
         )
         L.append(
-            "| model | residual calls | steps (nfev) | Jacobians | compile s | wall s | s / call | misfit start -> end | reduction | stop |"
+            "| fit | model | step | residual calls | steps (nfev) | Jacobians | wall s | s / call "
+            "| misfit start -> end | reduction | stop |"
         )
-        L.append("|---|---:|---:|---:|---:|---:|---:|---|---:|---|")
+        L.append("|---|---|---:|---:|---:|---:|---:|---:|---|---:|---|")
         for r in res["fd"].values():
             L.append(
-                f"| {r['model']} | {r['calls']} | {r['nfev']} | {r['njev']} | {f(r['compile_s'])} | {f(r['wall_s'])} | "
+                f"| {r['label']} | {r['model']} | {r['rel_step']:.3g} | {r['calls']} | {r['nfev'] if r['nfev'] is not None else '-'} | "
+                f"{r['njev'] if r['njev'] is not None else '-'} | {f(r['wall_s'])} | "
                 f"{r['wall_s'] / max(r['calls'], 1):.3g} | {r['initial_misfit']:.4e} -> {r['final_misfit']:.4e} | "
-                f"{f(r['reduction'], '.3g', 0)} | {r['message'][:60]} (status {r['status']}) |"
+                f"{f(r['reduction'], '.3g', 0)} | {r['message'][:70]} |"
             )
-        lin = res["fd"].get("linear")
-        if lin and "fit" in res:
-            L.append(
-                f"   linear model: FD {lin['njev']} Jacobians / {lin['calls']} calls to misfit {lin['final_misfit']:.4e}; "
-                f"LM warm stage {res['fit']['iterations_warm']} iterations to {res['fit']['warm_misfit_linear_model']:.4e}"
-            )
+    L.append("")
+    L.append("summary")
+    for line in summary(res):
+        L.append("   " + line)
     return "\n".join(L)
+
+
+def summary(res: dict) -> list[str]:
+    out = []
+    for label, r in (res.get("cli") or {}).get("runs", {}).items():
+        if "error" not in r:
+            out.append(
+                f"identify fit --theta 0, {label} cache: {r['wall_s']:.0f} s "
+                f"({'under' if r['wall_s'] < TARGET_S else 'over'} the {TARGET_S:.0f} s target), "
+                f"misfit /{r['reduction']:.3g} in {r['iterations_warm']} linear + {r['iterations_main']} "
+                "nonlinear iterations"
+            )
+    if res["settings"]["quick"]:
+        out.append(
+            f"--quick: {res['settings']['sim_duration_s']:g} s simulated and few iterations; "
+            "not the acceptance run (the target is for the full command)"
+        )
+    fit = res.get("fit")
+    if fit:
+        out.append(
+            f"in-process fit: {fit['compile_s']:.0f} s of {fit['wall_s']:.0f} s is compilation "
+            f"({100 * fit['compile_s'] / fit['wall_s']:.0f} %)"
+        )
+    c = (res.get("costs") or {}).get("nonlinear")
+    if c:
+        out.append(
+            f"nonlinear model: one reverse-mode gradient = {c['ratio_grad_forward']:.2f} forward "
+            f"simulations, one forward-mode Jacobian (13 columns) = {c['ratio_jacfwd_forward']:.2f}; "
+            f"a 2-point FD Jacobian costs 14 simulations, {c['ratio_fdjac_jacfwd']:.1f}x the forward-mode one"
+        )
+    fd = res.get("fd") or {}
+    d = res.get("fit_direct")
+    for r in fd.values():
+        if r["model"] != "nonlinear":
+            continue
+        line = (
+            f"FD fit ({r['label']}, step {r['rel_step']:.3g}): {r['wall_s']:.0f} s, {r['calls']} simulations, "
+            f"misfit /{r['reduction']:.3g}"
+        )
+        if d and r["trace"]:
+            target = d["final_objective"] * 1.01
+            hit = next(
+                (k for k, (_, c) in enumerate(r["trace"]) if c is not None and c <= target), None
+            )
+            line += (
+                "; never reached LM's final objective (+1 %)"
+                if hit is None
+                else f"; reached LM's final objective (+1 %) after {r['trace'][hit][0]:.0f} s"
+            )
+        if d:
+            line += (
+                f"; LM with forward-mode Jacobians from the same start: {d['run_s']:.0f} s run "
+                f"(+{d['compile_s']:.0f} s compile), misfit /{d['reduction']:.3g} in {d['iterations_main']} iterations"
+            )
+        out.append(line)
+    lin = fd.get("linear")
+    if lin and fit:
+        out.append(
+            f"linear model: FD {lin['njev']} Jacobians / {lin['calls']} residual calls to misfit "
+            f"{lin['final_misfit']:.4e}; LM (warm stage) {fit['iterations_warm']} iterations to "
+            f"{fit['warm_misfit_linear_model']:.4e}"
+        )
+    return out
+
+
+def parse_steps(spec: str) -> list[float]:
+    out = []
+    for it in spec.split(","):
+        it = it.strip()
+        if it:
+            out.append(SCIPY_STEP if it == "scipy" else float(it))
+    return out
 
 
 def main(argv=None) -> int:
@@ -772,9 +954,11 @@ def main(argv=None) -> int:
         "--quick",
         action="store_true",
         help=f"smoke run: {QUICK['sim_duration_s']:g} s simulated, main fit max_iter {QUICK['max_iter']}, "
-        f"nonlinear FD fit max_nfev {QUICK['fd_max_nfev']}",
+        f"nonlinear FD fits max_nfev {QUICK['fd_max_nfev']}",
     )
-    ap.add_argument("--skip-cli", action="store_true", help="no `identify fit` subprocesses")
+    ap.add_argument(
+        "--skip-cli", action="store_true", help="no `identify fit` subprocesses (point 1)"
+    )
     ap.add_argument("--skip-inprocess", action="store_true", help="no in-process fits (point 2)")
     ap.add_argument(
         "--skip-lm-direct", action="store_true", help="no in-process LM fit without warm start"
@@ -787,17 +971,31 @@ def main(argv=None) -> int:
         "--fd-max-nfev",
         type=int,
         default=None,
-        help="bound on least_squares max_nfev for the nonlinear FD fit (default: SciPy's 100 n; "
-        f"--quick: {QUICK['fd_max_nfev']}). Each step costs 1 residual + 13 for its Jacobian",
+        help="least_squares max_nfev of the nonlinear FD fits (default: SciPy's 100 n = 1300; "
+        f"--quick: {QUICK['fd_max_nfev']}); each step costs 1 simulation, each Jacobian 13 more",
     )
     ap.add_argument(
-        "--fd-diff-step",
+        "--fd-max-minutes",
         type=float,
-        default=None,
-        help="least_squares diff_step (relative FD step; default SciPy's sqrt(eps))",
+        default=20.0,
+        help="wall-time bound of each nonlinear FD fit; the best point so far is reported (default 20)",
     )
     ap.add_argument(
-        "--repeats", type=int, default=3, help="timed repeats for point 3 (best of; default 3)"
+        "--fd-steps",
+        default="scipy,1e-5,1e-4,1e-3",
+        metavar="LIST",
+        help="relative 2-point steps whose Jacobian error is measured in point 3 ('scipy' = sqrt(eps); "
+        "default scipy,1e-5,1e-4,1e-3); '' for none",
+    )
+    ap.add_argument(
+        "--fd-diff-steps",
+        default="scipy,best",
+        metavar="LIST",
+        help="diff_step of the nonlinear FD fits: 'scipy' (SciPy's default), 'best' (the scanned step "
+        "with the smallest Jacobian error) or numbers (default scipy,best)",
+    )
+    ap.add_argument(
+        "--repeats", type=int, default=3, help="timed repeats in point 3 (best of; default 3)"
     )
     ap.add_argument("--quiet-cli", action="store_true", help="do not echo the CLI's progress lines")
     ap.add_argument("--json", metavar="FILE", help="write all results as JSON")
@@ -811,6 +1009,7 @@ def main(argv=None) -> int:
         if args.fd_max_nfev is not None
         else (QUICK["fd_max_nfev"] if args.quick else None)
     )
+    fd_steps = parse_steps(args.fd_steps) if not args.skip_fd else []
     res: dict = {"machine": machine_info()}
     res["settings"] = {
         "quick": args.quick,
@@ -822,7 +1021,9 @@ def main(argv=None) -> int:
         "ftol": FTOL,
         "gtol": GTOL,
         "fd_max_nfev": fd_max_nfev,
-        "fd_diff_step": args.fd_diff_step,
+        "fd_max_minutes": args.fd_max_minutes,
+        "fd_steps": fd_steps,
+        "fd_diff_steps": args.fd_diff_steps,
         "repeats": args.repeats,
     }
     m = res["machine"]
@@ -853,19 +1054,40 @@ def main(argv=None) -> int:
     if not args.skip_inprocess:
         res["fit"] = timed_fit(problem, opts, "default (linear warm start, then nonlinear)")
         if not args.skip_lm_direct:
-            import dataclasses
-
-            opts_d = dataclasses.replace(opts, warm_start="none")
+            # as many iterations as the warm stage gets: from u = 0 the fit needs about as many
+            opts_d = dataclasses.replace(
+                opts, warm_start="none", max_iter=max_iter if args.quick else warm_max_iter
+            )
             res["fit_direct"] = timed_fit(
                 build_problem(rec, base, opts_d), opts_d, "nonlinear from u = 0"
             )
     if not args.skip_costs:
-        res["costs"] = costs(obj, args.repeats, with_fd_jac=not args.skip_fd)
+        res["costs"] = costs(obj, args.repeats, fd_steps)
     if not args.skip_fd:
-        res["fd"] = {
-            "linear": fd_fit(obj, "linear", None, args.fd_diff_step),
-            "nonlinear": fd_fit(obj, "nonlinear", fd_max_nfev, args.fd_diff_step),
-        }
+        res["fd"] = {"linear": fd_fit(obj, "linear", None, None, None, "linear, SciPy step")}
+        done = set()
+        for item in (x.strip() for x in args.fd_diff_steps.split(",")):
+            if not item:
+                continue
+            if item == "best":
+                step = best_fd_step(res.get("costs"))
+                if step is None:
+                    print("\n(no Jacobian-error scan: the 'best' FD fit is skipped)", flush=True)
+                    continue
+            else:
+                step = SCIPY_STEP if item == "scipy" else float(item)
+            if any(math.isclose(step, d) for d in done):
+                continue
+            done.add(step)
+            label = {"scipy": "SciPy step", "best": "best scanned step"}.get(item, "given step")
+            res["fd"][f"nonlinear_{item}"] = fd_fit(
+                obj,
+                "nonlinear",
+                fd_max_nfev,
+                None if item == "scipy" else step,
+                60.0 * args.fd_max_minutes if args.fd_max_minutes else None,
+                label,
+            )
     res["load_end"] = load()
     res["total_s"] = time.perf_counter() - t_all
     text = report(res)
