@@ -33,7 +33,7 @@ from flexjax._spacecraft_file import write_text_atomic
 from ._errors import UserError
 from .lm import lm_init, lm_step
 from .loss import LossSettings, precompute
-from .objective import Objective, record_noise_scale
+from .objective import Objective, mass_matrix_ok, record_noise_scale
 from .parameters import NAMES, ParameterSpace, parameter_space, read_values, values_to_nested
 from .records import Record
 
@@ -216,6 +216,14 @@ def run_fit(
                     o, u, it, n, opts, history, misfit0, progress, out_dir, problem, name, ck, **kw
                 )
 
+            if opts.starts > 1 and not ckpt:
+                u, state_extra["multistart"] = multistart(obj, opts)
+                progress(
+                    0,
+                    float(obj.data_misfit(u)[0]),
+                    misfit0,
+                    f"best of {opts.starts} starts: start {state_extra['multistart']['best']}",
+                )
             if opts.warm_start == "linear" and opts.model != "linear" and stage != "main":
                 lin = with_model(obj, "linear")
                 warm_ck = ckpt if stage == "warm" else None
@@ -284,7 +292,43 @@ def run_fit(
         time.perf_counter() - t_start,
         J_stacked=state_extra.get("J"),
         warm_start=state_extra.get("warm_start"),
+        multistart_report=state_extra.get("multistart"),
     )
+
+
+def multistart(obj: Objective, opts: FitOptions):
+    """``opts.starts`` LM fits of the linear fast path, vmapped over start points: the
+    finite-element start and ``starts - 1`` draws from the prior. Returns the best valid
+    end point (lowest objective) and a report."""
+    lin = with_model(obj, "linear") if obj.model != "linear" else obj
+    n = obj.space.n_free
+    # Draws at half the prior width, keeping only physically valid ones (a positive definite
+    # mass matrix): at the full width most draws of the large IP1 coefficients are invalid.
+    key = jax.random.PRNGKey(opts.seed)
+    cand = obj.u_prior + 0.5 * obj.prior_width * jax.random.normal(key, (50 * opts.starts, n))
+    valid = jax.vmap(lambda u: mass_matrix_ok(obj.space.spacecraft(u), obj.theta0))(cand)
+    draws = cand[np.flatnonzero(np.asarray(valid))[: opts.starts - 1]]
+    if draws.shape[0] < opts.starts - 1:
+        raise UserError(
+            f"--starts {opts.starts}: found only {draws.shape[0] + 1} valid start points"
+        )
+    U0 = jnp.concatenate([jnp.zeros((1, n)), draws])
+    S = jax.vmap(lambda u: lm_init(lin.stacked, u))(U0)
+    step = jax.jit(jax.vmap(lambda st: lm_step(lin.stacked, st, opts.max_step)))
+    for _ in range(opts.warm_max_iter):
+        S = step(S)
+    cost = np.where(np.asarray(S.ok), np.asarray(S.cost), np.inf)
+    best = int(np.argmin(cost))
+    report = {
+        "starts": opts.starts,
+        "model": "linear",
+        "iterations": opts.warm_max_iter,
+        "objective": [float(c) for c in cost],
+        "valid": [bool(v) for v in np.asarray(S.ok)],
+        "start_points_u": np.asarray(U0).tolist(),
+        "best": best,
+    }
+    return S.u[best], report
 
 
 def with_model(obj: Objective, model: str) -> Objective:
@@ -310,7 +354,9 @@ def _lm_loop(
     mu0=1e-3,
 ):
     """Levenberg-Marquardt iterations on ``obj`` from ``u``; history entries tagged ``stage``."""
-    s = lm_init(obj.stacked, u, ckpt.get("mu", mu0) if ckpt else mu0)
+    # mu0 as a float64 array: a Python float would be static under filter_jit and recompile
+    mu0 = jnp.asarray(ckpt.get("mu", mu0) if ckpt else mu0, dtype=jnp.float64)
+    s = lm_init(obj.stacked, u, mu0)
     tag = f"{stage} ({obj.model} model)"
     if hasattr(progress, "total"):
         progress.total = max_iter
@@ -571,6 +617,7 @@ def finish(
     wall,
     J_stacked=None,
     warm_start=None,
+    multistart_report=None,
 ) -> dict:
     obj = problem.objective
     final = float(obj.data_misfit(u)[0])
@@ -598,12 +645,17 @@ def finish(
         "initial_loss": misfit0,
         "final_loss": final,
         "loss_reduction": misfit0 / final if final > 0 else float("inf"),
-        "iterations": max((h["iteration"] for h in history), default=0),
+        "iterations": sum(1 for h in history if h["iteration"] > 0),
+        "iterations_by_stage": {
+            st: sum(1 for h in history if h.get("stage", "main") == st and h["iteration"] > 0)
+            for st in sorted({h.get("stage", "main") for h in history})
+        },
         "wall_s": wall,
         "converged": bool(converged),
         "stop_reason": reason,
         "prior_width": opts.prior_width,
         "warm_start": warm_start,
+        "multistart": multistart_report,
         "models": (
             "parameters, final_loss, standard_errors: the "
             f"{opts.model} model; warm_start: the linear fast path"

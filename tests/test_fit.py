@@ -118,3 +118,15 @@ def test_parameter_space_round_trip():
     for k, v in vals.items():
         assert back[k] == pytest.approx(v, rel=1e-12, abs=1e-12)
     assert math.isfinite(float(jnp.sum(u)))
+
+
+def test_multistart_is_vmapped_and_picks_the_best(truth_record):
+    from identify.fit import multistart
+
+    problem, opts, truth = _problem(truth_record)
+    opts.starts, opts.warm_max_iter = 3, 6
+    u, report = multistart(problem.objective, opts)
+    assert len(report["objective"]) == 3 and all(report["valid"])
+    assert report["objective"][report["best"]] == min(report["objective"])
+    # the perturbed start converges toward the truth under the linear path
+    assert problem.space.as_dict(u)["f_T1_hz"] == pytest.approx(truth["f_T1_hz"], rel=5e-3)

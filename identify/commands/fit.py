@@ -98,6 +98,15 @@ def register(subparsers) -> None:
         default=0.05,
         help="Adam step size in scaled units (default 0.05)",
     )
+    p.add_argument(
+        "--starts",
+        type=int,
+        default=1,
+        metavar="N",
+        help="multi-start: N linear-path LM fits vmapped over the FE start and N-1 draws "
+        "from the prior; the best seeds the fit (default 1)",
+    )
+    p.add_argument("--seed", type=int, default=0, help="seed of the multi-start draws (default 0)")
     p.add_argument("--resume", action="store_true", help="continue from the checkpoint in --out")
     p.add_argument("--no-plots", action="store_true", help="skip the figures")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
