@@ -70,6 +70,10 @@ if str(ROOT) not in sys.path:
 # so the in-process code is the code `identify fit` runs.
 os.environ.setdefault("EQX_ON_ERROR", "nan")
 
+from flexjax.xla import apply_xla_workarounds  # noqa: E402
+
+apply_xla_workarounds()
+
 import jax  # noqa: E402
 
 jax.config.update("jax_enable_x64", True)

@@ -11,10 +11,11 @@ In one process:
   T1 frequency), linear path, compilation included;
 * **accuracy** (``--accuracy``): linear versus nonlinear steady-state response at
   theta = -90, 0, 45, 90 deg (Table 5), attitude after removing a degree-1 trend, relative
-  to the nonlinear response's largest value; the same with the model linearised at the
-  mid-record angle, with the step scaled by 1e-2 (the linear regime), over the first 10 s;
+  to the nonlinear response's largest value (angle-tracking linear path, the default); the
+  same with the step scaled by 1e-2 (the linear regime) and over the first 10 s;
   and the PSD loss between linear and nonlinear relative to the loss between the nominal
-  and Table 5 models.
+  and Table 5 models; the same for the model frozen at the start angle
+  (``track_angle=False``).
 
     python benchmarks/linear.py                  # timings (about 5 min on 2 busy cores)
     python benchmarks/linear.py --accuracy       # + validation (about 20-30 min more)
@@ -39,6 +40,10 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
+
+from flexjax.xla import apply_xla_workarounds  # noqa: E402
+
+apply_xla_workarounds()
 
 import jax  # noqa: E402
 
@@ -215,12 +220,12 @@ def accuracy():
         row["rel_80s_deg2"], _ = rel(lin, nl, 2)
         n10 = int(10 * FS)
         row["rel_first_10s"], row["rel_first_10s_axes"] = rel(lin[:n10], nl[:n10])
-        n_steps = DURATION / 1.69
-        mid = t + math.radians(DELTA_DEG) * n_steps / 2
-        lin_mid = np.asarray(
-            linear_steady_response(sc, mid, duration_s=DURATION, fs_hz=FS, phase_s=PHASE).attitude
+        frozen = np.asarray(
+            linear_steady_response(
+                sc, t, duration_s=DURATION, fs_hz=FS, phase_s=PHASE, track_angle=False
+            ).attitude
         )
-        row["rel_80s_mid_angle"], row["rel_80s_mid_angle_axes"] = rel(lin_mid, nl)
+        row["rel_80s_frozen"], row["rel_80s_frozen_axes"] = rel(frozen, nl)
         # PSD loss: linear vs nonlinear, against nominal vs Table 5 (both nonlinear).
         rs = L.precompute(nl * 1e6, FS)
         nl_nom = np.asarray(
@@ -228,10 +233,10 @@ def accuracy():
         )
         ref_loss = float(L.loss(jnp.asarray(nl_nom * 1e6), rs, FS))
         row["loss_lin_vs_nl"] = float(L.loss(jnp.asarray(lin * 1e6), rs, FS))
-        row["loss_mid_vs_nl"] = float(L.loss(jnp.asarray(lin_mid * 1e6), rs, FS))
+        row["loss_frozen_vs_nl"] = float(L.loss(jnp.asarray(frozen * 1e6), rs, FS))
         row["loss_nominal_vs_table5"] = ref_loss
         row["loss_ratio"] = row["loss_lin_vs_nl"] / ref_loss
-        row["loss_ratio_mid_angle"] = row["loss_mid_vs_nl"] / ref_loss
+        row["loss_ratio_frozen"] = row["loss_frozen_vs_nl"] / ref_loss
         # The linear regime: the step scaled by 1e-2 (amplitudes and the array's turn).
         small = eqx.tree_at(
             lambda s: s.appendages[0].motor.step, sc, sc.appendages[0].motor.step * 1e-2

@@ -47,6 +47,10 @@ ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
+from flexjax.xla import apply_xla_workarounds  # noqa: E402
+
+apply_xla_workarounds()
+
 import jax  # noqa: E402
 
 jax.config.update("jax_enable_x64", True)
@@ -316,6 +320,10 @@ def main_benchmark(args) -> dict:
             lambda: run_flexjax(sc, duration, "kvaerno5", repeats=args.repeats),
         ),
         (
+            "flexjax diffrax-kvaerno5 (diffrax.Kvaerno5 as shipped)",
+            lambda: run_flexjax(sc, duration, "diffrax-kvaerno5", repeats=min(args.repeats, 2)),
+        ),
+        (
             "flexjax tsit5 (explicit)",
             lambda: run_flexjax(sc, duration, "tsit5", repeats=args.repeats),
         ),
@@ -372,13 +380,13 @@ def main_benchmark(args) -> dict:
         f"{duration:g} s of stepping, theta = 0, N1 = 5, N2 = 2, rtol {RTOL:g}, atol {ATOL:g}; "
         f"{load()}"
     )
-    hdr = f"{'method':38s} {'compile/constr. s':>17s} {'run s':>8s} {'steps':>7s} {'rejected':>8s} {'rel. error':>10s} {'speed-up':>8s}"
+    hdr = f"{'method':54s} {'compile/constr. s':>17s} {'run s':>8s} {'steps':>7s} {'rejected':>8s} {'rel. error':>10s} {'speed-up':>8s}"
     print(hdr)
     print("-" * len(hdr))
     for name, r in results.items():
         r["speedup"] = base / r["run_s"]
         print(
-            f"{name:38s} {r['compile_s']:17.2f} {r['run_s']:8.3f} {fmt(r['steps'], '7d')} "
+            f"{name:54s} {r['compile_s']:17.2f} {r['run_s']:8.3f} {fmt(r['steps'], '7d')} "
             f"{fmt(r['rejected'], '8d')} {r['rel_error']:10.1e} {r['speedup']:7.1f}x"
         )
     print(f"speed-up: against the faster of SciPy Radau and BDF ({base_note}).")
@@ -460,6 +468,11 @@ def profile(args) -> dict:
     N = 20_000
     A = jnp.eye(lay.size) + 0.01 * jax.random.normal(jax.random.PRNGKey(0), (lay.size,) * 2)
     lu = jax.scipy.linalg.lu_factor(A)
+    Mpd = fj.mass_matrix(sc, jnp.zeros(sc.n_joints))
+    A0 = jax.jacfwd(lambda yy: dyn(0.1, yy))(y0)
+    W0 = jnp.linalg.inv(jnp.eye(lay.size) - 1e-3 * 0.26 * A0)
+    from flexjax._dense import spd_solve
+    from flexjax._esdirk import _iteration_inverse
 
     def jac(d, t, y):
         return jax.jacfwd(lambda yy: d(t, yy))(y)
@@ -486,10 +499,19 @@ def profile(args) -> dict:
         f"LU triangular solves only, {lay.size}": lambda d: (
             lambda i, y: y + 1e-9 * jax.scipy.linalg.lu_solve(lu, y)
         ),
-        f"mass-matrix solve inside the field, {lay.n_v}x{lay.n_v}": lambda d: (
+        f"LAPACK solve of a {lay.n_v}x{lay.n_v} SPD matrix (jnp.linalg.solve)": lambda d: (
             lambda i, y: y.at[: lay.n_v].add(
-                1e-9 * jnp.linalg.solve(A[: lay.n_v, : lay.n_v] + 1e-12 * y[0], y[: lay.n_v])
+                1e-9 * jnp.linalg.solve(Mpd + 1e-12 * y[0], y[: lay.n_v])
             )
+        ),
+        "the same by unrolled Gauss-Jordan (flexjax spd_solve, in the field)": lambda d: (
+            lambda i, y: y.at[: lay.n_v].add(1e-9 * spd_solve(Mpd + 1e-12 * y[0], y[: lay.n_v]))
+        ),
+        f"inverse of {lay.size}x{lay.size} I - h gamma J (jnp.linalg.inv)": lambda d: (
+            lambda i, y: y + 1e-9 * jnp.linalg.inv(A + 1e-12 * y[0])[0]
+        ),
+        "Newton-Schulz update of that inverse (Kvaerno5Chord)": lambda d: (
+            lambda i, y: y + 1e-9 * _iteration_inverse(A0 + 1e-12 * y[0], 1e-3, W0)[0]
         ),
     }
     print(f"\ncost inside a compiled lax.fori_loop of {N} iterations (min of 3):")
@@ -504,6 +526,43 @@ def profile(args) -> dict:
         us = min(ts) / N * 1e6
         out["micro_us"][name] = us
         print(f"  {name:52s} {us:7.2f} us")
+
+    # --- one solver step at a fixed step size ---------------------------------------------
+    print("\none step of each solver at h = 3 ms inside a compiled loop of 2000 steps (min of 3):")
+    term = diffrax.ODETerm(dyn)
+    ys = fj.periodic_state(sc, jnp.zeros(sc.n_joints))
+    steppers = {
+        "diffrax.Kvaerno5 (Jacobian, LU, VeryChord every step)": diffrax.Kvaerno5(
+            root_finder=diffrax.VeryChord(rtol=RTOL, atol=ATOL)
+        ),
+        "flexjax Kvaerno5Chord (default)": fj.Kvaerno5Chord(rtol=RTOL, atol=ATOL),
+        "diffrax.Dopri8 (explicit, 12 stages)": diffrax.Dopri8(),
+    }
+    for name, solver in steppers.items():
+        h, n_steps = 3e-3, 2000
+
+        def run_steps(y, solver=solver, h=h, n_steps=n_steps):
+            t0_ = jnp.asarray(0.1)
+            st = solver.init(term, t0_, t0_ + h, y, None)
+
+            def body(i, c):
+                y, st = c
+                ta = t0_ + i * h
+                y1, _, _, st, _ = solver.step(term, ta, ta + h, y, None, st, jnp.array(False))
+                return y1, st
+
+            return jax.lax.fori_loop(0, n_steps, body, (y, st))[0]
+
+        f = jax.jit(run_steps)
+        jax.block_until_ready(f(ys))
+        tt = []
+        for _ in range(3):
+            t0 = time.perf_counter()
+            jax.block_until_ready(f(ys))
+            tt.append(time.perf_counter() - t0)
+        us = min(tt) / n_steps * 1e6
+        out["micro_us"]["step: " + name] = us
+        print(f"  {name:52s} {us:7.1f} us")
 
     # --- solver variants --------------------------------------------------------------------
     ts_out = fj.sample_times(duration, FS_HZ)
@@ -559,7 +618,12 @@ def profile(args) -> dict:
         return run
 
     K5 = diffrax.Kvaerno5
+    KC = fj.Kvaerno5Chord
+    chord = dict(pcoeff=0.1, icoeff=0.3)
     variants = [
+        ("Kvaerno5Chord (flexjax default, PID 0.1/0.3)", KC(rtol=RTOL, atol=ATOL), chord, None),
+        ("Kvaerno5Chord kappa_fast 0.1", KC(rtol=RTOL, atol=ATOL, kappa_fast=0.1), chord, None),
+        ("Kvaerno5Chord 2 iterations a stage", KC(rtol=RTOL, atol=ATOL, iterations=2), chord, None),
         ("kvaerno5 default (PID 0/1, VeryChord, 10 its)", K5(), {}, None),
         ("PID pcoeff 0.3 icoeff 0.4", K5(), dict(pcoeff=0.3, icoeff=0.4), None),
         ("PID pcoeff 0.2 icoeff 0.6", K5(), dict(pcoeff=0.2, icoeff=0.6), None),
@@ -632,7 +696,7 @@ def main(argv=None) -> int:
     ap.add_argument("--skip-cli", action="store_true", help="skip the `identify simulate` timing")
     ap.add_argument("--json", metavar="OUT.json", help="write the results as JSON")
     ap.add_argument(
-        "--repeats", type=int, default=2, help="timed runs after compiling (min reported)"
+        "--repeats", type=int, default=5, help="timed runs after compiling (min reported)"
     )
     ap.add_argument("--scipy-repeats", type=int, default=1, help="timed SciPy runs (default 1)")
     ap.add_argument(

@@ -11,6 +11,7 @@ from ._eom import invariants as invariants
 from ._eom import make_schedule as make_schedule
 from ._eom import periodic_schedule as periodic_schedule
 from ._eom import rest_state as rest_state
+from ._esdirk import Kvaerno5Chord as Kvaerno5Chord
 from ._kinematics import rotation_vector as rotation_vector
 from ._linear_response import frequency_response as frequency_response
 from ._linear_response import linear_steady_response as linear_steady_response

@@ -37,13 +37,27 @@ repeated doubling, then a gather. ``phase`` enters only through ``eps_m`` (smoot
 integer bookkeeping ``n0_m``; across a sample landing on a step the attitude is continuous,
 so the derivative with respect to the phase is that of the continuous response.
 
+**Tracking the array angle** (``track_angle=True``, the default). The array turns by one
+step (0.007 deg) every period, 0.33 deg in 80 s, and ``M(theta)`` with it: a model
+frozen at the start angle is off by ~1 % in roll and yaw at the end of such a record.
+So after step ``m`` the model is linearised at that step's commanded angle
+``theta_m = theta0 + k_m step`` (``A_m``, ``C_m``), and the state relative to the
+commanded angle is propagated exactly from step to step: ``w+_m = w-_m - delta``,
+``w-_(m+1) = expm(A_m T) w+_m``, from ``w- = z*`` (the periodic state at ``theta0``, the
+same start as the nonlinear simulation). The attitude is continuous: the bus rate
+``R_m xdot`` integrates to ``R_m`` times the change of ``x`` within each interval. What is
+left out is second order in the motion about the commanded angle (the joint lags it by at
+most one step, 1.2e-4 rad, just after each step): measured 2-8e-5 of the attitude
+against the nonlinear simulation over 80 s (``tests/test_linear.py``). The cost is one
+``expm`` and one set of powers per step in the record instead of one in all.
+
 **Semantics** are those of ``simulate(sc, theta0, start="steady", phase_s=...)``: samples
 at ``k / fs``, ``k = 0 .. round(duration * fs) - 1``; steps at ``phase_s + k T``; the state
 just before the step at ``phase_s - T`` (or ``0`` when ``phase_s = 0``) is ``z*``; attitude
-relative to ``t = 0``. The linear path differs from the nonlinear simulation by (i) the
-slow change of ``M(theta)`` as the array turns (0.007 deg a step) and (ii) second-order
-kinematics (rotation vector versus the integral of the rate); see ``tests/test_linear.py``
-and ``benchmarks/README_linear.md`` for the measured size.
+relative to ``t = 0``. The linear path differs from the nonlinear simulation by terms of
+second order in the motion (including the kinematics: rotation vector versus the integral
+of the rate) and, with ``track_angle=False``, by the slow change of ``M(theta)`` as the
+array turns; ``tests/test_linear.py`` and ``benchmarks/README.md`` give the measured size.
 """
 
 from __future__ import annotations
@@ -217,7 +231,184 @@ def _response_impl(sc: Spacecraft, theta0, phase, duration_s: float, fs_hz: floa
     return LinearResponse(t=jnp.asarray(ts_np), attitude=phi - phi[0])
 
 
-_response_counted = eqx.debug.assert_max_traces(_response_impl, max_traces=None)
+def _tracking_exact_impl(sc: Spacecraft, theta0, phase, duration_s: float, fs_hz: float):
+    """The linear response with the model re-linearised at every step's commanded angle
+    (module docstring, "Tracking the array angle"): every matrix evaluated at every step's
+    angle. The reference for [`_tracking_impl`][], which expands them in the angle."""
+    ts_np = _sample_times_np(duration_s, fs_hz)
+    n = ts_np.size
+    T = step_period(sc)
+    dt = 1.0 / fs_hz
+    J = sc.n_joints
+    steps = _steps(sc)
+    m_np, i_np, fracs, which = _step_grid(duration_s, fs_hz, T)
+    n_m = m_np.size
+    # The steady start holds just before the step at phase - T (phase > 0) or at 0: that
+    # step is the first, and after step m the commanded angle is theta0 + k_m * step.
+    first = jnp.where(phase > 0, -1, 0)
+    k_m = jnp.asarray(m_np) - first + 1  # steps taken, counting step m
+    thetas = theta0[None, :] + k_m[:, None].astype(float) * steps[None, :]
+    A0, _, _, _ = state_space(sc, theta0)
+    As, _, Cs, _ = jax.vmap(lambda th: state_space(sc, th))(thetas)  # (n_m, 2n, 2n), (n_m, 3, 2n)
+    delta = jnp.zeros(A0.shape[0]).at[:J].set(steps)
+    eye = jnp.eye(A0.shape[0])
+    z_star = -jnp.linalg.solve(eye - jsl.expm(A0 * T), jsl.expm(A0 * T) @ delta)
+    Ads = jax.vmap(lambda A: jsl.expm(A * dt))(As)
+    Es = jax.vmap(lambda A: jsl.expm(A * T))(As)
+
+    # States just after each step (w relative to the commanded angle), sequentially:
+    # w+_m = w-_m - delta, w-_{m+1} = expm(A_m T) w+_m; w-_first = z*.
+    def body(w_minus, inp):
+        m, E = inp
+        w_minus = jnp.where(m == first, z_star, w_minus)
+        w_plus = w_minus - delta
+        return E @ w_plus, (w_plus, E @ w_plus)
+
+    _, (w_plus, w_next) = jax.lax.scan(body, z_star, (jnp.asarray(m_np), Es))
+    # Attitude at each step time: phi_{m+1} = phi_m + C_m (w-_{m+1} - w+_m) (bus rate
+    # R_m xdot integrates exactly to R_m times the change of x, continuous at steps).
+    turn = jnp.einsum("mac,mc->ma", Cs, w_next - w_plus)
+    phi_steps = jnp.concatenate([jnp.zeros((1, 3)), jnp.cumsum(turn, axis=0)[:-1]], axis=0)
+
+    # First sample after step m and its delay eps_m (as in _response_impl).
+    pf = phase * fs_hz
+    cpf = jnp.ceil(pf)
+    a = cpf - pf
+    f_m = jnp.asarray(fracs[which])
+    c = f_m > a
+    eps = (a + c.astype(float) - f_m) * dt
+    v = jax.vmap(lambda A, e, w: jsl.expm(A * e) @ w)(As, eps, w_plus)  # w at the sample
+    n0 = cpf + jnp.asarray(i_np) + c.astype(float)
+
+    count = int(math.ceil(T * fs_hz)) + 2
+    CP = jax.vmap(lambda C, Ad: _output_powers(C, Ad, count))(Cs, Ads)  # (n_m, count, 3, 2n)
+    Y = jnp.einsum("mjac,mc->jma", CP, v)
+    base = phi_steps - jnp.einsum("mac,mc->ma", Cs, w_plus)  # (n_m, 3)
+    del n_m
+
+    idx = jnp.arange(n, dtype=float)
+    k = jnp.searchsorted(n0, idx, side="right") - 1
+    j = jnp.clip((idx - n0[k]).astype(jnp.int32), 0, count - 1)
+    phi = Y[j, k] + base[k]
+    return LinearResponse(t=jnp.asarray(ts_np), attitude=phi - phi[0])
+
+
+def _tracking_impl(sc: Spacecraft, theta0, phase, duration_s: float, fs_hz: float):
+    """As [`_tracking_exact_impl`][], with every angle-dependent matrix interpolated to
+    second order about the mid-record angle: ``F(theta_c + s step) = F0 + s F1 + s^2 F2 /
+    2`` (``s`` in steps, at most half the record's step count ``S``), through the exact
+    values at ``s = -S, 0, S``. The error is third order in ``S step`` (0.17 deg over
+    80 s): below 1e-9 relative against the exact version (``tests/test_linear.py``).
+    Three sets of ``expm`` and output powers instead of one per step."""
+    ts_np = _sample_times_np(duration_s, fs_hz)
+    n = ts_np.size
+    T = step_period(sc)
+    dt = 1.0 / fs_hz
+    J = sc.n_joints
+    steps = _steps(sc)
+    m_np, i_np, fracs, which = _step_grid(duration_s, fs_hz, T)
+    count = int(math.ceil(T * fs_hz)) + 2
+    first = jnp.where(phase > 0, -1, 0)
+    k_m = (jnp.asarray(m_np) - first + 1).astype(float)  # steps taken, counting step m
+    k_c = 0.5 * (k_m[0] + k_m[-1])
+    s_m = k_m - k_c
+    theta_c = theta0 + k_c * steps
+
+    pf = phase * fs_hz
+    cpf = jnp.ceil(pf)
+    a = cpf - pf
+    nonzero = [fr for fr in fracs if fr != 0.0]
+
+    q_T = int(math.floor(T * fs_hz + 1e-9))  # whole samples in a period
+    r_T = T * fs_hz - q_T
+
+    def mats(theta):
+        A, _, C, _ = state_space(sc, theta)
+        Ad = jsl.expm(A * dt)
+        # expm(A T) = Ad^q expm(A r dt): repeated squaring of Ad (products only, cheaper
+        # to differentiate than the scaling-and-squaring expm of the large A T).
+        E = jnp.linalg.matrix_power(Ad, q_T)
+        if r_T > 1e-9:
+            E = E @ jsl.expm(A * (r_T * dt))
+        out = dict(
+            C=C,
+            E=E,
+            Ad=Ad,
+            G=jsl.expm(A * (a * dt)),
+            F=jnp.stack([jsl.expm(-A * (fr * dt)) for fr in nonzero]) if nonzero else None,
+            P=_output_powers(C, Ad, count),
+        )
+        return out
+
+    # Quadratic interpolation through s = -S, 0, S (S = half the record's steps): the
+    # same order as a second-order Taylor expansion, 2.6x smaller error bound, and three
+    # evaluations instead of the seven that nested forward-mode derivatives cost.
+    S = max(0.5 * float(m_np[-1] - m_np[0]), 1.0)
+    nodes = theta_c[None, :] + jnp.array([-S, 0.0, S])[:, None] * steps[None, :]
+    Fn = jax.vmap(mats)(nodes)
+    F0 = jax.tree.map(lambda x: x[1], Fn)
+    F1 = jax.tree.map(lambda x: (x[2] - x[0]) / (2 * S), Fn)
+    F2 = jax.tree.map(lambda x: (x[2] - 2 * x[1] + x[0]) / S**2, Fn)
+
+    def at(key):  # per step m: (n_m, ...) from the expansion
+        f0, f1, f2 = F0[key], F1[key], F2[key]
+        return (
+            f0[None]
+            + s_m.reshape((-1,) + (1,) * f0.ndim) * f1[None]
+            + (0.5 * s_m**2).reshape((-1,) + (1,) * f0.ndim) * f2[None]
+        )
+
+    A0, _, _, _ = state_space(sc, theta0)
+    delta = jnp.zeros(A0.shape[0]).at[:J].set(steps)
+    eye = jnp.eye(A0.shape[0])
+    Phi0 = jsl.expm(A0 * T)
+    z_star = -jnp.linalg.solve(eye - Phi0, Phi0 @ delta)
+    Es, Cs = at("E"), at("C")
+
+    def body(w_minus, inp):
+        m, E = inp
+        w_minus = jnp.where(m == first, z_star, w_minus)
+        w_plus = w_minus - delta
+        return E @ w_plus, (w_plus, E @ w_plus)
+
+    _, (w_plus, w_next) = jax.lax.scan(body, z_star, (jnp.asarray(m_np), Es))
+    turn = jnp.einsum("mac,mc->ma", Cs, w_next - w_plus)
+    phi_steps = jnp.concatenate([jnp.zeros((1, 3)), jnp.cumsum(turn, axis=0)[:-1]], axis=0)
+
+    # w at the first sample after step m: expm(A_m eps_m) w+_m with
+    # expm(A eps_m) = expm(A a dt) Ad^c_m expm(-A f_m dt) (as in _response_impl).
+    f_m = jnp.asarray(fracs[which])
+    c = f_m > a
+    u = w_plus
+    if nonzero:
+        Fm = at("F")  # (n_m, n_fractions, 2n, 2n)
+        pick = np.array([nonzero.index(fr) if fr != 0.0 else 0 for fr in fracs])[which]
+        Fsel = Fm[jnp.arange(m_np.size), jnp.asarray(pick)]
+        has = jnp.asarray(fracs[which] != 0.0)
+        u = jnp.where(has[:, None], jnp.einsum("mab,mb->ma", Fsel, u), u)
+    u = jnp.where(c[:, None], jnp.einsum("mab,mb->ma", at("Ad"), u), u)
+    v = jnp.einsum("mab,mb->ma", at("G"), u)
+    n0 = cpf + jnp.asarray(i_np) + c.astype(float)
+
+    # Outputs C_m Ad_m^j v_m = (P0 + s P1 + s^2 P2 / 2)[j] v_m, without per-step powers.
+    P = jnp.concatenate([F0["P"], F1["P"], F2["P"]], axis=2)  # (count, 3, 3 * 2n)
+    V = jnp.concatenate([v, v * s_m[:, None], v * (0.5 * s_m**2)[:, None]], axis=1)
+    Y = jnp.einsum("jac,mc->jma", P, V)
+    base = phi_steps - jnp.einsum("mac,mc->ma", Cs, w_plus)
+
+    idx = jnp.arange(n, dtype=float)
+    k = jnp.searchsorted(n0, idx, side="right") - 1
+    j = jnp.clip((idx - n0[k]).astype(jnp.int32), 0, count - 1)
+    phi = Y[j, k] + base[k]
+    return LinearResponse(t=jnp.asarray(ts_np), attitude=phi - phi[0])
+
+
+def _dispatch(sc, theta0, phase, duration_s: float, fs_hz: float, track_angle):
+    impl = {True: _tracking_impl, False: _response_impl, "exact": _tracking_exact_impl}
+    return impl[track_angle](sc, theta0, phase, duration_s, fs_hz)
+
+
+_response_counted = eqx.debug.assert_max_traces(_dispatch, max_traces=None)
 _response = eqx.filter_jit(_response_counted)
 
 
@@ -233,6 +424,7 @@ def linear_steady_response(
     duration_s: float,
     fs_hz: float,
     phase_s: float | Float[Array, ""] = 0.0,
+    track_angle: bool = True,
 ) -> LinearResponse:
     """Exact steady-state attitude response of the linearised spacecraft to the stepping.
 
@@ -248,12 +440,10 @@ def linear_steady_response(
     - `theta0_rad`: the joint angle(s) the model is linearised about [rad].
     - `duration_s`, `fs_hz`: record length [s] and sampling rate [Hz]; samples at k / fs.
     - `phase_s`: time of the first step after t = 0 [s], in [0, period).
-
-    The array turns by ``step`` every period, which the linear model (frozen at
-    `theta0_rad`) ignores: over 80 s of GOES-8 stepping that changes roll and yaw by ~1 %.
-    To stand for a record during which the array turns (a nonlinear simulation or flight
-    data), linearise at the mid-record angle ``theta0 + step * (duration_s / period) / 2``
-    (benchmarks/README_linear.md).
+    - `track_angle`: re-linearise at every step's commanded angle (default), so that the
+      response follows the array as it turns (0.007 deg a step: 0.33 deg in 80 s, which
+      changes roll and yaw by ~1 %); False freezes the model at `theta0_rad` (the
+      periodic response of a non-turning array: exactly periodic, and cheaper).
     """
     theta0 = _theta(sc, theta0_rad)
     if sc.n_joints == 0:
@@ -262,4 +452,5 @@ def linear_steady_response(
     if not isinstance(phase_s, jax.core.Tracer) and not 0.0 <= float(phase_s) < T:
         raise ValueError(f"phase_s must lie in [0, step period), got {phase_s}")
     phase = jnp.asarray(phase_s, dtype=float)
-    return _response(sc, theta0, phase, float(duration_s), float(fs_hz))
+    track = "exact" if track_angle == "exact" else bool(track_angle)
+    return _response(sc, theta0, phase, float(duration_s), float(fs_hz), track)

@@ -1,7 +1,8 @@
 """Simulation of the stepping response: one jit-compiled entry point, [`simulate`][].
 
-The default solver is diffrax's stiff, L-stable ESDIRK ``Kvaerno5`` with an adaptive PID
-step-size controller at ``rtol = 1e-7`` (the paper: "a tolerance of at least 1e-7 on the
+The default solver is the stiff, L-stable Kvaerno 5(4) ESDIRK as a diffrax solver that
+keeps its Jacobian between steps ([`Kvaerno5Chord`][], ``flexjax/_esdirk.py``), with an
+adaptive PID step-size controller at ``rtol = 1e-7`` (the paper: "a tolerance of at least 1e-7 on the
 states"). ``atol = 1e-13`` is ``rtol`` times one microradian (or one microunit of any
 state: positions [m], modal amplitudes [sqrt(kg) m], rates [1/s]), so the error allowed
 on a state at the microradian level of the ADS records is 1e-7 of it. The integrator is
@@ -18,12 +19,14 @@ import numpy as np
 from jaxtyping import Array, Float, Int
 
 from ._eom import Dynamics, periodic_schedule, rest_state
+from ._esdirk import Kvaerno5Chord
 from ._kinematics import quat_conjugate, quat_multiply, rotation_vector
 from ._spacecraft import Spacecraft
 from ._steady import periodic_state, step_period
 
 IMPLICIT_SOLVERS = {
-    "kvaerno5": diffrax.Kvaerno5,
+    "kvaerno5": Kvaerno5Chord,
+    "diffrax-kvaerno5": diffrax.Kvaerno5,
     "kvaerno4": diffrax.Kvaerno4,
     "kvaerno3": diffrax.Kvaerno3,
 }
@@ -39,8 +42,11 @@ class SolverConfig(eqx.Module):
     """Integrator settings (all static: changing them recompiles)."""
 
     solver: str = eqx.field(static=True, default="kvaerno5")
-    """One of ``SOLVERS``: implicit ``kvaerno5`` (default), ``kvaerno4``, ``kvaerno3``;
-    explicit ``tsit5``, ``dopri5``, ``dopri8`` for comparison."""
+    """One of ``SOLVERS``: implicit ``kvaerno5`` (default: [`Kvaerno5Chord`][], the
+    Kvaerno 5(4) ESDIRK with chord iterations on a kept Jacobian), ``diffrax-kvaerno5``
+    (``diffrax.Kvaerno5`` as shipped: the same tableau, Jacobian and root finder anew at
+    every step; 5-8x slower here), ``kvaerno4``, ``kvaerno3``; explicit ``tsit5``,
+    ``dopri5``, ``dopri8`` for comparison."""
     rtol: float = eqx.field(static=True, default=1e-7)
     atol: float = eqx.field(static=True, default=1e-13)
     dt0: float = eqx.field(static=True, default=1e-3)
@@ -95,6 +101,13 @@ def sample_times(duration_s: float, fs_hz: float) -> jnp.ndarray:
     return jnp.asarray(_sample_times_np(duration_s, fs_hz))
 
 
+def _make_solver(config):
+    cls = SOLVERS[config.solver]
+    if cls is Kvaerno5Chord:
+        return cls(rtol=config.rtol, atol=config.atol)
+    return cls()
+
+
 def _solve(sc, theta0, y0, t_start, t_end, ts, *, first_step, config, motor, damping, adjoint):
     periods = [float(a.motor.period) for a in sc.articulated] or [1.0]
     # Enough steps to cover [t_start, t_end] for any phase: t_start >= -period.
@@ -108,7 +121,7 @@ def _solve(sc, theta0, y0, t_start, t_end, ts, *, first_step, config, motor, dam
         controller = diffrax.ClipStepSizeController(controller, jump_ts=jumps)
     return diffrax.diffeqsolve(
         diffrax.ODETerm(dyn),
-        SOLVERS[config.solver](),
+        _make_solver(config),
         t0=t_start,
         t1=t_end,
         dt0=config.dt0,

@@ -12,6 +12,10 @@ import sys
 # be set before equinox is imported.
 os.environ.setdefault("EQX_ON_ERROR", "nan")
 
+from flexjax.xla import apply_xla_workarounds  # noqa: E402  (after EQX_ON_ERROR)
+
+apply_xla_workarounds()  # before the first computation
+
 
 def _commands():
     # Each module exposes ``register(subparsers)``, which adds one sub-command and sets

@@ -116,8 +116,51 @@ def test_matches_brute_force_expm_per_sample():
             out.append(C @ (w + k * e))
         ref = np.array(out)
         ref -= ref[0]
-        got = linear_steady_response(sc, 0.0, duration_s=dur, fs_hz=fs, phase_s=phase)
+        got = linear_steady_response(
+            sc, 0.0, duration_s=dur, fs_hz=fs, phase_s=phase, track_angle=False
+        )
         np.testing.assert_allclose(got.t, t, atol=1e-12)
+        err = np.abs(np.asarray(got.attitude) - ref).max() / np.abs(ref).max()
+        assert err < 1e-10, (fs, phase, err)
+
+
+def test_tracking_matches_independent_piecewise_evaluation():
+    """Independent evaluation of the angle-tracking response: SciPy state space at every
+    step's commanded angle, the state carried across steps sample by sample, the bus
+    attitude as the integral of its rate (trapezoid-free: exact, R_m times the change of
+    x over each interval). Non-integer samples per period, phase > 0 and phase = 0."""
+    sc = goes8(variant="table5", theta_deg=45.0)
+    th0 = math.radians(45.0)
+    for fs, phase, dur in ((37.0, 1.1, 9.0), (50.0, 0.0, 6.0)):
+        t = np.arange(int(round(dur * fs))) / fs
+        first = -1 if phase > 0 else 0
+        steps = phase + T_STEP * np.arange(first, int(dur / T_STEP) + 2)
+        A0, _, _, _ = (np.asarray(m) for m in state_space(sc, th0))
+        e = np.zeros(A0.shape[0])
+        e[0] = DELTA
+        w = np.asarray(fj._steady.periodic_flexible_state(sc, jnp.atleast_1d(th0)))  # before 1st
+        phi, out = np.zeros(3), []
+        mats = []
+        for k in range(steps.size):
+            A, _, C, _ = (np.asarray(m) for m in state_space(sc, th0 + (k + 1) * DELTA))
+            mats.append((A, C))
+        # state just after each step, and the attitude there
+        w_plus, phi_at = [], []
+        for k in range(steps.size):
+            wp = w - e
+            w_plus.append(wp)
+            phi_at.append(phi.copy())
+            A, C = mats[k]
+            w = sla.expm(A * T_STEP) @ wp
+            phi = phi + C @ (w - wp)
+        for tn in t:
+            k = int(np.searchsorted(steps, tn, side="right") - 1)
+            A, C = mats[k]
+            wk = sla.expm(A * (tn - steps[k])) @ w_plus[k]
+            out.append(phi_at[k] + C @ (wk - w_plus[k]))
+        ref = np.array(out)
+        ref -= ref[0]
+        got = linear_steady_response(sc, th0, duration_s=dur, fs_hz=fs, phase_s=phase)
         err = np.abs(np.asarray(got.attitude) - ref).max() / np.abs(ref).max()
         assert err < 1e-10, (fs, phase, err)
 
@@ -129,7 +172,9 @@ def test_harmonics_are_the_transfer_function():
     sc = goes8(variant="table5", theta_deg=45.0)
     th = math.radians(45.0)
     fs, phase, periods = 1000.0, 0.3, 10
-    r = linear_steady_response(sc, th, duration_s=periods * T_STEP, fs_hz=fs, phase_s=phase)
+    r = linear_steady_response(
+        sc, th, duration_s=periods * T_STEP, fs_hz=fs, phase_s=phase, track_angle=False
+    )
     H0 = np.asarray(frequency_response(sc, th, [0.0]))[0]
     np.testing.assert_allclose(H0.imag, 0.0, atol=1e-15)
     att = np.asarray(r.attitude)
@@ -175,22 +220,20 @@ def test_linear_regime_matches_nonlinear_simulation(theta_deg, phase):
     assert _rel(a, b) < 1e-4
 
 
-def test_flight_amplitude_difference_is_the_array_turn():
-    """The real step, two periods: the linear path is within 2e-4 of the nonlinear one
-    over the first period and the difference grows with the angle turned (physics, not
-    error: see the module docstring)."""
+def test_flight_amplitude_tracking_matches_nonlinear_simulation():
+    """The real step, 12 s (7 steps, the array turns 0.05 deg): the angle-tracking linear
+    path is within 1e-4 of the nonlinear simulation after drift removal; the model frozen
+    at the start angle is not, and the difference grows with the angle turned."""
     sc = goes8(variant="table5", theta_deg=0.0)
-    kw = dict(duration_s=2 * T_STEP, fs_hz=100.0, phase_s=0.2)
+    kw = dict(duration_s=12.0, fs_hz=100.0, phase_s=0.2)
     b = np.asarray(fj.simulate(sc, 0.0, **kw).attitude)
     a = np.asarray(linear_steady_response(sc, 0.0, **kw).attitude)
+    frozen = np.asarray(linear_steady_response(sc, 0.0, track_angle=False, **kw).attitude)
+    e_track, e_frozen = _rel(a, b), _rel(frozen, b)
+    assert e_track < 1e-4
+    assert e_frozen > 5 * e_track
     n1 = int(T_STEP * 100)
-    e1 = _rel(a[:n1], b[:n1])
-    e2 = _rel(a, b)
-    assert e1 < 2e-4
-    assert e2 < 1e-3
-    # Linearised half-way through the record instead: better.
-    a_mid = np.asarray(linear_steady_response(sc, DELTA, **kw).attitude)
-    assert _rel(a_mid, b) < e2
+    assert _rel(frozen[:n1], b[:n1]) < e_frozen
 
 
 def _loss_setup():
@@ -349,53 +392,24 @@ ANGLES = [-90.0, 0.0, 45.0, 90.0]
 KW80 = dict(duration_s=80.0, fs_hz=100.0, phase_s=0.37)
 
 
-def _mid_angle(theta_rad, duration_s):
-    return theta_rad + DELTA * (duration_s / T_STEP) / 2
-
-
 @pytest.mark.slow
 @pytest.mark.parametrize("theta_deg", ANGLES)
 def test_acceptance_80s(theta_deg):
-    """80 s at 100 Hz, Table 5 at each angle (benchmarks/README_linear.md has the numbers).
-
-    * linear regime (step x 1e-2): within 1e-4 after drift removal (measured 3-5e-5);
-    * the difference at the real step is O(step): 100x the linear-regime one (factor 2),
-      so it is the array's turn (0.33 deg in 80 s), not an error of the linear path;
-    * PSD loss between the linear path at the mid-record angle and the nonlinear
-      simulation below 5e-6 of the loss between nominal and Table 5 (measured 1e-7-3e-6).
-    """
+    """Issue 6 at each angle, 80 s at 100 Hz, Table 5 (benchmarks/README.md has the numbers):
+    the angle-tracking linear path within 1e-4 of the nonlinear implicit simulation after
+    drift removal, and its PSD loss against it below 1e-6 of the nominal-vs-Table-5 loss.
+    The frozen model misses both (the array turns 0.33 deg in 80 s)."""
     th = math.radians(theta_deg)
     sc = goes8(variant="table5", theta_deg=theta_deg)
-    small = _scaled_step(sc, 1e-2)
-    e_small = _rel(
-        linear_steady_response(small, th, **KW80).attitude, fj.simulate(small, th, **KW80).attitude
-    )
-    assert e_small < 1e-4
-    nl = fj.simulate(sc, th, **KW80).attitude_urad
-    e_full = _rel(linear_steady_response(sc, th, **KW80).attitude_urad, nl)
-    assert 50 < e_full / e_small < 200
-    mid = linear_steady_response(sc, _mid_angle(th, 80.0), **KW80).attitude_urad
-    nom = fj.simulate(goes8(theta_deg=theta_deg), th, **KW80).attitude_urad
-    rs = L.precompute(nl, 100.0)
-    assert float(L.loss(mid, rs, 100.0)) < 5e-6 * float(L.loss(nom, rs, 100.0))
-
-
-@pytest.mark.slow
-@pytest.mark.xfail(
-    strict=True,
-    reason="issue 6's literal criterion at the real step: the "
-    "array turns 0.33 deg in 80 s, which changes roll/yaw by ~1% (measured "
-    "rel 3-5e-3, loss ratio 6e-6-3e-4); see benchmarks/README_linear.md",
-)
-def test_issue6_literal_criterion_at_flight_step():
-    th = 0.0
-    sc = goes8(variant="table5", theta_deg=0.0)
     nl = fj.simulate(sc, th, **KW80).attitude_urad
     lin = linear_steady_response(sc, th, **KW80).attitude_urad
-    nom = linear_steady_response(goes8(theta_deg=0.0), th, **KW80).attitude_urad
+    frozen = linear_steady_response(sc, th, track_angle=False, **KW80).attitude_urad
+    nom = fj.simulate(goes8(theta_deg=theta_deg), th, **KW80).attitude_urad
     rs = L.precompute(nl, 100.0)
+    ref = float(L.loss(nom, rs, 100.0))
     assert _rel(lin, nl) < 1e-4
-    assert float(L.loss(lin, rs, 100.0)) < 1e-6 * float(L.loss(nom, rs, 100.0))
+    assert float(L.loss(lin, rs, 100.0)) < 1e-6 * ref
+    assert _rel(frozen, nl) > 10 * _rel(lin, nl)
 
 
 def test_cli_frequencies_bode(tmp_path, capsys):

@@ -1,0 +1,236 @@
+"""A stiff ESDIRK solver for diffrax that keeps its Jacobian between steps.
+
+diffrax's ``Kvaerno5`` evaluates the Jacobian of the vector field and factorises
+``I - h gamma J`` at every step, then runs an optimistix root finder (a while loop) in
+each of its six implicit stages: about 475 us a step on the stepping problem, against
+about 50 us for an explicit step of similar work (benchmarks/README.md). Yet the Jacobian
+of the attitude dynamics at microradian amplitudes barely changes over a record: it
+depends on the array angle, which moves 0.007 deg a step, and on the attitude rates,
+which are microradians per second.
+
+[`Kvaerno5Chord`][] is a diffrax solver (an ``AbstractAdaptiveSolver``, used through
+``diffeqsolve`` with its controllers, ``SaveAt`` and adjoints) with the same Kvaerno
+(2004) 5(4) tableau, stage predictors and Hermite dense output as ``diffrax.Kvaerno5``.
+It solves each implicit stage by chord (modified Newton) iterations, as CVODES does:
+
+- the Jacobian ``J`` is kept in the solver state: evaluated (forward mode) at the start,
+  and again only when the iterations converge slowly (contraction rate above
+  ``slow_rate``) or fail;
+- the inverse iteration matrix ``W = (I - h gamma J)^{-1}`` is kept too and updated to
+  each new step size by two Newton-Schulz iterations (four 29 x 29 matrix products),
+  inverted afresh only when the step size changed much;
+- each implicit stage but the last makes one iteration (a matrix-vector product with
+  ``W``), the last makes two; their ratio is the contraction rate ``rho``, and the error
+  the single iterations may have left is estimated as ``max_i |delta_i| rho / (1 - rho)``
+  in the step-size controller's weighted RMS norm (``delta / (atol + rtol |y0|)``);
+- the step is accepted when that estimate is below ``kappa_fast`` (1: the error
+  tolerance itself). Otherwise it is redone with two iterations in every stage (to
+  diffrax's ``VeryChord`` test, ``kappa = 0.01``), then with a fresh Jacobian, and then
+  rejected (an infinite error estimate, so that the PID controller shrinks the step).
+
+For a linear system with an exact ``J`` one chord iteration solves a stage exactly; the
+stepping problem is linear to about ``rho ~ 1e-5`` (measured), so the single iterations
+leave errors far below the truncation error. ``tests/test_esdirk.py`` checks the solver
+against ``diffrax.Kvaerno5`` and against tight-tolerance references, on the stepping
+problem and on stiff and nonlinear test equations.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import ClassVar
+
+import diffrax
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+# Kvaerno (2004), 5(4) ESDIRK, as in diffrax.Kvaerno5 (diffrax/_solver/kvaerno5.py).
+_G = 0.26
+_A = np.zeros((7, 7))
+_A[1, :1] = [_G]
+_A[2, :2] = [0.13, 0.84033320996790809]
+_A[3, :3] = [0.22371961478320505, 0.47675532319799699, -0.06470895363112615]
+_A[4, :4] = [0.16648564323248321, 0.10450018841591720, 0.03631482272098715, -0.13090704451073998]
+_A[5, :5] = [
+    0.13855640231268224,
+    0.0,
+    -0.04245337201752043,
+    0.02446657898003141,
+    0.61943039072480676,
+]
+_A[6, :6] = [
+    0.13659751177640291,
+    0.0,
+    -0.05496908796538376,
+    -0.04118626728321046,
+    0.62993304899016403,
+    0.06962479448202728,
+]
+_C = np.array([0.0, 0.52, 1.230333209967908, 0.8957659843500759, 0.43639360985864756, 1.0, 1.0])
+# Error weights: b_sol - b_embedded, with b_sol = (A[6, :6], G) and b_embedded = (A[5, :5], G, 0).
+_B_ERR = np.array([*(_A[6, :5] - _A[5, :5]), _A[6, 5] - _G, _G])
+# Stage predictors (diffrax's, from OrdinaryDiffEq.jl).
+_P = np.zeros((7, 7))
+_P[1, :1] = [1.0]
+_P[2, :2] = [-1.366025403784441, 2.3660254037844357]
+_P[3, :3] = [-0.19650552613122207, 0.8113579546496623, 0.38514757148155954]
+_P[4, :4] = [0.10375304369958693, 0.937994698066431, -0.04174774176601781, 0.0]
+_P[5, :5] = [-0.17281112873898072, 0.6235784481025847, 0.5492326806363959, 0.0, 0.0]
+_P[6, :6] = [*_A[5, :5], _G]
+
+
+class _State(eqx.Module):
+    f0: jax.Array
+    """Vector field at the start of the step (FSAL)."""
+    jac: jax.Array
+    """The kept Jacobian of the vector field."""
+    W: jax.Array
+    """The inverse iteration matrix ``(I - h gamma J)^{-1}`` of the last step."""
+    refresh: jax.Array
+    """Re-evaluate the Jacobian at the start of the next step."""
+
+
+def _inverse(jac, h):
+    n = jac.shape[0]
+    return jax.lax.stop_gradient(jnp.linalg.inv(jnp.eye(n, dtype=jac.dtype) - (h * _G) * jac))
+
+
+def _iteration_inverse(jac, h, W_old):
+    """``(I - h gamma J)^{-1}``, updated from the last step's inverse by two Newton-Schulz
+    iterations (four 29 x 29 products instead of an LU and an inversion) when the step
+    size changed little: with ``E = I - A W_old``, ``X = W_old (I + E)(I + E^2)`` leaves
+    ``I - A X = E^4``. Inverted afresh when ``|E|_F >= 0.05`` (then ``|E^4| < 7e-6``)."""
+    n = jac.shape[0]
+    A = jnp.eye(n, dtype=jac.dtype) - (h * _G) * jac
+    E = jnp.eye(n, dtype=jac.dtype) - A @ W_old
+
+    def update():
+        X = W_old + W_old @ E
+        return X + X @ (E @ E)
+
+    small = jnp.sqrt(jnp.sum(E * E)) < 0.05
+    return jax.lax.stop_gradient(jax.lax.cond(small, update, lambda: _inverse(jac, h)))
+
+
+class Kvaerno5Chord(diffrax.AbstractAdaptiveSolver):
+    """Kvaerno's 5(4) ESDIRK with chord iterations on a kept Jacobian (see module doc).
+
+    For a single ``ODETerm`` whose state is a 1-D array. ``rtol``/``atol`` must be the
+    step-size controller's (they scale the convergence test).
+    """
+
+    rtol: float = eqx.field(static=True, default=1e-7)
+    atol: float = eqx.field(static=True, default=1e-13)
+    kappa_fast: float = eqx.field(static=True, default=1.0)
+    """Accept the fast attempt (``iterations`` per stage, kept Jacobian) when the error it
+    is estimated to leave in every stage is below ``kappa_fast`` (weighted RMS, so 1 is
+    the error tolerance)."""
+    kappa: float = eqx.field(static=True, default=1e-2)
+    """The same for the retry (fresh Jacobian, two iterations per stage): diffrax's
+    ``VeryChord`` default."""
+    iterations: int = eqx.field(static=True, default=1)
+    """Chord iterations in each implicit stage but the last."""
+    last_iterations: int = eqx.field(static=True, default=2)
+    """Chord iterations in the last stage (at least 2: they measure the contraction rate)."""
+    slow_rate: float = eqx.field(static=True, default=0.2)
+    """Re-evaluate the Jacobian after a step whose contraction rate exceeded this."""
+
+    term_structure: ClassVar = diffrax.AbstractTerm
+    interpolation_cls: ClassVar[Callable[..., diffrax.ThirdOrderHermitePolynomialInterpolation]] = (
+        diffrax.ThirdOrderHermitePolynomialInterpolation.from_k
+    )
+
+    def order(self, terms):
+        return 5
+
+    def error_order(self, terms):
+        return 5  # the embedded method is 4th order: error ~ h^5
+
+    def _jac(self, terms, t, y, args):
+        return jax.lax.stop_gradient(jax.jacfwd(lambda yy: terms.vf(t, yy, args))(y))
+
+    def init(self, terms, t0, t1, y0, args):
+        f0 = terms.vf(t0, y0, args)
+        jac = self._jac(terms, t0, y0, args)
+        W = _inverse(jac, t1 - t0)
+        return _State(f0=f0, jac=jac, W=W, refresh=jnp.array(False))
+
+    def func(self, terms, t0, y0, args):
+        return terms.vf(t0, y0, args)
+
+    def _attempt(self, terms, t0, t1, y0, args, f0, W, iterations, last_iterations, kappa):
+        """One try at the step with the Jacobian ``jac``: ``(y1, y_error, k0, k6, ok,
+        rate)``, ``ok`` False if a stage did not converge."""
+        h = t1 - t0
+        scale = jax.lax.stop_gradient(self.atol + self.rtol * jnp.abs(y0))
+
+        def wnorm(x):
+            return jnp.sqrt(jnp.mean((x / scale) ** 2))
+
+        ks = [h * f0]
+        sizes = []  # weighted size of each stage's last increment
+        rate = jnp.zeros((), dtype=y0.dtype)
+        for i in range(1, 7):
+            yi_partial = y0 + sum(_A[i, j] * ks[j] for j in range(i) if _A[i, j] != 0.0)
+            k = sum(_P[i, j] * ks[j] for j in range(i) if _P[i, j] != 0.0)
+            ti = t1 if _C[i] == 1.0 else t0 + _C[i] * h
+            prev = None
+            for _ in range(iterations if i < 6 else last_iterations):
+                g = k - h * terms.vf(ti, yi_partial + _G * k, args)
+                delta = W @ g
+                size = wnorm(delta)
+                k = k - delta
+                if prev is not None:
+                    rate = jnp.maximum(rate, size / prev)
+                prev = size
+            sizes.append(prev)
+            ks.append(k)
+        # The error left in a stage after its last iteration is about
+        # size * rate / (1 - rate), with the contraction rate measured where a stage made
+        # two or more iterations (the same matrix and step for every stage).
+        left = jnp.max(jnp.stack(sizes)) * rate / (1 - rate)
+        ok = (rate < 1) & (left < kappa)
+        y1 = y0 + sum(_A[6, j] * ks[j] for j in range(6) if _A[6, j] != 0.0) + _G * ks[6]
+        y_error = sum(_B_ERR[j] * ks[j] for j in range(7) if _B_ERR[j] != 0.0)
+        ok = ok & jnp.all(jnp.isfinite(y1))
+        return y1, y_error, ks[0], ks[6], ok, rate
+
+    def step(self, terms, t0, t1, y0, args, solver_state, made_jump):
+        f0 = jax.lax.cond(made_jump, lambda: terms.vf(t0, y0, args), lambda: solver_state.f0)
+        h = t1 - t0
+        jac = jax.lax.cond(
+            solver_state.refresh,
+            lambda: self._jac(terms, t0, y0, args),
+            lambda: solver_state.jac,
+        )
+        W = _iteration_inverse(jac, h, solver_state.W)
+        out = self._attempt(
+            terms, t0, t1, y0, args, f0, W, self.iterations, self.last_iterations, self.kappa_fast
+        )
+
+        # Fallbacks, each only when the one before failed: two iterations per stage on
+        # the same matrix (a poor predictor, typically just after a motor step); then
+        # a fresh Jacobian; then the step is rejected.
+        def fresh_jacobian():
+            fresh = self._jac(terms, t0, y0, args)
+            W = _inverse(fresh, h)
+            return fresh, W, self._attempt(terms, t0, t1, y0, args, f0, W, 2, 2, self.kappa)
+
+        def two_iterations():
+            again = self._attempt(terms, t0, t1, y0, args, f0, W, 2, 2, self.kappa)
+            return jax.lax.cond(again[4], lambda: (jac, W, again), fresh_jacobian)
+
+        jac, W, out = jax.lax.cond(out[4], lambda: (jac, W, out), two_iterations)
+        y1, y_error, k0, k6, ok, rate = out
+        y_error = jnp.where(ok, y_error, jnp.inf)
+        y1 = jnp.where(ok, y1, y0)
+        h = t1 - t0
+        dense_info = dict(y0=y0, y1=y1, k=jnp.stack([k0, k6]))
+        # Stiffly accurate: the last stage is h f(t1, y1), the next step's first stage.
+        state = _State(f0=jnp.where(ok, k6 / h, f0), jac=jac, W=W, refresh=rate > self.slow_rate)
+        return y1, y_error, dense_info, state, diffrax.RESULTS.successful
+
+
+__all__ = ["Kvaerno5Chord"]

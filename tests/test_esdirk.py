@@ -1,0 +1,89 @@
+"""The chord-iteration Kvaerno5 solver against diffrax's Kvaerno5 and exact solutions."""
+
+import diffrax
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+import flexjax as fj
+
+jax.config.update("jax_enable_x64", True)
+
+
+def _solve(solver, f, y0, t1, rtol, atol, ts):
+    ctrl = diffrax.PIDController(rtol=rtol, atol=atol)
+    sol = diffrax.diffeqsolve(
+        diffrax.ODETerm(f),
+        solver,
+        0.0,
+        t1,
+        1e-3,
+        y0,
+        saveat=diffrax.SaveAt(ts=ts),
+        stepsize_controller=ctrl,
+        max_steps=200_000,
+    )
+    return sol
+
+
+def test_stiff_linear_system_exact():
+    """y' = A y with eigenvalues from -1e4 to -0.1 and an oscillation: exact by expm."""
+    rng = np.random.default_rng(1)
+    Q, _ = np.linalg.qr(rng.standard_normal((6, 6)))
+    L = np.diag([-1e4, -300.0, -0.1, -2.0, 0.0, 0.0])
+    L[4, 5], L[5, 4] = 5.0, -5.0
+    A = jnp.asarray(Q @ L @ Q.T)
+    y0 = jnp.asarray(rng.standard_normal(6))
+    ts = jnp.linspace(0.0, 3.0, 31)
+    rtol, atol = 1e-8, 1e-10
+    sol = _solve(
+        fj.Kvaerno5Chord(rtol=rtol, atol=atol), lambda t, y, a: A @ y, y0, 3.0, rtol, atol, ts
+    )
+    exact = jnp.stack([jax.scipy.linalg.expm(A * t) @ y0 for t in ts])
+    assert float(jnp.max(jnp.abs(sol.ys - exact))) < 1e-6
+
+
+def test_nonlinear_van_der_pol_matches_diffrax():
+    """Stiff, strongly nonlinear (mu = 100): the kept Jacobian must be refreshed."""
+    mu = 100.0
+
+    def f(t, y, args):
+        return jnp.array([y[1], mu * ((1 - y[0] ** 2) * y[1]) - y[0]])
+
+    y0 = jnp.array([2.0, 0.0])
+    ts = jnp.linspace(0.0, 150.0, 16)
+    rtol, atol = 1e-8, 1e-10
+    a = _solve(fj.Kvaerno5Chord(rtol=rtol, atol=atol), f, y0, 150.0, rtol, atol, ts)
+    ref = _solve(diffrax.Kvaerno5(), f, y0, 150.0, 1e-12, 1e-14, ts)
+    assert float(jnp.max(jnp.abs(a.ys[:, 0] - ref.ys[:, 0]))) < 1e-4
+    assert int(a.stats["num_steps"]) < 50_000
+
+
+def test_stepping_problem_agrees_with_diffrax_kvaerno5():
+    sc = fj.load_spacecraft("data/goes8.toml")
+    kw = dict(duration_s=5.0, fs_hz=100.0, start="rest")
+    ref = fj.simulate(
+        sc, 0.0, config=fj.SolverConfig(solver="dopri8", rtol=1e-12, atol=1e-18), **kw
+    )
+    ours = fj.simulate(sc, 0.0, **kw)
+    theirs = fj.simulate(sc, 0.0, config=fj.SolverConfig(solver="diffrax-kvaerno5"), **kw)
+    scale = float(jnp.max(jnp.abs(ref.attitude)))
+    e_ours = float(jnp.max(jnp.abs(ours.attitude - ref.attitude))) / scale
+    e_theirs = float(jnp.max(jnp.abs(theirs.attitude - ref.attitude))) / scale
+    # Same tableau, same controller: errors of the same size, and small.
+    assert e_ours < 1e-6
+    assert e_ours < 3 * e_theirs + 1e-9
+    assert abs(int(ours.num_steps) - int(theirs.num_steps)) < 0.1 * int(theirs.num_steps)
+
+
+def test_tightening_tolerance_converges():
+    sc = fj.load_spacecraft("data/goes8.toml")
+    kw = dict(duration_s=4.0, fs_hz=100.0, start="rest")
+    ref = fj.simulate(
+        sc, 0.0, config=fj.SolverConfig(solver="dopri8", rtol=1e-12, atol=1e-18), **kw
+    )
+    errs = []
+    for rtol in (1e-6, 1e-8, 1e-10):
+        sim = fj.simulate(sc, 0.0, config=fj.SolverConfig(rtol=rtol, atol=rtol * 1e-6), **kw)
+        errs.append(float(jnp.max(jnp.abs(sim.attitude - ref.attitude))))
+    assert errs[1] < 0.1 * errs[0] and errs[2] < 0.1 * errs[1], errs
