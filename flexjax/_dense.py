@@ -14,13 +14,17 @@ import jax.numpy as jnp
 
 
 def _gauss_jordan(A, B):
+    """``A^{-1} B``: the eliminations are computed from ``A`` and applied to ``B``, so that
+    the result is visibly linear in ``B`` (JAX transposes it for reverse mode)."""
     n = A.shape[0]
-    Ab = jnp.concatenate([A, B], axis=1)
     for k in range(n):
-        row = Ab[k] / Ab[k, k]
-        col = Ab[:, k].at[k].set(0.0)
-        Ab = (Ab - jnp.outer(col, row)).at[k].set(row)
-    return Ab[:, n:]
+        piv = A[k, k]
+        row_a = A[k] / piv
+        col = A[:, k].at[k].set(0.0)
+        A = (A - jnp.outer(col, row_a)).at[k].set(row_a)
+        row_b = B[k] / piv
+        B = (B - jnp.outer(col, row_b)).at[k].set(row_b)
+    return B
 
 
 @jax.custom_jvp

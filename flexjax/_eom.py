@@ -25,7 +25,6 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Float
 
-from ._dense import spd_solve
 from ._kinematics import quat_rate, quat_to_matrix
 from ._mass_matrix import MassMatrixSeries, kinetic_energy, mass_matrix, mass_matrix_series
 from ._spacecraft import Spacecraft
@@ -223,7 +222,7 @@ class Dynamics(eqx.Module):
         else:
             U = jnp.zeros(J, v.dtype)
         f = jnp.concatenate([jnp.zeros(6, v.dtype), U, f_modes]) - G
-        vdot = spd_solve(M, f)
+        vdot = jnp.linalg.solve(M, f)
         Rdot = quat_to_matrix(q) @ V
         qdot = quat_rate(q, w)
         return jnp.concatenate([Rdot, qdot, v[6:], vdot])

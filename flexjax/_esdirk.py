@@ -24,9 +24,12 @@ It solves each implicit stage by chord (modified Newton) iterations, as CVODES d
   the single iterations may have left is estimated as ``max_i |delta_i| rho / (1 - rho)``
   in the step-size controller's weighted RMS norm (``delta / (atol + rtol |y0|)``);
 - the step is accepted when that estimate is below ``kappa_fast`` (1: the error
-  tolerance itself). Otherwise it is redone with two iterations in every stage (to
-  diffrax's ``VeryChord`` test, ``kappa = 0.01``), then with a fresh Jacobian, and then
-  rejected (an infinite error estimate, so that the PID controller shrinks the step).
+  tolerance itself). Otherwise it is redone with a fresh Jacobian and two iterations in
+  every stage (to diffrax's ``VeryChord`` test, ``kappa = 0.01``), and then rejected (an
+  infinite error estimate, so that the PID controller shrinks the step);
+- the stages are a ``lax.scan`` (one copy of the vector field in the compiled program):
+  an unrolled version compiled its reverse-mode gradient 3.7x slower than diffrax's
+  ``Kvaerno5`` (248 s against 68 s).
 
 For a linear system with an exact ``J`` one chord iteration solves a stage exactly; the
 stepping problem is linear to about ``rho ~ 1e-5`` (measured), so the single iterations
@@ -131,9 +134,8 @@ class Kvaerno5Chord(diffrax.AbstractAdaptiveSolver):
     """The same for the retry (fresh Jacobian, two iterations per stage): diffrax's
     ``VeryChord`` default."""
     iterations: int = eqx.field(static=True, default=1)
-    """Chord iterations in each implicit stage but the last."""
-    last_iterations: int = eqx.field(static=True, default=2)
-    """Chord iterations in the last stage (at least 2: they measure the contraction rate)."""
+    """Chord iterations in each implicit stage but the last (1 or 2; the last makes 2:
+    they measure the contraction rate)."""
     slow_rate: float = eqx.field(static=True, default=0.2)
     """Re-evaluate the Jacobian after a step whose contraction rate exceeded this."""
 
@@ -160,40 +162,62 @@ class Kvaerno5Chord(diffrax.AbstractAdaptiveSolver):
     def func(self, terms, t0, y0, args):
         return terms.vf(t0, y0, args)
 
-    def _attempt(self, terms, t0, t1, y0, args, f0, W, iterations, last_iterations, kappa):
-        """One try at the step with the Jacobian ``jac``: ``(y1, y_error, k0, k6, ok,
-        rate)``, ``ok`` False if a stage did not converge."""
+    def _attempt(self, terms, t0, t1, y0, args, f0, W, iterations, kappa):
+        """One try at the step with the inverse iteration matrix ``W``: ``(y1, y_error,
+        k0, k6, ok, rate)``, ``ok`` False if the iterations did not converge.
+
+        The six implicit stages are one ``lax.scan`` (one copy of the vector field in the
+        compiled program, as diffrax's own stage loop); ``iterations`` is 1 (the second
+        iteration only in the last stage, under a ``lax.cond``) or 2 (every stage)."""
         h = t1 - t0
         scale = jax.lax.stop_gradient(self.atol + self.rtol * jnp.abs(y0))
 
         def wnorm(x):
             return jnp.sqrt(jnp.mean((x / scale) ** 2))
 
-        ks = [h * f0]
-        sizes = []  # weighted size of each stage's last increment
-        rate = jnp.zeros((), dtype=y0.dtype)
-        for i in range(1, 7):
-            yi_partial = y0 + sum(_A[i, j] * ks[j] for j in range(i) if _A[i, j] != 0.0)
-            k = sum(_P[i, j] * ks[j] for j in range(i) if _P[i, j] != 0.0)
-            ti = t1 if _C[i] == 1.0 else t0 + _C[i] * h
-            prev = None
-            for _ in range(iterations if i < 6 else last_iterations):
-                g = k - h * terms.vf(ti, yi_partial + _G * k, args)
-                delta = W @ g
-                size = wnorm(delta)
-                k = k - delta
-                if prev is not None:
-                    rate = jnp.maximum(rate, size / prev)
-                prev = size
-            sizes.append(prev)
-            ks.append(k)
+        def iterate(ti, yi_partial, k):
+            g = k - h * terms.vf(ti, yi_partial + _G * k, args)
+            delta = W @ g
+            return k - delta, wnorm(delta)
+
+        ks0 = jnp.zeros((7,) + y0.shape, y0.dtype).at[0].set(h * f0)
+
+        def stage(carry, inp):
+            ks, rate, biggest = carry
+            i, a_row, p_row, c_i = inp
+            yi_partial = y0 + a_row @ ks
+            k = p_row @ ks
+            ti = jnp.where(c_i == 1.0, t1, t0 + c_i * h)
+            k, size1 = iterate(ti, yi_partial, k)
+
+            def second(k):
+                k2, size2 = iterate(ti, yi_partial, k)
+                return k2, size2, size2 / size1
+
+            if iterations >= 2:
+                k, size, r = second(k)
+            else:
+                k, size, r = jax.lax.cond(
+                    i == 6, second, lambda k: (k, size1, jnp.zeros_like(size1)), k
+                )
+            return (ks.at[i].set(k), jnp.maximum(rate, r), jnp.maximum(biggest, size)), None
+
+        zero = jnp.zeros((), y0.dtype)
+        xs = (
+            jnp.arange(1, 7),
+            jnp.asarray(_A[1:], dtype=y0.dtype),
+            jnp.asarray(_P[1:], dtype=y0.dtype),
+            jnp.asarray(_C[1:], dtype=y0.dtype),
+        )
+        (ks, rate, biggest), _ = jax.lax.scan(stage, (ks0, zero, zero), xs)
         # The error left in a stage after its last iteration is about
         # size * rate / (1 - rate), with the contraction rate measured where a stage made
-        # two or more iterations (the same matrix and step for every stage).
-        left = jnp.max(jnp.stack(sizes)) * rate / (1 - rate)
+        # two iterations (the same matrix and step for every stage).
+        left = biggest * rate / (1 - rate)
         ok = (rate < 1) & (left < kappa)
-        y1 = y0 + sum(_A[6, j] * ks[j] for j in range(6) if _A[6, j] != 0.0) + _G * ks[6]
-        y_error = sum(_B_ERR[j] * ks[j] for j in range(7) if _B_ERR[j] != 0.0)
+        b_sol = jnp.asarray(np.concatenate([_A[6, :6], [_G]]), dtype=y0.dtype)
+        y1 = y0 + b_sol @ ks
+        y_error = jnp.asarray(_B_ERR, dtype=y0.dtype) @ ks
         ok = ok & jnp.all(jnp.isfinite(y1))
         return y1, y_error, ks[0], ks[6], ok, rate
 
@@ -206,23 +230,16 @@ class Kvaerno5Chord(diffrax.AbstractAdaptiveSolver):
             lambda: solver_state.jac,
         )
         W = _iteration_inverse(jac, h, solver_state.W)
-        out = self._attempt(
-            terms, t0, t1, y0, args, f0, W, self.iterations, self.last_iterations, self.kappa_fast
-        )
+        out = self._attempt(terms, t0, t1, y0, args, f0, W, self.iterations, self.kappa_fast)
 
-        # Fallbacks, each only when the one before failed: two iterations per stage on
-        # the same matrix (a poor predictor, typically just after a motor step); then
-        # a fresh Jacobian; then the step is rejected.
+        # Fallback when the fast attempt fails: a fresh Jacobian and two iterations in every
+        # stage (to diffrax's VeryChord test); if that fails too, the step is rejected.
         def fresh_jacobian():
             fresh = self._jac(terms, t0, y0, args)
             W = _inverse(fresh, h)
-            return fresh, W, self._attempt(terms, t0, t1, y0, args, f0, W, 2, 2, self.kappa)
+            return fresh, W, self._attempt(terms, t0, t1, y0, args, f0, W, 2, self.kappa)
 
-        def two_iterations():
-            again = self._attempt(terms, t0, t1, y0, args, f0, W, 2, 2, self.kappa)
-            return jax.lax.cond(again[4], lambda: (jac, W, again), fresh_jacobian)
-
-        jac, W, out = jax.lax.cond(out[4], lambda: (jac, W, out), two_iterations)
+        jac, W, out = jax.lax.cond(out[4], lambda: (jac, W, out), fresh_jacobian)
         y1, y_error, k0, k6, ok, rate = out
         y_error = jnp.where(ok, y_error, jnp.inf)
         y1 = jnp.where(ok, y1, y0)
