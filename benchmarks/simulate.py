@@ -317,11 +317,11 @@ def main_benchmark(args) -> dict:
     plan = [
         (
             "flexjax kvaerno5 (implicit, default)",
-            lambda: run_flexjax(sc, duration, "kvaerno5", repeats=args.repeats),
+            lambda: run_flexjax(sc, duration, "kvaerno5", repeats=min(args.repeats, 2)),
         ),
         (
-            "flexjax diffrax-kvaerno5 (diffrax.Kvaerno5 as shipped)",
-            lambda: run_flexjax(sc, duration, "diffrax-kvaerno5", repeats=min(args.repeats, 2)),
+            "flexjax kvaerno5chord (Kvaerno5Chord, forward runs only)",
+            lambda: run_flexjax(sc, duration, "kvaerno5chord", repeats=args.repeats),
         ),
         (
             "flexjax tsit5 (explicit)",

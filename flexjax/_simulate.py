@@ -1,7 +1,7 @@
 """Simulation of the stepping response: one jit-compiled entry point, [`simulate`][].
 
-The default solver is the stiff, L-stable Kvaerno 5(4) ESDIRK as a diffrax solver that
-keeps its Jacobian between steps ([`Kvaerno5Chord`][], ``flexjax/_esdirk.py``), with an
+The default solver is diffrax's stiff, L-stable ESDIRK ``Kvaerno5`` (``kvaerno5chord``,
+the same method keeping its Jacobian between steps, is faster for forward runs), with an
 adaptive PID step-size controller at ``rtol = 1e-7`` (the paper: "a tolerance of at least 1e-7 on the
 states"). ``atol = 1e-13`` is ``rtol`` times one microradian (or one microunit of any
 state: positions [m], modal amplitudes [sqrt(kg) m], rates [1/s]), so the error allowed
@@ -25,8 +25,8 @@ from ._spacecraft import Spacecraft
 from ._steady import periodic_state, step_period
 
 IMPLICIT_SOLVERS = {
-    "kvaerno5": Kvaerno5Chord,
-    "diffrax-kvaerno5": diffrax.Kvaerno5,
+    "kvaerno5": diffrax.Kvaerno5,
+    "kvaerno5chord": Kvaerno5Chord,
     "kvaerno4": diffrax.Kvaerno4,
     "kvaerno3": diffrax.Kvaerno3,
 }
@@ -42,10 +42,11 @@ class SolverConfig(eqx.Module):
     """Integrator settings (all static: changing them recompiles)."""
 
     solver: str = eqx.field(static=True, default="kvaerno5")
-    """One of ``SOLVERS``: implicit ``kvaerno5`` (default: [`Kvaerno5Chord`][], the
-    Kvaerno 5(4) ESDIRK with chord iterations on a kept Jacobian), ``diffrax-kvaerno5``
-    (``diffrax.Kvaerno5`` as shipped: the same tableau, Jacobian and root finder anew at
-    every step; 5-8x slower here), ``kvaerno4``, ``kvaerno3``; explicit ``tsit5``,
+    """One of ``SOLVERS``: implicit ``kvaerno5`` (default, ``diffrax.Kvaerno5``),
+    ``kvaerno5chord`` ([`Kvaerno5Chord`][]: the same tableau with chord iterations on a
+    kept Jacobian, 7.5x faster for forward runs, but its parameter gradients are wrong by
+    1-25 % (tests/test_linear.py::test_gradients_match_nonlinear_path, under
+    investigation): not for fits), ``kvaerno4``, ``kvaerno3``; explicit ``tsit5``,
     ``dopri5``, ``dopri8`` for comparison."""
     rtol: float = eqx.field(static=True, default=1e-7)
     atol: float = eqx.field(static=True, default=1e-13)

@@ -65,8 +65,8 @@ def test_stepping_problem_agrees_with_diffrax_kvaerno5():
     ref = fj.simulate(
         sc, 0.0, config=fj.SolverConfig(solver="dopri8", rtol=1e-12, atol=1e-18), **kw
     )
-    ours = fj.simulate(sc, 0.0, **kw)
-    theirs = fj.simulate(sc, 0.0, config=fj.SolverConfig(solver="diffrax-kvaerno5"), **kw)
+    ours = fj.simulate(sc, 0.0, config=fj.SolverConfig(solver="kvaerno5chord"), **kw)
+    theirs = fj.simulate(sc, 0.0, config=fj.SolverConfig(solver="kvaerno5"), **kw)
     scale = float(jnp.max(jnp.abs(ref.attitude)))
     e_ours = float(jnp.max(jnp.abs(ours.attitude - ref.attitude))) / scale
     e_theirs = float(jnp.max(jnp.abs(theirs.attitude - ref.attitude))) / scale
@@ -84,6 +84,7 @@ def test_tightening_tolerance_converges():
     )
     errs = []
     for rtol in (1e-6, 1e-8, 1e-10):
-        sim = fj.simulate(sc, 0.0, config=fj.SolverConfig(rtol=rtol, atol=rtol * 1e-6), **kw)
+        cfg = fj.SolverConfig(solver="kvaerno5chord", rtol=rtol, atol=rtol * 1e-6)
+        sim = fj.simulate(sc, 0.0, config=cfg, **kw)
         errs.append(float(jnp.max(jnp.abs(sim.attitude - ref.attitude))))
     assert errs[1] < 0.1 * errs[0] and errs[2] < 0.1 * errs[1], errs

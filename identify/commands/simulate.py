@@ -43,8 +43,9 @@ def register(subparsers) -> None:
     p.add_argument(
         "--solver",
         default="kvaerno5",
-        help="kvaerno5 (default, implicit, Jacobian kept between steps), diffrax-kvaerno5 "
-        "(diffrax.Kvaerno5 as shipped), kvaerno3/4, tsit5, dopri5, dopri8",
+        help="kvaerno5 (default, implicit, diffrax.Kvaerno5), kvaerno5chord (the same "
+        "method with its Jacobian kept between steps: faster, forward runs only), "
+        "kvaerno3/4, tsit5, dopri5, dopri8",
     )
     p.add_argument("--rtol", type=float, default=1e-7, help="relative tolerance (default 1e-7)")
     p.add_argument("--atol", type=float, default=1e-13, help="absolute tolerance (default 1e-13)")
