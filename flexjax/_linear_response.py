@@ -74,7 +74,7 @@ from jaxtyping import Array, Complex, Float
 from ._linearise import flexible_model
 from ._simulate import _sample_times_np
 from ._spacecraft import Spacecraft
-from ._steady import step_period
+from ._steady import periodic_flexible_state, step_period
 
 __all__ = ["LinearResponse", "linear_steady_response", "state_space", "frequency_response"]
 
@@ -231,6 +231,24 @@ def _response_impl(sc: Spacecraft, theta0, phase, duration_s: float, fs_hz: floa
     return LinearResponse(t=jnp.asarray(ts_np), attitude=phi - phi[0])
 
 
+def _carry_across_steps(first, m_np, Es, Cs, z_star, delta):
+    """States just after each step (relative to the commanded angle) and the attitude
+    there: ``w+_m = w-_m - delta``, ``w-_(m+1) = E_m w+_m`` from ``w-_first = z*``, and
+    ``phi_(m+1) = phi_m + C_m (w-_(m+1) - w+_m)`` (the bus rate ``R_m xdot`` integrates
+    exactly to ``R_m`` times the change of ``x``, which is continuous at steps)."""
+
+    def body(w_minus, inp):
+        m, E = inp
+        w_minus = jnp.where(m == first, z_star, w_minus)
+        w_plus = w_minus - delta
+        return E @ w_plus, (w_plus, E @ w_plus)
+
+    _, (w_plus, w_next) = jax.lax.scan(body, z_star, (jnp.asarray(m_np), Es))
+    turn = jnp.einsum("mac,mc->ma", Cs, w_next - w_plus)
+    phi_steps = jnp.concatenate([jnp.zeros((1, 3)), jnp.cumsum(turn, axis=0)[:-1]], axis=0)
+    return w_plus, phi_steps
+
+
 def _tracking_exact_impl(sc: Spacecraft, theta0, phase, duration_s: float, fs_hz: float):
     """The linear response with the model re-linearised at every step's commanded angle
     (module docstring, "Tracking the array angle"): every matrix evaluated at every step's
@@ -251,24 +269,10 @@ def _tracking_exact_impl(sc: Spacecraft, theta0, phase, duration_s: float, fs_hz
     A0, _, _, _ = state_space(sc, theta0)
     As, _, Cs, _ = jax.vmap(lambda th: state_space(sc, th))(thetas)  # (n_m, 2n, 2n), (n_m, 3, 2n)
     delta = jnp.zeros(A0.shape[0]).at[:J].set(steps)
-    eye = jnp.eye(A0.shape[0])
-    z_star = -jnp.linalg.solve(eye - jsl.expm(A0 * T), jsl.expm(A0 * T) @ delta)
+    z_star = periodic_flexible_state(sc, theta0)  # the nonlinear simulation's start
     Ads = jax.vmap(lambda A: jsl.expm(A * dt))(As)
     Es = jax.vmap(lambda A: jsl.expm(A * T))(As)
-
-    # States just after each step (w relative to the commanded angle), sequentially:
-    # w+_m = w-_m - delta, w-_{m+1} = expm(A_m T) w+_m; w-_first = z*.
-    def body(w_minus, inp):
-        m, E = inp
-        w_minus = jnp.where(m == first, z_star, w_minus)
-        w_plus = w_minus - delta
-        return E @ w_plus, (w_plus, E @ w_plus)
-
-    _, (w_plus, w_next) = jax.lax.scan(body, z_star, (jnp.asarray(m_np), Es))
-    # Attitude at each step time: phi_{m+1} = phi_m + C_m (w-_{m+1} - w+_m) (bus rate
-    # R_m xdot integrates exactly to R_m times the change of x, continuous at steps).
-    turn = jnp.einsum("mac,mc->ma", Cs, w_next - w_plus)
-    phi_steps = jnp.concatenate([jnp.zeros((1, 3)), jnp.cumsum(turn, axis=0)[:-1]], axis=0)
+    w_plus, phi_steps = _carry_across_steps(first, m_np, Es, Cs, z_star, delta)
 
     # First sample after step m and its delay eps_m (as in _response_impl).
     pf = phase * fs_hz
@@ -360,20 +364,9 @@ def _tracking_impl(sc: Spacecraft, theta0, phase, duration_s: float, fs_hz: floa
 
     A0, _, _, _ = state_space(sc, theta0)
     delta = jnp.zeros(A0.shape[0]).at[:J].set(steps)
-    eye = jnp.eye(A0.shape[0])
-    Phi0 = jsl.expm(A0 * T)
-    z_star = -jnp.linalg.solve(eye - Phi0, Phi0 @ delta)
+    z_star = periodic_flexible_state(sc, theta0)
     Es, Cs = at("E"), at("C")
-
-    def body(w_minus, inp):
-        m, E = inp
-        w_minus = jnp.where(m == first, z_star, w_minus)
-        w_plus = w_minus - delta
-        return E @ w_plus, (w_plus, E @ w_plus)
-
-    _, (w_plus, w_next) = jax.lax.scan(body, z_star, (jnp.asarray(m_np), Es))
-    turn = jnp.einsum("mac,mc->ma", Cs, w_next - w_plus)
-    phi_steps = jnp.concatenate([jnp.zeros((1, 3)), jnp.cumsum(turn, axis=0)[:-1]], axis=0)
+    w_plus, phi_steps = _carry_across_steps(first, m_np, Es, Cs, z_star, delta)
 
     # w at the first sample after step m: expm(A_m eps_m) w+_m with
     # expm(A eps_m) = expm(A a dt) Ad^c_m expm(-A f_m dt) (as in _response_impl).
