@@ -26,6 +26,7 @@ from ._simulate import SOLVERS as SOLVERS
 from ._simulate import Simulation as Simulation
 from ._simulate import SimulationError as SimulationError
 from ._simulate import SolverConfig as SolverConfig
+from ._simulate import default_adjoint as default_adjoint
 from ._simulate import sample_times as sample_times
 from ._simulate import simulate as simulate
 from ._spacecraft import Appendage as Appendage

@@ -138,6 +138,13 @@ class Kvaerno5Chord(diffrax.AbstractAdaptiveSolver):
     they measure the contraction rate)."""
     slow_rate: float = eqx.field(static=True, default=0.2)
     """Re-evaluate the Jacobian after a step whose contraction rate exceeded this."""
+    clip_stage_times: bool = eqx.field(static=True, default=False)
+    """Evaluate every stage at a time in ``[t0, t1]``: ``min(t0 + c_i h, t1)``. Kvaerno5's
+    second stage lies beyond the step (``c_2 = 1.23``); when the field jumps at ``t1`` (a
+    step ending on a ``jump_ts``), that stage sees the next interval's field, its error
+    estimate is large and the step is rejected again and again as it creeps up to the
+    jump. Exact only for a field that is autonomous between its jump times (piecewise
+    constant inputs, as the stepper command); leave False otherwise."""
 
     term_structure: ClassVar = diffrax.AbstractTerm
     interpolation_cls: ClassVar[Callable[..., diffrax.ThirdOrderHermitePolynomialInterpolation]] = (
@@ -164,7 +171,8 @@ class Kvaerno5Chord(diffrax.AbstractAdaptiveSolver):
 
     def _attempt(self, terms, t0, t1, y0, args, f0, W, iterations, kappa):
         """One try at the step with the inverse iteration matrix ``W``: ``(y1, y_error,
-        k0, k6, ok, rate)``, ``ok`` False if the iterations did not converge.
+        k0, k6, f1, ok, rate)``, ``f1`` the field at the last stage's previous iterate,
+        ``ok`` False if the iterations did not converge.
 
         The six implicit stages are one ``lax.scan`` (one copy of the vector field in the
         compiled program, as diffrax's own stage loop); ``iterations`` is 1 (the second
@@ -176,31 +184,34 @@ class Kvaerno5Chord(diffrax.AbstractAdaptiveSolver):
             return jnp.sqrt(jnp.mean((x / scale) ** 2))
 
         def iterate(ti, yi_partial, k):
-            g = k - h * terms.vf(ti, yi_partial + _G * k, args)
-            delta = W @ g
-            return k - delta, wnorm(delta)
+            fk = terms.vf(ti, yi_partial + _G * k, args)
+            delta = W @ (k - h * fk)
+            return k - delta, wnorm(delta), fk
 
         ks0 = jnp.zeros((7,) + y0.shape, y0.dtype).at[0].set(h * f0)
 
         def stage(carry, inp):
-            ks, rate, biggest = carry
+            ks, rate, biggest, _ = carry
             i, a_row, p_row, c_i = inp
             yi_partial = y0 + a_row @ ks
             k = p_row @ ks
             ti = jnp.where(c_i == 1.0, t1, t0 + c_i * h)
-            k, size1 = iterate(ti, yi_partial, k)
+            if self.clip_stage_times:
+                ti = jnp.minimum(ti, t1)
+            k, size1, fk = iterate(ti, yi_partial, k)
 
-            def second(k):
-                k2, size2 = iterate(ti, yi_partial, k)
-                return k2, size2, size2 / size1
+            def second(k, fk):
+                k2, size2, fk2 = iterate(ti, yi_partial, k)
+                return k2, size2, size2 / size1, fk2
 
             if iterations >= 2:
-                k, size, r = second(k)
+                k, size, r, fk = second(k, fk)
             else:
-                k, size, r = jax.lax.cond(
-                    i == 6, second, lambda k: (k, size1, jnp.zeros_like(size1)), k
+                k, size, r, fk = jax.lax.cond(
+                    i == 6, second, lambda k, fk: (k, size1, jnp.zeros_like(size1), fk), k, fk
                 )
-            return (ks.at[i].set(k), jnp.maximum(rate, r), jnp.maximum(biggest, size)), None
+            carry = (ks.at[i].set(k), jnp.maximum(rate, r), jnp.maximum(biggest, size), fk)
+            return carry, None
 
         zero = jnp.zeros((), y0.dtype)
         xs = (
@@ -209,7 +220,7 @@ class Kvaerno5Chord(diffrax.AbstractAdaptiveSolver):
             jnp.asarray(_P[1:], dtype=y0.dtype),
             jnp.asarray(_C[1:], dtype=y0.dtype),
         )
-        (ks, rate, biggest), _ = jax.lax.scan(stage, (ks0, zero, zero), xs)
+        (ks, rate, biggest, f_last), _ = jax.lax.scan(stage, (ks0, zero, zero, f0), xs)
         # The error left in a stage after its last iteration is about
         # size * rate / (1 - rate), with the contraction rate measured where a stage made
         # two iterations (the same matrix and step for every stage).
@@ -219,7 +230,7 @@ class Kvaerno5Chord(diffrax.AbstractAdaptiveSolver):
         y1 = y0 + b_sol @ ks
         y_error = jnp.asarray(_B_ERR, dtype=y0.dtype) @ ks
         ok = ok & jnp.all(jnp.isfinite(y1))
-        return y1, y_error, ks[0], ks[6], ok, rate
+        return y1, y_error, ks[0], ks[6], f_last, ok, rate
 
     def step(self, terms, t0, t1, y0, args, solver_state, made_jump):
         f0 = jax.lax.cond(made_jump, lambda: terms.vf(t0, y0, args), lambda: solver_state.f0)
@@ -239,14 +250,20 @@ class Kvaerno5Chord(diffrax.AbstractAdaptiveSolver):
             W = _inverse(fresh, h)
             return fresh, W, self._attempt(terms, t0, t1, y0, args, f0, W, 2, self.kappa)
 
-        jac, W, out = jax.lax.cond(out[4], lambda: (jac, W, out), fresh_jacobian)
-        y1, y_error, k0, k6, ok, rate = out
+        jac, W, out = jax.lax.cond(out[5], lambda: (jac, W, out), fresh_jacobian)
+        y1, y_error, k0, k6, f1, ok, rate = out
         y_error = jnp.where(ok, y_error, jnp.inf)
         y1 = jnp.where(ok, y1, y0)
         h = t1 - t0
         dense_info = dict(y0=y0, y1=y1, k=jnp.stack([k0, k6]))
-        # Stiffly accurate: the last stage is h f(t1, y1), the next step's first stage.
-        state = _State(f0=jnp.where(ok, k6 / h, f0), jac=jac, W=W, refresh=rate > self.slow_rate)
+        # Stiffly accurate: the next step's first stage is h f(t1, y1). f(t1, y1) is taken
+        # as the field at the last stage's previous iterate (it differs from y1 by that
+        # iteration's correction, within the tolerance times the contraction rate), not as
+        # k6 / h. With the quotient, the f0 that RecursiveCheckpointAdjoint's backward pass
+        # recomputed differed in its last bits from the forward pass's (the only input of a
+        # step that did), the recomputed steps then drifted from the forward ones, and the
+        # reverse-mode gradients were 1-25 % wrong (tests/test_esdirk.py checks this).
+        state = _State(f0=jnp.where(ok, f1, f0), jac=jac, W=W, refresh=rate > self.slow_rate)
         return y1, y_error, dense_info, state, diffrax.RESULTS.successful
 
 

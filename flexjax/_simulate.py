@@ -1,7 +1,7 @@
 """Simulation of the stepping response: one jit-compiled entry point, [`simulate`][].
 
-The default solver is diffrax's stiff, L-stable ESDIRK ``Kvaerno5`` (``kvaerno5chord``,
-the same method keeping its Jacobian between steps, is faster for forward runs), with an
+The default solver is [`Kvaerno5Chord`][], Kvaerno's stiff, L-stable 5(4) ESDIRK keeping its
+Jacobian between steps (``kvaerno5`` is diffrax's own, 7-10x slower), with an
 adaptive PID step-size controller at ``rtol = 1e-7`` (the paper: "a tolerance of at least 1e-7 on the
 states"). ``atol = 1e-13`` is ``rtol`` times one microradian (or one microunit of any
 state: positions [m], modal amplitudes [sqrt(kg) m], rates [1/s]), so the error allowed
@@ -41,13 +41,12 @@ SOLVERS = {**IMPLICIT_SOLVERS, **EXPLICIT_SOLVERS}
 class SolverConfig(eqx.Module):
     """Integrator settings (all static: changing them recompiles)."""
 
-    solver: str = eqx.field(static=True, default="kvaerno5")
-    """One of ``SOLVERS``: implicit ``kvaerno5`` (default, ``diffrax.Kvaerno5``),
-    ``kvaerno5chord`` ([`Kvaerno5Chord`][]: the same tableau with chord iterations on a
-    kept Jacobian, 7.5x faster for forward runs, but its parameter gradients are wrong by
-    1-25 % (tests/test_linear.py::test_gradients_match_nonlinear_path, under
-    investigation): not for fits), ``kvaerno4``, ``kvaerno3``; explicit ``tsit5``,
-    ``dopri5``, ``dopri8`` for comparison."""
+    solver: str = eqx.field(static=True, default="kvaerno5chord")
+    """One of ``SOLVERS``: implicit ``kvaerno5chord`` (default, [`Kvaerno5Chord`][]:
+    Kvaerno's 5(4) ESDIRK with chord iterations on a kept Jacobian, differentiated in
+    forward mode), ``kvaerno5`` (``diffrax.Kvaerno5``, the same tableau with a Jacobian and
+    LU every step: 7-10x slower, but differentiable in reverse mode too), ``kvaerno4``,
+    ``kvaerno3``; explicit ``tsit5``, ``dopri5``, ``dopri8`` for comparison."""
     rtol: float = eqx.field(static=True, default=1e-7)
     atol: float = eqx.field(static=True, default=1e-13)
     dt0: float = eqx.field(static=True, default=1e-3)
@@ -105,7 +104,8 @@ def sample_times(duration_s: float, fs_hz: float) -> jnp.ndarray:
 def _make_solver(config):
     cls = SOLVERS[config.solver]
     if cls is Kvaerno5Chord:
-        return cls(rtol=config.rtol, atol=config.atol)
+        # The field is autonomous between motor steps (the command is piecewise constant).
+        return cls(rtol=config.rtol, atol=config.atol, clip_stage_times=True)
     return cls()
 
 
@@ -233,9 +233,12 @@ def simulate(
     - `phase_s`: time of the first motor step after t = 0 [s], in [0, period).
     - `throw`: raise [`SimulationError`][] on solver failure (outside jit); with False,
       check ``Simulation.ok`` yourself (for vmapped sweeps).
+    - `adjoint`: how diffrax differentiates the solve; default [`default_adjoint`][]
+      (forward mode for the default solver, which refuses reverse-mode adjoints).
     """
     config = SolverConfig() if config is None else config
-    adjoint = diffrax.RecursiveCheckpointAdjoint() if adjoint is None else adjoint
+    adjoint = default_adjoint(config) if adjoint is None else adjoint
+    _check_adjoint(config, adjoint)
     theta0 = jnp.atleast_1d(jnp.asarray(theta0_rad, dtype=float))
     if theta0.shape != (spacecraft.n_joints,):
         raise ValueError(
@@ -266,12 +269,34 @@ def simulate(
         damping=damping,
         adjoint=adjoint,
     )
-    if throw and not isinstance(sim.result, jax.core.Tracer):
+    if throw and not isinstance(sim.attitude, jax.core.Tracer):  # skipped under jit
         if not bool(sim.ok):
             raise SimulationError(_failure_message(sim, config))
         if not bool(jnp.all(jnp.isfinite(sim.attitude))):
             raise SimulationError("the simulation produced non-finite attitudes")
     return sim
+
+
+def default_adjoint(config: SolverConfig) -> diffrax.AbstractAdjoint:
+    """The adjoint [`simulate`][] uses: ``diffrax.ForwardMode()`` for ``kvaerno5chord``
+    (``jax.jvp``, ``jax.jacfwd``; with a handful of parameters forward mode is also the
+    cheaper one), diffrax's default ``RecursiveCheckpointAdjoint()`` for the others."""
+    if SOLVERS[config.solver] is Kvaerno5Chord:
+        return diffrax.ForwardMode()
+    return diffrax.RecursiveCheckpointAdjoint()
+
+
+def _check_adjoint(config: SolverConfig, adjoint) -> None:
+    # Reverse mode through Kvaerno5Chord recomputes steps from checkpoints; its error
+    # estimates are not reproduced bit for bit there (XLA compiles the recomputation
+    # differently), so the recomputed step sequence can drift from the forward one and the
+    # gradient comes out wrong (by 0.5-8 % on a 2-period record, tests/test_esdirk.py).
+    if SOLVERS[config.solver] is Kvaerno5Chord and not isinstance(adjoint, diffrax.ForwardMode):
+        raise ValueError(
+            f"solver 'kvaerno5chord' is differentiated in forward mode only "
+            f"(adjoint=diffrax.ForwardMode(), the default; use jax.jvp / jax.jacfwd), got "
+            f"adjoint={type(adjoint).__name__}; for reverse mode use solver 'kvaerno5'"
+        )
 
 
 def _failure_message(sim: Simulation, config: SolverConfig) -> str:

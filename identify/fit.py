@@ -33,7 +33,7 @@ from flexjax._spacecraft_file import write_text_atomic
 from ._errors import UserError
 from .lm import lm_init, lm_step
 from .loss import LossSettings, precompute
-from .objective import Objective, mass_matrix_ok, record_noise_scale
+from .objective import Objective, mass_matrix_ok, record_noise_scale, value_and_grad
 from .parameters import NAMES, ParameterSpace, parameter_space, read_values, values_to_nested
 from .records import Record
 
@@ -477,15 +477,20 @@ def _optax_loop(problem, opts, out_dir, u, it0, history, misfit0, progress):
 
     obj = problem.objective
 
-    def value(x):
-        r, ok = obj.stacked(x)
-        return jnp.where(ok, 0.5 * jnp.sum(r**2), jnp.inf)
+    def make_value(forward_mode):
+        def value(x):
+            r, ok = obj.stacked(x, forward_mode=forward_mode)
+            return jnp.where(ok, 0.5 * jnp.sum(r**2), jnp.inf)
+
+        return value
+
+    value = make_value(False)
 
     if opts.method == "adam":
         opt = optax.chain(optax.clip_by_global_norm(10.0), optax.adam(opts.learning_rate))
     else:
         opt = optax.lbfgs()
-    vg = jax.jit(jax.value_and_grad(value))
+    vg = jax.jit(value_and_grad(obj, make_value))
     state = opt.init(u)
 
     @jax.jit

@@ -18,6 +18,7 @@ import math
 
 import diffrax
 import equinox as eqx
+import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -60,9 +61,8 @@ class Objective(eqx.Module):
             ).attitude_urad
             ok = valid
         else:
-            adjoint = (
-                diffrax.ForwardMode() if forward_mode else diffrax.RecursiveCheckpointAdjoint()
-            )
+            # None: the solver's default (forward mode for kvaerno5chord, reverse for others).
+            adjoint = diffrax.ForwardMode() if forward_mode else None
             sim = fj.simulate(
                 sc,
                 self.theta0,
@@ -77,6 +77,14 @@ class Objective(eqx.Module):
         ok = ok & jnp.all(jnp.isfinite(att))
         return jnp.where(ok, att, 0.0), ok
 
+    @property
+    def reverse_mode(self) -> bool:
+        """Whether the model can be differentiated in reverse mode (the linear path and
+        diffrax's solvers; the default nonlinear solver, kvaerno5chord, is forward only)."""
+        return self.model == "linear" or not isinstance(
+            fj.default_adjoint(self.config), diffrax.ForwardMode
+        )
+
     def data_residuals(self, u, *, forward_mode: bool = False):
         att, ok = self.attitude_urad(u, forward_mode=forward_mode)
         r = residuals(att, self.spectra, self.fs_hz, self.settings)
@@ -90,6 +98,25 @@ class Objective(eqx.Module):
     def data_misfit(self, u):
         r, ok = self.data_residuals(u)
         return 0.5 * jnp.sum(r**2), ok
+
+
+def value_and_grad(obj: Objective, make_f, *, has_aux: bool = False):
+    """``jax.value_and_grad`` of the scalar ``make_f(forward_mode)`` in reverse mode where
+    ``obj``'s model allows it, else in forward mode (``jax.jacfwd``: one tangent per free
+    parameter, at most 13, which costs about as much as reverse mode here)."""
+    if obj.reverse_mode:
+        return jax.value_and_grad(make_f(False), has_aux=has_aux)
+    f = make_f(True)
+
+    def vg(u):
+        def with_value(u):
+            out = f(u)
+            return (out[0], out) if has_aux else (out, out)
+
+        grad, out = jax.jacfwd(with_value, has_aux=True)(u)
+        return out, grad
+
+    return vg
 
 
 def mass_matrix_ok(sc: fj.Spacecraft, theta0) -> jnp.ndarray:

@@ -17,7 +17,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ._errors import UserError
-from .objective import Objective
+from .objective import Objective, value_and_grad
 from .parameters import F_SCALE
 
 
@@ -41,12 +41,17 @@ def parse_values(text: str) -> np.ndarray:
 
 @eqx.filter_jit
 def _batch_value_and_grad(obj: Objective, U):
-    def f(u):
-        m, ok = obj.data_misfit(u)
-        return m, ok
+    def make_f(forward_mode):
+        def f(u):
+            r, ok = obj.data_residuals(u, forward_mode=forward_mode)
+            return 0.5 * jnp.sum(r**2), ok
+
+        return f
+
+    vg = value_and_grad(obj, make_f, has_aux=True)
 
     def one(u):
-        (m, ok), g = jax.value_and_grad(f, has_aux=True)(u)
+        (m, ok), g = vg(u)
         return m, g, ok
 
     return jax.lax.map(one, U)

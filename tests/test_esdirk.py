@@ -1,9 +1,11 @@
 """The chord-iteration Kvaerno5 solver against diffrax's Kvaerno5 and exact solutions."""
 
 import diffrax
+import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 
 import flexjax as fj
 
@@ -73,7 +75,9 @@ def test_stepping_problem_agrees_with_diffrax_kvaerno5():
     # Same tableau, same controller: errors of the same size, and small.
     assert e_ours < 1e-6
     assert e_ours < 3 * e_theirs + 1e-9
-    assert abs(int(ours.num_steps) - int(theirs.num_steps)) < 0.1 * int(theirs.num_steps)
+    # At most as many steps: fewer, as its stage times stay within the step
+    # (clip_stage_times), so steps ending on a motor step are not rejected over and over.
+    assert int(ours.num_steps) <= 1.02 * int(theirs.num_steps)
 
 
 def test_tightening_tolerance_converges():
@@ -88,3 +92,34 @@ def test_tightening_tolerance_converges():
         sim = fj.simulate(sc, 0.0, config=cfg, **kw)
         errs.append(float(jnp.max(jnp.abs(sim.attitude - ref.attitude))))
     assert errs[1] < 0.1 * errs[0] and errs[2] < 0.1 * errs[1], errs
+
+
+def test_forward_mode_gradient_matches_diffrax_reverse_mode():
+    """Kvaerno5Chord in forward mode (its only mode) against diffrax's Kvaerno5 in reverse
+    mode, over a record with motor steps and rejected steps. (In reverse mode through
+    RecursiveCheckpointAdjoint, Kvaerno5Chord's recomputed steps drifted from the forward
+    ones: 0.5-8 % wrong on a 2-period record, so `simulate` refuses it.)"""
+    from jax.flatten_util import ravel_pytree
+
+    sc = fj.load_spacecraft("data/goes8.toml")
+    arr = sc.appendage("array")
+    kw = dict(duration_s=2.5, fs_hz=20.0, phase_s=1.0, throw=False)
+    p0, unravel = ravel_pytree((arr.h, arr.damping_ratio, arr.frequency_hz))
+
+    def put(p):
+        h, z, f = unravel(p)
+        a = eqx.tree_at(lambda q: (q.h, q.damping_ratio, q.frequency_hz), arr, (h, z, f))
+        return eqx.tree_at(lambda s: s.appendages[0], sc, a)
+
+    w = jnp.asarray(np.random.default_rng(0).standard_normal((50, 3)))
+
+    def score(p, solver):
+        cfg = fj.SolverConfig(solver=solver, rtol=1e-10, atol=1e-16)
+        return jnp.sum(w * fj.simulate(put(p), 0.0, config=cfg, **kw).attitude_urad)
+
+    g = jax.jit(jax.grad(lambda p: score(p, "kvaerno5")))(p0)
+    v = jnp.asarray(np.random.default_rng(1).standard_normal(p0.shape)) * p0
+    _, jv = jax.jit(lambda p, v: jax.jvp(lambda q: score(q, "kvaerno5chord"), (p,), (v,)))(p0, v)
+    cfg = fj.SolverConfig(rtol=1e-10, atol=1e-16)
+    assert int(fj.simulate(sc, 0.0, config=cfg, **kw).num_rejected) > 0
+    assert float(jv) == pytest.approx(float(g @ v), rel=1e-6)

@@ -138,9 +138,14 @@ def test_phase_shifts_the_steps():
     assert np.abs(np.asarray(b[:n]) - seg).max() < 1e-5 * np.abs(seg).max()
 
 
-def _score(sc, duration=1.5):
+def _score(sc, duration=1.5, solver="kvaerno5chord"):
     sim = fj.simulate(
-        sc, 0.0, duration_s=duration, fs_hz=50.0, config=fj.SolverConfig(rtol=1e-10, atol=1e-16)
+        sc,
+        0.0,
+        duration_s=duration,
+        fs_hz=50.0,
+        config=fj.SolverConfig(rtol=1e-10, atol=1e-16, solver=solver),
+        throw=False,
     )
     a = sim.attitude_urad
     a = a - jnp.mean(a, axis=0)
@@ -157,25 +162,45 @@ def _with(sc, h_entry=None, f_T1=None):
     return eqx.tree_at(lambda s: s.appendages[0], sc, arr)
 
 
-def test_gradients_match_finite_differences():
-    sc = goes8()
-    grads = jax.grad(_score)(sc).appendages[0]
+def _put(sc, p):
+    """h_IP1.x, h_T1.y, f_T1 [Hz] from the vector ``p``."""
     arr = sc.appendage("array")
-    for i, j in ((0, 1), (1, 3)):  # h_IP1 x, h_T1 y
-        x0 = float(arr.h[i, j])
-        eps = 1e-4 * max(1.0, abs(x0))
-        fd = (
-            float(_score(_with(sc, h_entry=((i, j), x0 + eps))))
-            - float(_score(_with(sc, h_entry=((i, j), x0 - eps))))
-        ) / (2 * eps)
-        assert float(grads.h[i, j]) == pytest.approx(fd, rel=2e-4, abs=1e-6 * abs(fd) + 1e-12)
-    f0 = float(arr.frequency_hz[3])
-    eps = 1e-5
-    fd = (float(_score(_with(sc, f_T1=f0 + eps))) - float(_score(_with(sc, f_T1=f0 - eps)))) / (
-        2 * eps
-    )
-    assert np.isfinite(float(grads.frequency_hz[3]))
-    assert float(grads.frequency_hz[3]) == pytest.approx(fd, rel=2e-4)
+    h = arr.h.at[0, 1].set(p[0]).at[1, 3].set(p[1])
+    arr = eqx.tree_at(lambda a: (a.h, a.frequency_hz), arr, (h, arr.frequency_hz.at[3].set(p[2])))
+    return eqx.tree_at(lambda s: s.appendages[0], sc, arr)
+
+
+@pytest.mark.parametrize(
+    "solver, mode",
+    [("kvaerno5chord", "forward"), pytest.param("kvaerno5", "reverse", marks=pytest.mark.slow)],
+)
+def test_gradients_match_finite_differences(solver, mode):
+    """d(score)/d(h_IP1.x, h_T1.y, f_T1): the default solver in forward mode (the only mode
+    it allows), diffrax's Kvaerno5 in reverse mode, against central differences."""
+    sc = goes8()
+    arr = sc.appendage("array")
+    p0 = jnp.array([arr.h[0, 1], arr.h[1, 3], arr.frequency_hz[3]])
+
+    def f(p):
+        return _score(_put(sc, p), solver=solver)
+
+    grads = np.asarray(jax.jit(jax.jacfwd(f) if mode == "forward" else jax.grad(f))(p0))
+    fj_ = jax.jit(f)
+    for k, eps in enumerate(
+        [1e-4 * max(1.0, abs(float(p0[0]))), 1e-4 * max(1.0, abs(float(p0[1]))), 1e-5]
+    ):
+        e = jnp.zeros(3).at[k].set(eps)
+        fd = (float(fj_(p0 + e)) - float(fj_(p0 - e))) / (2 * eps)
+        assert np.isfinite(grads[k])
+        assert grads[k] == pytest.approx(fd, rel=2e-4, abs=1e-6 * abs(fd) + 1e-12), k
+
+
+def test_reverse_mode_through_the_default_solver_is_refused():
+    sc = goes8()
+    with pytest.raises(ValueError, match="forward mode only"):
+        fj.simulate(
+            sc, 0.0, duration_s=1.0, fs_hz=50.0, adjoint=diffrax.RecursiveCheckpointAdjoint()
+        )
 
 
 def test_no_recompilation_for_new_parameter_values():
