@@ -25,6 +25,7 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Float
 
+from ._dense import spd_solve
 from ._kinematics import quat_rate, quat_to_matrix
 from ._mass_matrix import MassMatrixSeries, kinetic_energy, mass_matrix, mass_matrix_series
 from ._spacecraft import Spacecraft
@@ -157,6 +158,26 @@ def make_schedule(sc: Spacecraft, t0: float, t1: float, first_step: float = 0.0)
     return periodic_schedule(sc, first_step, n)
 
 
+def solve_mass_matrix(M: Float[Array, "n n"], f: Float[Array, " n"], n_rigid: int):
+    """``M^{-1} f`` using the structure of the mass matrix: its modal block is the identity
+    (mass-normalised component modes, the ``etadot @ etadot / 2`` of
+    [`kinetic_energy`][]), so with ``M = [[A, B], [B^T, I]]`` (``A`` for the ``n_rigid``
+    bus and joint speeds)
+
+        x_r = S^{-1} (f_r - B f_f),   x_f = f_f - B^T x_r,   S = A - B B^T,
+
+    and only the ``n_rigid x n_rigid`` positive definite Schur complement ``S`` (7 x 7 for
+    GOES-8) is eliminated, by unrolled Gauss-Jordan ([`spd_solve`][]): fused XLA loops
+    instead of LAPACK calls, whose fixed cost (and allocations) was a quarter of the run
+    time of a simulation (``perf``, benchmarks/README.md). Equal to
+    ``jnp.linalg.solve(M, f)`` to rounding (tests/test_mass_matrix.py).
+    """
+    A, B = M[:n_rigid, :n_rigid], M[:n_rigid, n_rigid:]
+    f_r, f_f = f[:n_rigid], f[n_rigid:]
+    x_r = spd_solve(A - B @ B.T, f_r - B @ f_f)
+    return jnp.concatenate([x_r, f_f - B.T @ x_r])
+
+
 class Dynamics(eqx.Module):
     """The vector field ``dy/dt = f(t, y)`` of Eq. (13) with the stepper motors of Eq. (14).
 
@@ -222,7 +243,7 @@ class Dynamics(eqx.Module):
         else:
             U = jnp.zeros(J, v.dtype)
         f = jnp.concatenate([jnp.zeros(6, v.dtype), U, f_modes]) - G
-        vdot = jnp.linalg.solve(M, f)
+        vdot = solve_mass_matrix(M, f, 6 + J)
         Rdot = quat_to_matrix(q) @ V
         qdot = quat_rate(q, w)
         return jnp.concatenate([Rdot, qdot, v[6:], vdot])

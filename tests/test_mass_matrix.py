@@ -110,3 +110,21 @@ def test_mass_matrix_separable_in_joints():
     for th in ([0.3, -1.0], [2.0, 0.5]):
         a, b = f(sc, jnp.array(th))
         np.testing.assert_allclose(a, b, atol=1e-10)
+
+
+@pytest.mark.parametrize("theta_deg", [-90.0, 0.0, 45.0])
+def test_structured_mass_matrix_solve(theta_deg):
+    """The Schur-complement solve of the field (identity modal block) against LAPACK, for
+    GOES-8 and for the same spacecraft with sail modes dropped (another partition)."""
+    from flexjax._eom import solve_mass_matrix
+
+    rng = np.random.default_rng(3)
+    for sc in (goes8(), goes8(modes={"sail": 0})):
+        th = jnp.array([np.radians(theta_deg)])
+        M = fj.mass_matrix(sc, th)
+        n = M.shape[0]
+        np.testing.assert_array_equal(np.asarray(M[7:, 7:]), np.eye(n - 7))
+        f = jnp.asarray(rng.standard_normal(n)) * jnp.diag(M)
+        x = solve_mass_matrix(M, f, 7)
+        ref = jnp.linalg.solve(M, f)
+        np.testing.assert_allclose(np.asarray(x), np.asarray(ref), rtol=1e-11, atol=1e-14)
