@@ -316,12 +316,12 @@ def main_benchmark(args) -> dict:
 
     plan = [
         (
-            "flexjax kvaerno5 (implicit, default)",
-            lambda: run_flexjax(sc, duration, "kvaerno5", repeats=min(args.repeats, 2)),
+            "flexjax kvaerno5chord (implicit, default)",
+            lambda: run_flexjax(sc, duration, "kvaerno5chord", repeats=args.repeats),
         ),
         (
-            "flexjax kvaerno5chord (Kvaerno5Chord, forward runs only)",
-            lambda: run_flexjax(sc, duration, "kvaerno5chord", repeats=args.repeats),
+            "flexjax kvaerno5 (diffrax.Kvaerno5)",
+            lambda: run_flexjax(sc, duration, "kvaerno5", repeats=min(args.repeats, 2)),
         ),
         (
             "flexjax tsit5 (explicit)",
@@ -403,10 +403,10 @@ def main_benchmark(args) -> dict:
         if "note" in cli:
             print(f"identify simulate: {cli['note']}")
 
-    impl = results.get("flexjax kvaerno5 (implicit, default)")
+    impl = results.get("flexjax kvaerno5chord (implicit, default)")
     if impl is not None:
         print(
-            f"target 20x vs faster SciPy: kvaerno5 {impl['speedup']:.1f}x "
+            f"target 20x vs faster SciPy: kvaerno5chord {impl['speedup']:.1f}x "
             f"({'met' if impl['speedup'] >= 20 else 'NOT met'})"
         )
     if "warm_s" in cli:

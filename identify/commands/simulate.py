@@ -42,10 +42,11 @@ def register(subparsers) -> None:
     add_model_arguments(p)
     p.add_argument(
         "--solver",
-        default="kvaerno5",
-        help="kvaerno5 (default, implicit, diffrax.Kvaerno5), kvaerno5chord (the same "
-        "method with its Jacobian kept between steps: faster, forward runs only), "
-        "kvaerno3/4, tsit5, dopri5, dopri8",
+        default="kvaerno5chord",
+        help="kvaerno5chord (default, implicit: Kvaerno's 5(4) ESDIRK keeping its Jacobian "
+        "between steps, differentiated in forward mode), kvaerno5 (diffrax.Kvaerno5, the same "
+        "tableau with a Jacobian and LU every step, 7-10x slower), kvaerno3/4, tsit5, dopri5, "
+        "dopri8",
     )
     p.add_argument("--rtol", type=float, default=1e-7, help="relative tolerance (default 1e-7)")
     p.add_argument("--atol", type=float, default=1e-13, help="absolute tolerance (default 1e-13)")
