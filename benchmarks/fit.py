@@ -18,8 +18,9 @@ nonlinear model):
    the nonlinear model from u = 0 without the warm start: the counterpart of the
    finite-difference fit of point 4.
 3. **Cost of one gradient against one forward simulation**, compiled, best of
-   ``--repeats``: ``obj.data_misfit(u)`` (one simulation), ``jax.grad`` of
-   ``0.5 |stacked|^2`` (reverse mode, diffrax ``RecursiveCheckpointAdjoint``), and the
+   ``--repeats``: ``obj.data_misfit(u)`` (one simulation), the gradient of
+   ``0.5 |stacked|^2`` (``identify.objective.value_and_grad``: reverse mode for the linear
+   path, forward mode for the default solver, which allows no other), and the
    forward-mode Jacobian of the stacked residual (``identify.lm._jac``: 13 tangents in one
    pass, what LM uses), for the nonlinear model and the linear fast path, at u = 0. Also the
    error of 2-point finite-difference Jacobians (SciPy's formula, steps ``--fd-steps``)
@@ -85,6 +86,7 @@ import numpy as np  # noqa: E402
 import flexjax as fj  # noqa: E402
 from identify.fit import FitOptions, build_problem, run_fit, with_model  # noqa: E402
 from identify.lm import _jac  # noqa: E402
+from identify.objective import value_and_grad  # noqa: E402
 from identify.records import read_record  # noqa: E402
 from identify.spacecraft import default_spacecraft_file  # noqa: E402
 
@@ -508,11 +510,14 @@ def _misfit(o, u):
 
 @eqx.filter_jit
 def _grad(o, u):
-    def half_sq(x):
-        r, _ = o.stacked(x)
-        return 0.5 * jnp.sum(r**2)
+    def make(forward_mode):
+        def half_sq(x):
+            r, _ = o.stacked(x, forward_mode=forward_mode)
+            return 0.5 * jnp.sum(r**2)
 
-    return jax.grad(half_sq)(u)
+        return half_sq
+
+    return value_and_grad(o, make)(u)[1]
 
 
 @eqx.filter_jit
@@ -826,7 +831,7 @@ def report(res: dict) -> str:
             f"{res['settings']['repeats']}; compile = first call - best)"
         )
         L.append(
-            "| model | forward s | reverse grad s | jacfwd (13 tangents) s | grad / fwd | jacfwd / fwd "
+            "| model | forward s | gradient s | jacfwd (13 tangents) s | grad / fwd | jacfwd / fwd "
             "| FD Jacobian (14 fwd) / jacfwd | compile fwd / grad / jacfwd s | grad vs J^T r |"
         )
         L.append("|---|---:|---:|---:|---:|---:|---:|---|---:|")

@@ -541,15 +541,38 @@ def _optax_loop(problem, opts, out_dir, u, it0, history, misfit0, progress):
 # Results: standard errors, identifiability, files
 
 
-def uncertainty(problem: FitProblem, u, J_stacked=None) -> dict:
+def uncertainty(problem: FitProblem, u, J_stacked=None, *, n_draws: int = 200) -> dict:
     """Standard errors and the identifiability report at ``u``.
 
-    With ``J_d`` the Jacobian of the data residuals (u units) and ``sigma^2`` the residual
-    variance at the optimum (the noise level the record shows), the information is
-    ``J_d^T J_d / sigma^2`` from the data plus ``1/w^2`` from the prior; the covariance
-    is its inverse, mapped to physical units. The singular vectors of ``J_d / sigma`` are the
-    parameter combinations the record determines (standard deviation ``1/s`` in u units).
+    The fit minimises ``Phi(u) = |r(u)|^2 / (2 s0^2) + |u - u0|^2 / (2 w^2)`` (data
+    residuals ``r``, their pre-fit noise scale ``s0``, prior width ``w``, u units). To first
+    order a noise perturbation ``dr`` of the residuals moves the optimum by
+    ``-H^-1 J^T dr / s0^2``, ``H = J^T J / s0^2 + I / w^2`` (Gauss-Newton), and the prior
+    pulls it by ``-H^-1 (u_true - u0) / w^2``; with ``u_true - u0`` drawn from the prior, the
+    expected squared error of the estimate is
+
+        Cov(u) = H^-1 (J^T Cov(r) J / s0^4 + I / w^2) H^-1,
+
+    which is the posterior covariance ``H^-1`` when ``Cov(r) = s0^2 I``. A direction the
+    record does not determine keeps the prior's width, one it does gets the spread that
+    noise gives it.
+
+    ``Cov(r)`` is the covariance of the residual vector under the record's noise, which is
+    far from ``sigma^2 I``: the residuals of nine spectral blocks are correlated through the
+    Hann window, the overlapping segments and the shared signals, and differ in level by
+    orders of magnitude between peaks and the gaps between them. It is estimated by
+    ``n_draws`` draws: the fitted model's output plus white noise of the record's level
+    (:func:`identify.objective.white_noise_rms`: the record's spectrum above the structural
+    modes minus the model's), compared with the model through the same loss. If the residual
+    at the optimum is larger than those draws say noise makes it (a model error), ``Cov(r)``
+    is scaled up by the ratio. On 40 noise seeds at theta = 0 and 20 at 90 deg the spread of
+    the fitted values matches these errors, where ``sigma^2 (J^T J)^-1`` was off by up to
+    2.8x (benchmarks/README.md); that Fisher estimate is kept as
+    ``standard_errors_fisher``. The singular vectors of ``J / sigma`` are the parameter
+    combinations the record determines (standard deviation ``1/s`` in u units).
     """
+    from .objective import noise_residuals, white_noise_rms
+
     obj = problem.objective
     space = problem.space
     n = space.n_free
@@ -558,31 +581,49 @@ def uncertainty(problem: FitProblem, u, J_stacked=None) -> dict:
 
         J_stacked = np.asarray(_jac(obj.stacked, u))
     s0 = float(obj.noise_scale)
-    Jd = np.asarray(J_stacked)[:-n] * s0
+    Jd = np.asarray(J_stacked)[:-n] * s0  # d r_data / du
     r, _ = obj.data_residuals(u)
     r = np.asarray(r)
     m = r.size
-    # The noise level of one residual: the larger of the residual RMS at the optimum and the
-    # record's own half-vs-half estimate. The residuals are strongly correlated (nine
-    # spectral blocks from three signals, Hann leakage between bins, overlapping segments)
-    # and the fit absorbs part of the noise, so RSS / (m - p) alone understates it (on the
-    # bundled theta = 0 record by 2.6x, making a 1.5-sigma error look like 4 sigma).
+    w2 = np.asarray(obj.prior_width) ** 2
+    H = Jd.T @ Jd / s0**2 + np.diag(1.0 / w2)
+    Hinv = np.linalg.inv(H)
+
+    # Fisher (the earlier estimate), for comparison: sigma from the residual at the
+    # optimum or the record's half-vs-half estimate, independent residuals.
     sigma2_fit = float(r @ r) / max(m - n, 1)
     sigma2 = max(sigma2_fit, s0**2, 1e-30)
-    info = Jd.T @ Jd / sigma2 + np.diag(1.0 / np.asarray(obj.prior_width) ** 2)
-    cov_u = np.linalg.inv(info)
+    cov_fisher = np.linalg.inv(Jd.T @ Jd / sigma2 + np.diag(1.0 / w2))
+
+    rec = problem.record
+    model = np.asarray(obj.attitude_urad(u)[0])
+    noise = white_noise_rms(rec.attitude_urad, obj.fs_hz, model)
+    draws = noise_residuals(model, noise, obj.fs_hz, obj.settings, rec.sensor, n_draws)
+    rss_noise = float(np.mean(np.sum(draws**2, axis=1)))
+    if rss_noise > 1e-30:
+        inflation = max(1.0, float(r @ r) / rss_noise)
+        g = (draws - draws.mean(axis=0)) @ Jd / s0**2  # gradient noise, (n_draws, n)
+        cov_g = inflation * (g.T @ g) / (n_draws - 1)
+        cov_u = Hinv @ (cov_g + np.diag(1.0 / w2)) @ Hinv
+        method = "sandwich"
+    else:  # a noise-free record: nothing to draw from
+        inflation, cov_u, method = float("nan"), cov_fisher, "fisher (noise-free record)"
     vals = np.asarray(space.values(u))
     x_free = vals[list(space.free_index)]
-    dxdu = np.array(
-        [
-            x * 0.05 if nm == "f_T1_hz" else float(space.scale[i])
-            for nm, i, x in zip(space.free, space.free_index, x_free)
-        ]
+    dxdu = np.abs(
+        np.array(
+            [
+                x * 0.05 if nm == "f_T1_hz" else float(space.scale[i])
+                for nm, i, x in zip(space.free, space.free_index, x_free)
+            ]
+        )
     )
-    se = np.sqrt(np.diag(cov_u)) * np.abs(dxdu)
+    se = np.sqrt(np.diag(cov_u)) * dxdu
+    se_f = np.sqrt(np.diag(cov_fisher)) * dxdu
     se_all = {nm: float("nan") for nm in NAMES}
-    for nm, e in zip(space.free, se):
-        se_all[nm] = float(e)
+    se_fisher = dict(se_all)
+    for nm, e, ef in zip(space.free, se, se_f):
+        se_all[nm], se_fisher[nm] = float(e), float(ef)
     U, sv, Vt = np.linalg.svd(Jd / math.sqrt(sigma2), full_matrices=False)
     combos = []
     for k in range(len(sv)):
@@ -600,12 +641,19 @@ def uncertainty(problem: FitProblem, u, J_stacked=None) -> dict:
     identifiable = [nm for nm in space.free if rel[nm] < 0.1]
     return {
         "standard_errors": se_all,
+        "standard_errors_fisher": se_fisher,
         "relative_standard_errors": rel,
         "identifiable": identifiable,
         "not_identifiable": [nm for nm in space.free if nm not in identifiable],
         "residual_rms": math.sqrt(sigma2_fit),
         "noise_scale_prefit": s0,
         "noise_level_used": math.sqrt(sigma2),
+        "covariance": {
+            "method": method,
+            "white_noise_rms_urad": [float(x) for x in noise],
+            "draws": n_draws,
+            "inflation": inflation,
+        },
         "combinations": combos,
     }
 
@@ -638,6 +686,8 @@ def finish(
         "initial_parameters": values_to_nested(problem.initial_values),
         "prior_parameters": values_to_nested(problem.prior_values),
         "standard_errors": _nested_se(unc["standard_errors"]),
+        "standard_errors_fisher": _nested_se(unc["standard_errors_fisher"]),
+        "standard_errors_method": unc["covariance"],
         "relative_standard_errors": unc["relative_standard_errors"],
         "identifiable": unc["identifiable"],
         "not_identifiable": unc["not_identifiable"],

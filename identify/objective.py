@@ -24,7 +24,7 @@ import numpy as np
 
 import flexjax as fj
 
-from .loss import LossSettings, RecordSpectra, precompute, residuals
+from .loss import LossSettings, RecordSpectra, precompute, prepare_model_output, residuals
 from .parameters import ParameterSpace
 
 MODELS = ("nonlinear", "linear")
@@ -157,3 +157,68 @@ def record_noise_scale(
         )
         r = np.concatenate([r, d.real.ravel(), d.imag.ravel()])
     return max(float(np.sqrt(np.mean(r**2))) / 2.0, 1e-6)
+
+
+def white_noise_rms(rec_urad, fs_hz: float, model_urad=None) -> np.ndarray:
+    """Per-axis RMS [microrad] of the record's white measurement noise, from its spectrum
+    between 40 % and 95 % of the Nyquist frequency (20-47.5 Hz at 100 Hz): above the
+    structural modes (< 3 Hz) and the motor (80 rad/s = 12.7 Hz). The stepping itself
+    reaches that band (each step is a jump in the motor command: a noise-free GOES-8
+    record reads 0.04-0.08 microrad there), so the model's spectrum ``model_urad`` (the
+    fitted model, same length and rate) is subtracted first: both are Welch estimates, so
+    the stepping phase does not matter. A white noise of variance s^2 has the one-sided
+    PSD ``2 s^2 / fs``."""
+    p = _high_band_psd(rec_urad, fs_hz)
+    if model_urad is not None:
+        p = np.maximum(p - _high_band_psd(model_urad, fs_hz), 0.0)
+    return np.sqrt(p * fs_hz / 2.0)
+
+
+def _high_band_psd(x_urad, fs_hz: float) -> np.ndarray:
+    x = np.asarray(x_urad, dtype=float)
+    x = x - _linear_fit(x)
+    n = x.shape[0]
+    nseg = int(min(1024, max(64, n // 4)))
+    w = np.hanning(nseg)
+    starts = range(0, n - nseg + 1, nseg // 2)
+    X = np.stack([np.fft.rfft(w[:, None] * x[a : a + nseg], axis=0) for a in starts])
+    psd = 2.0 * np.mean(np.abs(X) ** 2, axis=0) / (fs_hz * np.sum(w**2))
+    f = np.fft.rfftfreq(nseg, 1.0 / fs_hz)
+    sel = (f >= 0.4 * fs_hz / 2) & (f <= 0.95 * fs_hz / 2)
+    return np.mean(psd[sel], axis=0)
+
+
+def _linear_fit(x):
+    t = np.linspace(-1.0, 1.0, x.shape[0])
+    A = np.stack([np.ones_like(t), t], axis=1)
+    return A @ np.linalg.lstsq(A, x, rcond=None)[0]
+
+
+def noise_residuals(
+    model_urad,
+    noise_rms_urad,
+    fs_hz: float,
+    settings: LossSettings,
+    sensor: str,
+    n_draws: int,
+    seed: int = 0,
+) -> np.ndarray:
+    """(n_draws, m) data residuals of the model ``model_urad`` (n, 3) [microrad] against
+    itself plus white noise of the record's level (``noise_rms_urad``, per axis): draws of
+    the residual vector's noise at the optimum, for the standard errors."""
+    import jax
+
+    clean = prepare_model_output(jnp.asarray(model_urad), sensor, fs_hz, settings.ads)
+    sim = jnp.asarray(model_urad)
+
+    @jax.jit
+    def one(noise):
+        rs = precompute(clean + noise, fs_hz, settings, sensor=sensor)
+        return residuals(sim, rs, fs_hz, settings)
+
+    rng = np.random.default_rng(seed)
+    out = []
+    for _ in range(n_draws):
+        noise = rng.standard_normal(clean.shape) * np.asarray(noise_rms_urad)[None, :]
+        out.append(np.asarray(one(jnp.asarray(noise))))
+    return np.stack(out)

@@ -130,3 +130,52 @@ def test_multistart_is_vmapped_and_picks_the_best(truth_record):
     assert report["objective"][report["best"]] == min(report["objective"])
     # the perturbed start converges toward the truth under the linear path
     assert problem.space.as_dict(u)["f_T1_hz"] == pytest.approx(truth["f_T1_hz"], rel=5e-3)
+
+
+def _linear_record(sc, theta_deg, duration, fs, noise, seed):
+    from flexjax.sensors import add_white_noise
+
+    th = jnp.array([math.radians(theta_deg)])
+    clean = np.asarray(
+        fj.linear_steady_response(sc, th, duration_s=duration, fs_hz=fs).attitude_urad
+    )
+    att = np.asarray(add_white_noise(np.random.default_rng(seed), clean, noise))
+    t = np.arange(clean.shape[0]) / fs
+    return clean, Record(
+        t_s=t, attitude_urad=att, fs_hz=fs, theta_deg=theta_deg, sensor="corrected"
+    )
+
+
+def test_white_noise_level_from_the_record():
+    """The record's noise level, with the model's own high-band spectrum (the stepping's)
+    subtracted: within 12 % of the truth (40 s); without the subtraction it reads 2-4x high."""
+    from identify.objective import white_noise_rms
+
+    sc = goes8(variant="table5", theta_deg=0.0)
+    clean, rec = _linear_record(sc, 0.0, 40.0, 100.0, 0.03, seed=7)
+    est = white_noise_rms(rec.attitude_urad, 100.0, clean)
+    np.testing.assert_allclose(est, 0.03, rtol=0.12)
+    assert np.all(white_noise_rms(rec.attitude_urad, 100.0) > 1.5 * 0.03)
+
+
+def test_standard_errors_match_the_spread_over_noise_seeds(tmp_path):
+    """Fits of 12 records that differ only in their noise (linear path, 3 free
+    parameters, the others and the prior centre at the truth, so that only noise moves the
+    estimates): the spread of the estimates against the reported standard errors."""
+    sc = goes8(variant="table5", theta_deg=0.0)
+    base = sc
+    free = ("h_IP1.x", "h_T1.y", "f_T1_hz")
+    opts = FitOptions(theta_deg=0.0, free=free, model="linear", warm_start="none", max_iter=30)
+    settings = LossSettings(nperseg=1024)
+    est, se, se_f = [], [], []
+    for seed in range(12):
+        _, rec = _linear_record(sc, 0.0, 40.0, 50.0, 0.02, seed)
+        prob = build_problem(rec, base, opts, settings=settings)
+        res = run_fit(prob, opts, tmp_path / str(seed), progress=lambda *a, **k: None)
+        p, s, sf = res["parameters"], res["standard_errors"], res["standard_errors_fisher"]
+        est.append([p["h_IP1"][0], p["h_T1"][1], p["f_T1_hz"]])
+        se.append([s["h_IP1"][0], s["h_T1"][1], s["f_T1_hz"]])
+        se_f.append([sf["h_IP1"][0], sf["h_T1"][1], sf["f_T1_hz"]])
+    spread = np.std(np.array(est), axis=0, ddof=1)
+    ratio = spread / np.mean(se, axis=0)
+    assert np.all((ratio > 0.55) & (ratio < 1.6)), (ratio, spread / np.mean(se_f, axis=0))
