@@ -563,7 +563,7 @@ def costs(obj, repeats: int, fd_steps: list[float]) -> dict:
             print(
                 f"    {name:8s} first {first:8.3f} s   best of {repeats} {best:8.4f} s", flush=True
             )
-        # consistency: the reverse-mode gradient against J^T r from the forward-mode Jacobian
+        # consistency: the gradient against J^T r from the forward-mode Jacobian
         r = np.asarray(_stacked(o, u)[0])
         J = np.asarray(row.pop("jacfwd_value"))
         g = np.asarray(row.pop("grad_value"))
@@ -907,7 +907,7 @@ def summary(res: dict) -> list[str]:
     c = (res.get("costs") or {}).get("nonlinear")
     if c:
         out.append(
-            f"nonlinear model: one reverse-mode gradient = {c['ratio_grad_forward']:.2f} forward "
+            f"nonlinear model: one gradient (forward mode: the default solver allows no other) = {c['ratio_grad_forward']:.2f} forward "
             f"simulations, one forward-mode Jacobian (13 columns) = {c['ratio_jacfwd_forward']:.2f}; "
             f"a 2-point FD Jacobian costs 14 simulations, {c['ratio_fdjac_jacfwd']:.1f}x the forward-mode one"
         )

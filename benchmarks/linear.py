@@ -104,13 +104,21 @@ def load(theta_deg, variant="table5"):
     return fj.load_spacecraft(GOES8, variant=variant, theta_deg=theta_deg)
 
 
-def loss_fns(rs, theta_rad):
+def loss_fns(rs, theta_rad, nl_config=None):
     def lin(sc, phase):
         r = linear_steady_response(sc, theta_rad, duration_s=DURATION, fs_hz=FS, phase_s=phase)
         return L.loss(r.attitude_urad, rs, FS)
 
     def nonlin(sc, phase):
-        s = fj.simulate(sc, theta_rad, duration_s=DURATION, fs_hz=FS, phase_s=phase, throw=False)
+        s = fj.simulate(
+            sc,
+            theta_rad,
+            duration_s=DURATION,
+            fs_hz=FS,
+            phase_s=phase,
+            config=nl_config,
+            throw=False,
+        )
         return L.loss(s.attitude_urad, rs, FS)
 
     return lin, nonlin
@@ -121,7 +129,9 @@ def bench_loss_grad(repeats, nl_repeats, skip_nonlinear):
     model = load(0.0, variant=None)  # nominal: a point away from the minimum
     rec = linear_steady_response(truth, 0.0, duration_s=DURATION, fs_hz=FS).attitude_urad
     rs = L.precompute(rec, FS)
-    lin, nonlin = loss_fns(rs, 0.0)
+    # Reverse mode over every leaf of the spacecraft: the nonlinear side is diffrax's
+    # Kvaerno5 (the default solver, kvaerno5chord, is differentiated in forward mode only).
+    lin, nonlin = loss_fns(rs, 0.0, nl_config=fj.SolverConfig(solver="kvaerno5"))
     phase = jnp.asarray(PHASE)
     out = {}
     f_lin = eqx.filter_jit(eqx.filter_value_and_grad(lin))

@@ -337,7 +337,7 @@ def test_gradients_match_nonlinear_path():
 
     p0 = get(sc)
     g_lin = np.asarray(jax.jit(jax.grad(lin))(p0))
-    g_nl = np.asarray(jax.jit(jax.grad(nonlin))(p0))
+    g_nl = np.asarray(jax.jit(jax.jacfwd(nonlin))(p0))  # the default solver: forward mode
     scale = np.abs(g_nl * np.asarray(p0))  # sensitivity to a relative change
     err = np.abs(g_lin - g_nl) * np.abs(np.asarray(p0))
     assert np.all(err <= 1e-3 * np.maximum(scale, 1e-2 * scale.max())), (g_lin, g_nl)
