@@ -206,19 +206,17 @@ def noise_residuals(
     """(n_draws, m) data residuals of the model ``model_urad`` (n, 3) [microrad] against
     itself plus white noise of the record's level (``noise_rms_urad``, per axis): draws of
     the residual vector's noise at the optimum, for the standard errors."""
-    import jax
-
-    clean = prepare_model_output(jnp.asarray(model_urad), sensor, fs_hz, settings.ads)
     sim = jnp.asarray(model_urad)
-
-    @jax.jit
-    def one(noise):
-        rs = precompute(clean + noise, fs_hz, settings, sensor=sensor)
-        return residuals(sim, rs, fs_hz, settings)
-
+    clean = prepare_model_output(sim, sensor, fs_hz, settings.ads)
     rng = np.random.default_rng(seed)
     out = []
     for _ in range(n_draws):
         noise = rng.standard_normal(clean.shape) * np.asarray(noise_rms_urad)[None, :]
-        out.append(np.asarray(one(jnp.asarray(noise))))
+        out.append(np.asarray(_noise_draw(sim, clean, jnp.asarray(noise), fs_hz, settings, sensor)))
     return np.stack(out)
+
+
+@eqx.filter_jit
+def _noise_draw(sim, clean, noise, fs_hz, settings, sensor):
+    rs = precompute(clean + noise, fs_hz, settings, sensor=sensor)
+    return residuals(sim, rs, fs_hz, settings)

@@ -80,6 +80,7 @@ def test_stepping_problem_agrees_with_diffrax_kvaerno5():
     assert int(ours.num_steps) <= 1.02 * int(theirs.num_steps)
 
 
+@pytest.mark.slow  # 3 compilations (~35 s); stepping_problem_agrees_with_diffrax_kvaerno5 stays
 def test_tightening_tolerance_converges():
     sc = fj.load_spacecraft("data/goes8.toml")
     kw = dict(duration_s=4.0, fs_hz=100.0, start="rest")
@@ -94,6 +95,7 @@ def test_tightening_tolerance_converges():
     assert errs[1] < 0.1 * errs[0] and errs[2] < 0.1 * errs[1], errs
 
 
+@pytest.mark.slow  # ~1 min: the default suite checks the gradients against FD (test_simulation)
 def test_forward_mode_gradient_matches_diffrax_reverse_mode():
     """Kvaerno5Chord in forward mode (its only mode) against diffrax's Kvaerno5 in reverse
     mode, over a record with motor steps and rejected steps. (In reverse mode through
