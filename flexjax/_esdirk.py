@@ -31,6 +31,17 @@ It solves each implicit stage by chord (modified Newton) iterations, as CVODES d
   an unrolled version compiled its reverse-mode gradient 3.7x slower than diffrax's
   ``Kvaerno5`` (248 s against 68 s).
 
+Two more things matter for the stepping problem and for derivatives:
+
+- ``clip_stage_times`` evaluates every stage inside ``[t0, t1]``. Kvaerno5's second stage
+  lies at ``t0 + 1.23 h``. A step ending on a motor step would see the next interval's
+  field and be rejected over and over. [`flexjax.simulate`][] sets it: its field is
+  autonomous between steps.
+- Differentiate it in forward mode (``diffrax.ForwardMode``; `simulate` refuses other
+  adjoints for it). ``RecursiveCheckpointAdjoint`` recomputes steps in its backward pass.
+  There some error estimates came out different in their last bits, the recomputed step
+  sequence drifted, and the gradients were 0.5-25 % wrong.
+
 For a linear system with an exact ``J`` one chord iteration solves a stage exactly; the
 stepping problem is linear to about ``rho ~ 1e-5`` (measured), so the single iterations
 leave errors far below the truncation error. ``tests/test_esdirk.py`` checks the solver
