@@ -63,6 +63,7 @@ array turns; ``tests/test_linear.py`` and ``benchmarks/README.md`` give the meas
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import equinox as eqx
 import jax
@@ -249,23 +250,58 @@ def _carry_across_steps(first, m_np, Es, Cs, z_star, delta):
     return w_plus, phi_steps
 
 
+class _TrackingGrid(NamedTuple):
+    ts_np: np.ndarray
+    n: int
+    T: float
+    dt: float
+    J: int
+    steps: jax.Array
+    m_np: np.ndarray
+    i_np: np.ndarray
+    fracs: np.ndarray
+    which: np.ndarray
+    count: int
+    """Samples of one period's output powers (``ceil(T fs) + 2``)."""
+    first: jax.Array
+    """The first step: -1 (at phase - T) when phase > 0, else 0."""
+    k_m: jax.Array
+    """Steps taken after step m, counting it (float): the commanded angle is then
+    ``theta0 + k_m * step``."""
+
+
+def _tracking_grid(sc: Spacecraft, phase, duration_s: float, fs_hz: float) -> _TrackingGrid:
+    """The bookkeeping both tracking versions share. The steady start holds just before
+    the step at ``phase - T`` (phase > 0) or at 0: that step is the first."""
+    ts_np = _sample_times_np(duration_s, fs_hz)
+    T = step_period(sc)
+    m_np, i_np, fracs, which = _step_grid(duration_s, fs_hz, T)
+    first = jnp.where(phase > 0, -1, 0)
+    return _TrackingGrid(
+        ts_np=ts_np,
+        n=ts_np.size,
+        T=T,
+        dt=1.0 / fs_hz,
+        J=sc.n_joints,
+        steps=_steps(sc),
+        m_np=m_np,
+        i_np=i_np,
+        fracs=fracs,
+        which=which,
+        count=int(math.ceil(T * fs_hz)) + 2,
+        first=first,
+        k_m=(jnp.asarray(m_np) - first + 1).astype(float),
+    )
+
+
 def _tracking_exact_impl(sc: Spacecraft, theta0, phase, duration_s: float, fs_hz: float):
     """The linear response with the model re-linearised at every step's commanded angle
     (module docstring, "Tracking the array angle"): every matrix evaluated at every step's
     angle. The reference for [`_tracking_impl`][], which expands them in the angle."""
-    ts_np = _sample_times_np(duration_s, fs_hz)
-    n = ts_np.size
-    T = step_period(sc)
-    dt = 1.0 / fs_hz
-    J = sc.n_joints
-    steps = _steps(sc)
-    m_np, i_np, fracs, which = _step_grid(duration_s, fs_hz, T)
-    n_m = m_np.size
-    # The steady start holds just before the step at phase - T (phase > 0) or at 0: that
-    # step is the first, and after step m the commanded angle is theta0 + k_m * step.
-    first = jnp.where(phase > 0, -1, 0)
-    k_m = jnp.asarray(m_np) - first + 1  # steps taken, counting step m
-    thetas = theta0[None, :] + k_m[:, None].astype(float) * steps[None, :]
+    g = _tracking_grid(sc, phase, duration_s, fs_hz)
+    ts_np, n, T, dt, J, steps = g.ts_np, g.n, g.T, g.dt, g.J, g.steps
+    m_np, i_np, fracs, which, first, k_m = g.m_np, g.i_np, g.fracs, g.which, g.first, g.k_m
+    thetas = theta0[None, :] + k_m[:, None] * steps[None, :]
     A0, _, _, _ = state_space(sc, theta0)
     As, _, Cs, _ = jax.vmap(lambda th: state_space(sc, th))(thetas)  # (n_m, 2n, 2n), (n_m, 3, 2n)
     delta = jnp.zeros(A0.shape[0]).at[:J].set(steps)
@@ -284,11 +320,10 @@ def _tracking_exact_impl(sc: Spacecraft, theta0, phase, duration_s: float, fs_hz
     v = jax.vmap(lambda A, e, w: jsl.expm(A * e) @ w)(As, eps, w_plus)  # w at the sample
     n0 = cpf + jnp.asarray(i_np) + c.astype(float)
 
-    count = int(math.ceil(T * fs_hz)) + 2
+    count = g.count
     CP = jax.vmap(lambda C, Ad: _output_powers(C, Ad, count))(Cs, Ads)  # (n_m, count, 3, 2n)
     Y = jnp.einsum("mjac,mc->jma", CP, v)
     base = phi_steps - jnp.einsum("mac,mc->ma", Cs, w_plus)  # (n_m, 3)
-    del n_m
 
     idx = jnp.arange(n, dtype=float)
     k = jnp.searchsorted(n0, idx, side="right") - 1
@@ -304,16 +339,10 @@ def _tracking_impl(sc: Spacecraft, theta0, phase, duration_s: float, fs_hz: floa
     values at ``s = -S, 0, S``. The error is third order in ``S step`` (0.17 deg over
     80 s): below 1e-9 relative against the exact version (``tests/test_linear.py``).
     Three sets of ``expm`` and output powers instead of one per step."""
-    ts_np = _sample_times_np(duration_s, fs_hz)
-    n = ts_np.size
-    T = step_period(sc)
-    dt = 1.0 / fs_hz
-    J = sc.n_joints
-    steps = _steps(sc)
-    m_np, i_np, fracs, which = _step_grid(duration_s, fs_hz, T)
-    count = int(math.ceil(T * fs_hz)) + 2
-    first = jnp.where(phase > 0, -1, 0)
-    k_m = (jnp.asarray(m_np) - first + 1).astype(float)  # steps taken, counting step m
+    g = _tracking_grid(sc, phase, duration_s, fs_hz)
+    ts_np, n, T, dt, J, steps = g.ts_np, g.n, g.T, g.dt, g.J, g.steps
+    m_np, i_np, fracs, which, first, k_m = g.m_np, g.i_np, g.fracs, g.which, g.first, g.k_m
+    count = g.count
     k_c = 0.5 * (k_m[0] + k_m[-1])
     s_m = k_m - k_c
     theta_c = theta0 + k_c * steps
