@@ -23,6 +23,7 @@ import jax.numpy as jnp
 import numpy as np
 
 import flexjax as fj
+from flexjax.spectra import remove_polynomial, welch
 
 from .loss import LossSettings, RecordSpectra, precompute, prepare_model_output, residuals
 from .parameters import ParameterSpace
@@ -103,7 +104,8 @@ class Objective(eqx.Module):
 def value_and_grad(obj: Objective, make_f, *, has_aux: bool = False):
     """``jax.value_and_grad`` of the scalar ``make_f(forward_mode)`` in reverse mode where
     ``obj``'s model allows it, else in forward mode (``jax.jacfwd``: one tangent per free
-    parameter, at most 13, which costs about as much as reverse mode here)."""
+    parameter, at most 13; through kvaerno5chord a gradient then costs about 10 forward
+    simulations, benchmarks/README.md)."""
     if obj.reverse_mode:
         return jax.value_and_grad(make_f(False), has_aux=has_aux)
     f = make_f(True)
@@ -175,23 +177,13 @@ def white_noise_rms(rec_urad, fs_hz: float, model_urad=None) -> np.ndarray:
 
 
 def _high_band_psd(x_urad, fs_hz: float) -> np.ndarray:
-    x = np.asarray(x_urad, dtype=float)
-    x = x - _linear_fit(x)
-    n = x.shape[0]
-    nseg = int(min(1024, max(64, n // 4)))
-    w = np.hanning(nseg)
-    starts = range(0, n - nseg + 1, nseg // 2)
-    X = np.stack([np.fft.rfft(w[:, None] * x[a : a + nseg], axis=0) for a in starts])
-    psd = 2.0 * np.mean(np.abs(X) ** 2, axis=0) / (fs_hz * np.sum(w**2))
-    f = np.fft.rfftfreq(nseg, 1.0 / fs_hz)
+    """Band-mean Welch PSD [microrad^2/Hz] per axis over 40-95 % of Nyquist."""
+    x = remove_polynomial(jnp.asarray(x_urad, dtype=float), 1)
+    nseg = int(min(1024, max(64, x.shape[0] // 4)))
+    f, psd = welch(x, fs_hz, nperseg=nseg, axis=0)
+    f, psd = np.asarray(f), np.asarray(psd)
     sel = (f >= 0.4 * fs_hz / 2) & (f <= 0.95 * fs_hz / 2)
-    return np.mean(psd[sel], axis=0)
-
-
-def _linear_fit(x):
-    t = np.linspace(-1.0, 1.0, x.shape[0])
-    A = np.stack([np.ones_like(t), t], axis=1)
-    return A @ np.linalg.lstsq(A, x, rcond=None)[0]
+    return psd[sel].mean(axis=0)
 
 
 def noise_residuals(
