@@ -447,6 +447,7 @@ def profile(args) -> dict:
     import equinox as eqx
     import jax.numpy as jnp
     import lineax as lx
+    import optimistix as optx
 
     duration = 10.0 if args.quick else 60.0
     info = machine_info()
@@ -535,7 +536,9 @@ def profile(args) -> dict:
         "diffrax.Kvaerno5 (Jacobian, LU, VeryChord every step)": diffrax.Kvaerno5(
             root_finder=diffrax.VeryChord(rtol=RTOL, atol=ATOL)
         ),
-        "flexjax Kvaerno5Chord (default)": fj.Kvaerno5Chord(rtol=RTOL, atol=ATOL),
+        "flexjax Kvaerno5Chord (default)": fj.Kvaerno5Chord(
+            root_finder=diffrax.VeryChord(rtol=RTOL, atol=ATOL, norm=optx.rms_norm)
+        ),
         "diffrax.Dopri8 (explicit, 12 stages)": diffrax.Dopri8(),
     }
     for name, solver in steppers.items():

@@ -1,11 +1,12 @@
 """Small dense linear algebra without LAPACK calls, for the hot loop of the simulation.
 
 On the CPU a LAPACK custom call has a fixed cost (and allocations) that dominates for the
-small systems of the vector field: ``jnp.linalg.solve`` of the 14 x 14 mass matrix was
-about 3.4 us, three quarters of the whole field. The field now solves only the 7 x 7
-positive definite Schur complement of the mass matrix ([`flexjax._eom.solve_mass_matrix`][])
-with [`spd_solve`][]: Gauss-Jordan elimination without pivoting (stable for positive
-definite matrices, as Cholesky is), unrolled into a few fused XLA loops.
+small systems of the vector field: ``jnp.linalg.solve`` of the 14 x 14 mass matrix takes
+about 3.4 us of a 4.5-us field evaluation (benchmarks/README.md). So the field solves only
+the 7 x 7 positive definite Schur complement of the mass matrix
+([`flexjax._eom.solve_mass_matrix`][]) with [`spd_solve`][]: Gauss-Jordan elimination
+without pivoting (stable for positive definite matrices, as Cholesky is), unrolled into a
+few fused XLA loops.
 """
 
 from __future__ import annotations

@@ -124,8 +124,8 @@ class StepSchedule(eqx.Module):
     """Times at which each motor's commanded angle steps (``theta_hat`` += step) [s].
 
     ``times[k]`` are joint ``k``'s step times, sorted; the same floats are handed to the
-    integrator as jump times, so that the count of steps taken at ``t`` (``searchsorted``
-    on the right) is exact on either side of every jump.
+    integrator as jump times, so that the count of steps taken at or before ``t``
+    (``count``) is exact on either side of every jump.
     """
 
     times: tuple[Float[Array, " S"], ...]
@@ -133,8 +133,8 @@ class StepSchedule(eqx.Module):
     def count(self, t) -> Float[Array, " J"]:
         if not self.times:
             return jnp.zeros(0)
-        # The number of steps at or before t. A masked sum, not searchsorted: the same count
-        # on either side of every jump, at half the cost of the whole vector field.
+        # The number of steps at or before t, as a masked sum: searchsorted (side="right")
+        # gives the same count but costs about half as much as the whole vector field.
         return jnp.stack([jnp.sum(ts <= t) for ts in self.times]).astype(jnp.result_type(float))
 
     def all_times(self):
@@ -168,8 +168,9 @@ def solve_mass_matrix(M: Float[Array, "n n"], f: Float[Array, " n"], n_rigid: in
 
     and only the ``n_rigid x n_rigid`` positive definite Schur complement ``S`` (7 x 7 for
     GOES-8) is eliminated, by unrolled Gauss-Jordan ([`spd_solve`][]): fused XLA loops
-    instead of LAPACK calls, whose fixed cost (and allocations) was a quarter of the run
-    time of a simulation (``perf``, benchmarks/README.md). Equal to
+    instead of LAPACK calls, whose fixed cost (and allocations) is large for such small
+    systems (with a 14 x 14 LU in the field, OpenBLAS takes a quarter of a simulation's
+    run time: ``perf``, benchmarks/README.md). Equal to
     ``jnp.linalg.solve(M, f)`` to rounding (tests/test_mass_matrix.py).
     """
     A, B = M[:n_rigid, :n_rigid], M[:n_rigid, n_rigid:]

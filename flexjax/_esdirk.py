@@ -2,34 +2,45 @@
 
 diffrax's ``Kvaerno5`` evaluates the Jacobian of the vector field and factorises
 ``I - h gamma J`` at every step, then runs an optimistix root finder (a while loop) in
-each of its six implicit stages: about 475 us a step on the stepping problem, against
-about 50 us for an explicit step of similar work (benchmarks/README.md). Yet the Jacobian
-of the attitude dynamics at microradian amplitudes barely changes over a record: it
-depends on the array angle, which moves 0.007 deg a step, and on the attitude rates,
-which are microradians per second.
+each of its six implicit stages: on the 60-s stepping benchmark that is about 350 us a
+step, against about 60 us for [`Kvaerno5Chord`][] (benchmarks/README.md: 5.7 s for 16194
+steps against 0.80 s for 12941). Yet the Jacobian of the attitude dynamics at microradian
+amplitudes barely changes over a record: it depends on the array angle, which moves
+0.007 deg a step, and on the attitude rates, which are microradians per second.
 
-[`Kvaerno5Chord`][] is a diffrax solver (an ``AbstractAdaptiveSolver``, used through
-``diffeqsolve`` with its controllers, ``SaveAt`` and adjoints) with the same Kvaerno
-(2004) 5(4) tableau, stage predictors and Hermite dense output as ``diffrax.Kvaerno5``.
-It solves each implicit stage by chord (modified Newton) iterations, as CVODES does:
+[`Kvaerno5Chord`][] is a diffrax solver (an ``AbstractImplicitSolver`` and
+``AbstractAdaptiveSolver``, used through ``diffeqsolve`` with its controllers, ``SaveAt``
+and adjoints) with the tableau of ``diffrax.Kvaerno5`` (Kvaerno 2004, 5(4) ESDIRK, read
+from ``diffrax.Kvaerno5.tableau``: stages, stage predictors, solution and error weights)
+and the same Hermite dense output. It solves each implicit stage by chord (modified
+Newton) iterations, as CVODES does:
 
 - the Jacobian ``J`` is kept in the solver state: evaluated (forward mode) at the start,
   and again only when the iterations converge slowly (contraction rate above
   ``slow_rate``) or fail;
 - the inverse iteration matrix ``W = (I - h gamma J)^{-1}`` is kept too and updated to
   each new step size by two Newton-Schulz iterations (four 29 x 29 matrix products),
-  inverted afresh only when the step size changed much;
+  inverted afresh only when the step size changes much;
 - each implicit stage but the last makes one iteration (a matrix-vector product with
   ``W``), the last makes two; their ratio is the contraction rate ``rho``, and the error
-  the single iterations may have left is estimated as ``max_i |delta_i| rho / (1 - rho)``
-  in the step-size controller's weighted RMS norm (``delta / (atol + rtol |y0|)``);
+  the single iterations may leave is estimated as ``max_i |delta_i| rho / (1 - rho)``
+  in the step-size controller's norm of ``delta / (atol + rtol |y0|)`` (weighted RMS
+  with ``diffrax.PIDController``'s default norm);
 - the step is accepted when that estimate is below ``kappa_fast`` (1: the error
   tolerance itself). Otherwise it is redone with a fresh Jacobian and two iterations in
   every stage (to diffrax's ``VeryChord`` test, ``kappa = 0.01``), and then rejected (an
   infinite error estimate, so that the PID controller shrinks the step);
 - the stages are a ``lax.scan`` (one copy of the vector field in the compiled program):
-  an unrolled version compiled its reverse-mode gradient 3.7x slower than diffrax's
-  ``Kvaerno5`` (248 s against 68 s).
+  unrolled, the 60-s benchmark compiles in 15 s instead of 10 s and runs no faster
+  (benchmarks/README.md).
+
+``rtol``, ``atol`` and the norm come from the step-size controller, as for diffrax's
+implicit solvers: the default ``root_finder`` is
+``diffrax.with_stepsize_controller_tols(diffrax.VeryChord)()``, whose tolerances
+``diffeqsolve`` fills in from its ``stepsize_controller``. The root finder only carries
+them; the stages are solved by the chord iterations above. Outside ``diffeqsolve``
+(calling ``step`` directly) give them explicitly:
+``Kvaerno5Chord(root_finder=diffrax.VeryChord(rtol=..., atol=..., norm=optimistix.rms_norm))``.
 
 Two more things matter for the stepping problem and for derivatives:
 
@@ -37,10 +48,13 @@ Two more things matter for the stepping problem and for derivatives:
   lies at ``t0 + 1.23 h``. A step ending on a motor step would see the next interval's
   field and be rejected over and over. [`flexjax.simulate`][] sets it: its field is
   autonomous between steps.
-- Differentiate it in forward mode (``diffrax.ForwardMode``; `simulate` refuses other
-  adjoints for it). ``RecursiveCheckpointAdjoint`` recomputes steps in its backward pass.
-  There some error estimates came out different in their last bits, the recomputed step
-  sequence drifted, and the gradients were 0.5-25 % wrong.
+- Differentiate it in forward mode (``diffrax.ForwardMode``; [`flexjax.simulate`][]
+  refuses other adjoints for it). Reverse mode through it is wrong by up to ~25 %:
+  ``RecursiveCheckpointAdjoint`` recomputes the steps from checkpoints in its backward
+  pass, some error estimates there differ from the forward pass's in their last bits,
+  and the recomputed step sequence differs from the forward one. Forward mode recomputes
+  nothing and agrees with diffrax's ``Kvaerno5`` in reverse mode to ~5e-8
+  (``tests/test_esdirk.py``).
 
 For a linear system with an exact ``J`` one chord iteration solves a stage exactly; the
 stepping problem is linear to about ``rho ~ 1e-5`` (measured), so the single iterations
@@ -59,40 +73,39 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
+import optimistix as optx
 
-# Kvaerno (2004), 5(4) ESDIRK, as in diffrax.Kvaerno5 (diffrax/_solver/kvaerno5.py).
-_G = 0.26
-_A = np.zeros((7, 7))
-_A[1, :1] = [_G]
-_A[2, :2] = [0.13, 0.84033320996790809]
-_A[3, :3] = [0.22371961478320505, 0.47675532319799699, -0.06470895363112615]
-_A[4, :4] = [0.16648564323248321, 0.10450018841591720, 0.03631482272098715, -0.13090704451073998]
-_A[5, :5] = [
-    0.13855640231268224,
-    0.0,
-    -0.04245337201752043,
-    0.02446657898003141,
-    0.61943039072480676,
-]
-_A[6, :6] = [
-    0.13659751177640291,
-    0.0,
-    -0.05496908796538376,
-    -0.04118626728321046,
-    0.62993304899016403,
-    0.06962479448202728,
-]
-_C = np.array([0.0, 0.52, 1.230333209967908, 0.8957659843500759, 0.43639360985864756, 1.0, 1.0])
-# Error weights: b_sol - b_embedded, with b_sol = (A[6, :6], G) and b_embedded = (A[5, :5], G, 0).
-_B_ERR = np.array([*(_A[6, :5] - _A[5, :5]), _A[6, 5] - _G, _G])
-# Stage predictors (diffrax's, from OrdinaryDiffEq.jl).
-_P = np.zeros((7, 7))
-_P[1, :1] = [1.0]
-_P[2, :2] = [-1.366025403784441, 2.3660254037844357]
-_P[3, :3] = [-0.19650552613122207, 0.8113579546496623, 0.38514757148155954]
-_P[4, :4] = [0.10375304369958693, 0.937994698066431, -0.04174774176601781, 0.0]
-_P[5, :5] = [-0.17281112873898072, 0.6235784481025847, 0.5492326806363959, 0.0, 0.0]
-_P[6, :6] = [*_A[5, :5], _G]
+
+def _esdirk_arrays(tableau: diffrax.ButcherTableau):
+    """``(gamma, A, P, c, b_sol, b_error)`` of a 7-stage ESDIRK tableau as full arrays:
+    ``A`` and the stage predictors ``P`` (7 x 7, strictly lower triangular: ``A[i, :i]``
+    are stage ``i``'s weights of the earlier stages) and ``c`` (7,) with the explicit first
+    stage's 0. The stage loop below assumes an explicit first stage, one diagonal
+    ``gamma`` and a stiffly accurate last stage at ``c = 1``."""
+    n = tableau.num_stages
+    diag = np.asarray(tableau.a_diagonal)
+    gamma = float(diag[1])
+    A = np.zeros((n, n))
+    P = np.zeros((n, n))
+    for i, (a_row, p_row) in enumerate(zip(tableau.a_lower, tableau.a_predictor), start=1):
+        A[i, :i] = a_row
+        P[i, :i] = p_row
+    c = np.concatenate([[0.0], tableau.c])
+    b_sol = np.asarray(tableau.b_sol)
+    if not (
+        n == 7
+        and diag[0] == 0.0
+        and np.all(diag[1:] == gamma)
+        and c[-1] == 1.0
+        and np.array_equal(b_sol, np.append(A[-1, :-1], gamma))
+    ):
+        raise ValueError("Kvaerno5Chord needs a 7-stage, stiffly accurate ESDIRK tableau")
+    return gamma, A, P, c, b_sol, np.asarray(tableau.b_error)
+
+
+_G, _A, _P, _C, _B_SOL, _B_ERR = _esdirk_arrays(diffrax.Kvaerno5.tableau)
+# What `with_stepsize_controller_tols` leaves in a root finder for `diffeqsolve` to fill in.
+_FROM_CONTROLLER = diffrax.with_stepsize_controller_tols(diffrax.VeryChord)().rtol
 
 
 class _State(eqx.Module):
@@ -114,7 +127,7 @@ def _inverse(jac, h):
 def _iteration_inverse(jac, h, W_old):
     """``(I - h gamma J)^{-1}``, updated from the last step's inverse by two Newton-Schulz
     iterations (four 29 x 29 products instead of an LU and an inversion) when the step
-    size changed little: with ``E = I - A W_old``, ``X = W_old (I + E)(I + E^2)`` leaves
+    size changes little: with ``E = I - A W_old``, ``X = W_old (I + E)(I + E^2)`` leaves
     ``I - A X = E^4``. Inverted afresh when ``|E|_F >= 0.05`` (then ``|E^4| < 7e-6``)."""
     n = jac.shape[0]
     A = jnp.eye(n, dtype=jac.dtype) - (h * _G) * jac
@@ -128,19 +141,28 @@ def _iteration_inverse(jac, h, W_old):
     return jax.lax.stop_gradient(jax.lax.cond(small, update, lambda: _inverse(jac, h)))
 
 
-class Kvaerno5Chord(diffrax.AbstractAdaptiveSolver):
+class Kvaerno5Chord(diffrax.AbstractImplicitSolver, diffrax.AbstractAdaptiveSolver):
     """Kvaerno's 5(4) ESDIRK with chord iterations on a kept Jacobian (see module doc).
 
-    For a single ``ODETerm`` whose state is a 1-D array. ``rtol``/``atol`` must be the
-    step-size controller's (they scale the convergence test).
+    For a single ``ODETerm`` whose state is a 1-D array.
+
+    **Arguments:**
+
+    - `root_finder`: carries ``rtol``, ``atol`` and ``norm`` of the convergence test
+      (its other settings are not used). The default takes them from the step-size
+      controller passed to ``diffeqsolve``; outside ``diffeqsolve`` pass e.g.
+      ``diffrax.VeryChord(rtol=..., atol=..., norm=optimistix.rms_norm)``.
+    - `kappa_fast`, `kappa`, `iterations`, `slow_rate`, `clip_stage_times`: the fields
+      below.
     """
 
-    rtol: float = eqx.field(static=True, default=1e-7)
-    atol: float = eqx.field(static=True, default=1e-13)
+    root_finder: optx.AbstractRootFinder = diffrax.with_stepsize_controller_tols(
+        diffrax.VeryChord
+    )()
     kappa_fast: float = eqx.field(static=True, default=1.0)
     """Accept the fast attempt (``iterations`` per stage, kept Jacobian) when the error it
-    is estimated to leave in every stage is below ``kappa_fast`` (weighted RMS, so 1 is
-    the error tolerance)."""
+    is estimated to leave in every stage is below ``kappa_fast`` (in the controller's
+    weighted norm, so 1 is the error tolerance)."""
     kappa: float = eqx.field(static=True, default=1e-2)
     """The same for the retry (fresh Jacobian, two iterations per stage): diffrax's
     ``VeryChord`` default."""
@@ -148,7 +170,7 @@ class Kvaerno5Chord(diffrax.AbstractAdaptiveSolver):
     """Chord iterations in each implicit stage but the last (1 or 2; the last makes 2:
     they measure the contraction rate)."""
     slow_rate: float = eqx.field(static=True, default=0.2)
-    """Re-evaluate the Jacobian after a step whose contraction rate exceeded this."""
+    """Re-evaluate the Jacobian after a step whose contraction rate exceeds this."""
     clip_stage_times: bool = eqx.field(static=True, default=False)
     """Evaluate every stage at a time in ``[t0, t1]``: ``min(t0 + c_i h, t1)``. Kvaerno5's
     second stage lies beyond the step (``c_2 = 1.23``); when the field jumps at ``t1`` (a
@@ -162,11 +184,27 @@ class Kvaerno5Chord(diffrax.AbstractAdaptiveSolver):
         diffrax.ThirdOrderHermitePolynomialInterpolation.from_k
     )
 
+    @property
+    def root_find_max_steps(self) -> int:
+        """The most chord iterations a stage makes: 2."""
+        return 2
+
     def order(self, terms):
         return 5
 
     def error_order(self, terms):
         return 5  # the embedded method is 4th order: error ~ h^5
+
+    def _tolerances(self):
+        rf = self.root_finder
+        tols = (rf.rtol, rf.atol, rf.norm)
+        if any(x is _FROM_CONTROLLER for x in tols):
+            raise ValueError(
+                "Kvaerno5Chord takes rtol, atol and norm from the step-size controller of "
+                "diffeqsolve; outside diffeqsolve give them: Kvaerno5Chord(root_finder="
+                "diffrax.VeryChord(rtol=..., atol=..., norm=optimistix.rms_norm))"
+            )
+        return tols
 
     def _jac(self, terms, t, y, args):
         return jax.lax.stop_gradient(jax.jacfwd(lambda yy: terms.vf(t, yy, args))(y))
@@ -189,10 +227,11 @@ class Kvaerno5Chord(diffrax.AbstractAdaptiveSolver):
         compiled program, as diffrax's own stage loop); ``iterations`` is 1 (the second
         iteration only in the last stage, under a ``lax.cond``) or 2 (every stage)."""
         h = t1 - t0
-        scale = jax.lax.stop_gradient(self.atol + self.rtol * jnp.abs(y0))
+        rtol, atol, norm = self._tolerances()
+        scale = jax.lax.stop_gradient(atol + rtol * jnp.abs(y0))
 
         def wnorm(x):
-            return jnp.sqrt(jnp.mean((x / scale) ** 2))
+            return norm(x / scale)
 
         def iterate(ti, yi_partial, k):
             fk = terms.vf(ti, yi_partial + _G * k, args)
@@ -237,8 +276,7 @@ class Kvaerno5Chord(diffrax.AbstractAdaptiveSolver):
         # two iterations (the same matrix and step for every stage).
         left = biggest * rate / (1 - rate)
         ok = (rate < 1) & (left < kappa)
-        b_sol = jnp.asarray(np.concatenate([_A[6, :6], [_G]]), dtype=y0.dtype)
-        y1 = y0 + b_sol @ ks
+        y1 = y0 + jnp.asarray(_B_SOL, dtype=y0.dtype) @ ks
         y_error = jnp.asarray(_B_ERR, dtype=y0.dtype) @ ks
         ok = ok & jnp.all(jnp.isfinite(y1))
         return y1, y_error, ks[0], ks[6], f_last, ok, rate
@@ -265,15 +303,13 @@ class Kvaerno5Chord(diffrax.AbstractAdaptiveSolver):
         y1, y_error, k0, k6, f1, ok, rate = out
         y_error = jnp.where(ok, y_error, jnp.inf)
         y1 = jnp.where(ok, y1, y0)
-        h = t1 - t0
         dense_info = dict(y0=y0, y1=y1, k=jnp.stack([k0, k6]))
         # Stiffly accurate: the next step's first stage is h f(t1, y1). f(t1, y1) is taken
         # as the field at the last stage's previous iterate (it differs from y1 by that
         # iteration's correction, within the tolerance times the contraction rate), not as
-        # k6 / h. With the quotient, the f0 that RecursiveCheckpointAdjoint's backward pass
-        # recomputed differed in its last bits from the forward pass's (the only input of a
-        # step that did), the recomputed steps then drifted from the forward ones, and the
-        # reverse-mode gradients were 1-25 % wrong (tests/test_esdirk.py checks this).
+        # k6 / h: a recomputation of the step (RecursiveCheckpointAdjoint's backward pass)
+        # does not reproduce the quotient's last bits. Reverse mode is wrong all the same,
+        # through the error estimates (module docstring).
         state = _State(f0=jnp.where(ok, f1, f0), jac=jac, W=W, refresh=rate > self.slow_rate)
         return y1, y_error, dense_info, state, diffrax.RESULTS.successful
 

@@ -466,6 +466,10 @@ def linear_steady_response(
       response follows the array as it turns (0.007 deg a step: 0.33 deg in 80 s, which
       changes roll and yaw by ~1 %); False freezes the model at `theta0_rad` (the
       periodic response of a non-turning array: exactly periodic, and cheaper).
+
+    **Returns:**
+
+    A [`LinearResponse`][]: the sample times and the attitude.
     """
     theta0 = _theta(sc, theta0_rad)
     if sc.n_joints == 0:

@@ -15,7 +15,7 @@ and integrating ``|v_p|^2 / 2`` over the body with ``int dm = m``, ``int r dm = 
 ``int r r^T dm`` -> inertia about the interface, ``int udot dm = alpha etadot`` (Eq. 5),
 ``int r x udot dm = h etadot`` (Eq. 6) and ``int |udot|^2 dm = |etadot|^2``
 (mass-normalised modes) gives [`kinetic_energy`][]. ``M = d^2 T / dv^2`` is Eq. (3)
-without its two misprints (../shared/model-notes.md): the omega-eta block of a fixed
+without its two misprints (docs/model.md, "Mass matrix"): the omega-eta block of a fixed
 appendage is ``skew(r_a) alpha + h`` (Eq. 3 prints ``h`` alone) and the V-theta block is
 ``axis x (m C r_c)`` (Eq. 3 prints zero). ``I_1`` in Eq. (8)-(9) is ``C I_1 C^T``.
 """
@@ -49,8 +49,13 @@ def kinetic_energy(
 
     **Arguments:**
 
+    - `sc`: the [`Spacecraft`][].
     - `theta`: joint angles of the articulated appendages [rad], in appendage order.
     - `v`: generalised speeds (module docstring) [m/s, rad/s, sqrt(kg) m/s].
+
+    **Returns:**
+
+    The kinetic energy [J], a scalar.
     """
     V, w, thetadot, etadots = split_speeds(sc, v)
     bus = sc.bus

@@ -1,11 +1,13 @@
 """Simulation of the stepping response: one jit-compiled entry point, [`simulate`][].
 
 The default solver is [`Kvaerno5Chord`][], Kvaerno's stiff, L-stable 5(4) ESDIRK keeping its
-Jacobian between steps (``kvaerno5`` is diffrax's own, 7-10x slower), with an
-adaptive PID step-size controller at ``rtol = 1e-7`` (the paper: "a tolerance of at least 1e-7 on the
-states"). ``atol = 1e-13`` is ``rtol`` times one microradian (or one microunit of any
-state: positions [m], modal amplitudes [sqrt(kg) m], rates [1/s]), so the error allowed
-on a state at the microradian level of the ADS records is 1e-7 of it. The integrator is
+Jacobian between steps (``kvaerno5`` is diffrax's own, about 7x slower on the 60-s stepping
+benchmark, benchmarks/README.md), with an adaptive PID step-size controller at
+``rtol = 1e-7`` (the paper: "a tolerance of at least 1e-7 on the states"). ``atol = 1e-13``
+is ``rtol`` times one microradian (or one microunit of any state: positions [m], modal
+amplitudes [sqrt(kg) m], rates [1/s]), so the error allowed on a state at the microradian
+level of the ADS records is 1e-7 of it. The controller's tolerances are also those of the
+implicit solvers' stage iterations (``diffeqsolve`` passes them on). The integrator is
 stopped and restarted at every motor step (``jump_ts``): the torque jumps there.
 """
 
@@ -45,10 +47,13 @@ class SolverConfig(eqx.Module):
     """One of ``SOLVERS``: implicit ``kvaerno5chord`` (default, [`Kvaerno5Chord`][]:
     Kvaerno's 5(4) ESDIRK with chord iterations on a kept Jacobian, differentiated in
     forward mode), ``kvaerno5`` (``diffrax.Kvaerno5``, the same tableau with a Jacobian and
-    LU every step: 7-10x slower, but differentiable in reverse mode too), ``kvaerno4``,
+    LU every step: about 7x slower, but differentiable in reverse mode too), ``kvaerno4``,
     ``kvaerno3``; explicit ``tsit5``, ``dopri5``, ``dopri8`` for comparison."""
     rtol: float = eqx.field(static=True, default=1e-7)
+    """Relative tolerance of the step-size controller (and of the implicit solvers' stage
+    iterations, which take it from the controller)."""
     atol: float = eqx.field(static=True, default=1e-13)
+    """Absolute tolerance, the same way (module docstring: one microunit times ``rtol``)."""
     dt0: float = eqx.field(static=True, default=1e-3)
     """First step [s]."""
     max_steps: int = eqx.field(static=True, default=500_000)
@@ -105,7 +110,7 @@ def _make_solver(config):
     cls = SOLVERS[config.solver]
     if cls is Kvaerno5Chord:
         # The field is autonomous between motor steps (the command is piecewise constant).
-        return cls(rtol=config.rtol, atol=config.atol, clip_stage_times=True)
+        return cls(clip_stage_times=True)
     return cls()
 
 
@@ -231,10 +236,20 @@ def simulate(
     - `start`: ``"steady"`` (periodic steady state, the default), ``"rest"`` or
       ``"given"`` (then `y0` is the initial state).
     - `phase_s`: time of the first motor step after t = 0 [s], in [0, period).
-    - `throw`: raise [`SimulationError`][] on solver failure (outside jit); with False,
-      check ``Simulation.ok`` yourself (for vmapped sweeps).
+    - `y0`: the initial state ([`StateLayout`][]) with ``start="given"``.
+    - `config`: the [`SolverConfig`][] (default ``SolverConfig()``).
+    - `save_states`: also return the full states at the samples.
+    - `motor`, `damping`: the motor torque and the modal damping (both on by default;
+      off for conservation checks).
     - `adjoint`: how diffrax differentiates the solve; default [`default_adjoint`][]
       (forward mode for the default solver, which refuses reverse-mode adjoints).
+    - `throw`: raise [`SimulationError`][] on solver failure (outside jit); with False,
+      check ``Simulation.ok`` yourself (for vmapped sweeps).
+
+    **Returns:**
+
+    A [`Simulation`][]: sample times, attitude, optionally the states, and the solver's
+    result and step counts.
     """
     config = SolverConfig() if config is None else config
     adjoint = default_adjoint(config) if adjoint is None else adjoint
@@ -287,10 +302,8 @@ def default_adjoint(config: SolverConfig) -> diffrax.AbstractAdjoint:
 
 
 def _check_adjoint(config: SolverConfig, adjoint) -> None:
-    # Reverse mode through Kvaerno5Chord recomputes steps from checkpoints; its error
-    # estimates are not reproduced bit for bit there (XLA compiles the recomputation
-    # differently), so the recomputed step sequence can drift from the forward one and the
-    # gradient comes out wrong (by 0.5-8 % on a 2-period record, tests/test_esdirk.py).
+    # Reverse mode through Kvaerno5Chord gives wrong gradients (flexjax/_esdirk.py, module
+    # docstring); forward mode is right.
     if SOLVERS[config.solver] is Kvaerno5Chord and not isinstance(adjoint, diffrax.ForwardMode):
         raise ValueError(
             f"solver 'kvaerno5chord' is differentiated in forward mode only "

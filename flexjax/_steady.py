@@ -1,4 +1,4 @@
-"""The periodic steady state of the stepping (../shared/model-notes.md, "Steady state").
+"""The periodic steady state of the stepping (docs/model.md, "Steady state").
 
 Flight records are taken long after transients: the OP1 system mode decays with a time
 constant near 160 s. With zero total momentum, the flexible state

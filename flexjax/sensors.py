@@ -82,11 +82,11 @@ class ADSModel(eqx.Module):
         return ads_inverse_transfer(f_hz, self.cutoff_hz, self.order, self.floor_hz)
 
     def forward(self, x, fs_hz: float, *, axis: int = 0):
-        """True attitude -> raw ADS output; see :func:`ads_forward`."""
+        """True attitude -> raw ADS output; see [`ads_forward`][]."""
         return ads_forward(x, fs_hz, self, axis=axis)
 
     def inverse(self, y, fs_hz: float, *, axis: int = 0):
-        """Raw ADS output -> corrected attitude; see :func:`ads_inverse`."""
+        """Raw ADS output -> corrected attitude; see [`ads_inverse`][]."""
         return ads_inverse(y, fs_hz, self, axis=axis)
 
 
@@ -98,10 +98,15 @@ def _butterworth_poles(order: int) -> np.ndarray:
 def ads_transfer(f_hz, cutoff_hz=2.0, order: int = 2):
     """Butterworth high-pass transfer function H(f) [-] (complex).
 
-    Args:
-        f_hz: frequencies [Hz], any shape (negative ones give ``conj(H(|f|))``).
-        cutoff_hz: -3 dB cutoff [Hz]; may be traced (differentiable).
-        order: filter order n (static).
+    **Arguments:**
+
+    - `f_hz`: frequencies [Hz], any shape (negative ones give ``conj(H(|f|))``).
+    - `cutoff_hz`: -3 dB cutoff [Hz]; may be traced (differentiable).
+    - `order`: filter order n (static).
+
+    **Returns:**
+
+    ``H(f)``, complex, with the shape of `f_hz`.
     """
     f = jnp.asarray(f_hz)
     s = 1j * f / cutoff_hz
@@ -135,12 +140,17 @@ def _apply_gain(x, fs_hz, gain_fn, axis):
 def ads_forward(x, fs_hz: float, model: ADSModel | None = None, *, axis: int = 0):
     """Apply the ADS to a true attitude history: the raw sensor output.
 
-    Args:
-        x: true attitude, any units (microrad at the project's edges), uniformly sampled,
-            time along ``axis`` (default 0: (n, 3) roll/pitch/yaw).
-        fs_hz: sample rate [Hz] (static).
-        model: :class:`ADSModel` (default 2 Hz, order 2).
-    Returns: raw ADS output, same shape and units (periodic extension, module docstring).
+    **Arguments:**
+
+    - `x`: true attitude, any units (microrad at the project's edges), uniformly sampled,
+      time along `axis` (default 0: (n, 3) roll/pitch/yaw).
+    - `fs_hz`: sample rate [Hz] (static).
+    - `model`: [`ADSModel`][] (default 2 Hz, order 2).
+    - `axis`: the time axis of `x`.
+
+    **Returns:**
+
+    The raw ADS output, same shape and units (periodic extension, module docstring).
     """
     m = ADSModel() if model is None else model
     return _apply_gain(x, fs_hz, m.transfer, axis)
@@ -149,23 +159,34 @@ def ads_forward(x, fs_hz: float, model: ADSModel | None = None, *, axis: int = 0
 def ads_inverse(y, fs_hz: float, model: ADSModel | None = None, *, axis: int = 0):
     """Correct raw ADS output with the regularised inverse transfer function.
 
-    Exact inverse of :func:`ads_forward` at frequencies at or above ``model.floor_hz``;
+    Exact inverse of [`ads_forward`][] at frequencies at or above ``model.floor_hz``;
     bounded (gain <= 1/|H(floor_hz)|) and rolling off to 0 at DC below it.
-    Arguments as :func:`ads_forward`.
+
+    **Arguments:**
+
+    As [`ads_forward`][], with `y` the raw ADS output.
+
+    **Returns:**
+
+    The corrected attitude, same shape and units.
     """
     m = ADSModel() if model is None else model
     return _apply_gain(y, fs_hz, m.inverse_transfer, axis)
 
 
 def add_white_noise(key_or_rng, x, sigma_urad):
-    """Add zero-mean white Gaussian measurement noise of standard deviation ``sigma_urad``.
+    """Add zero-mean white Gaussian measurement noise of standard deviation `sigma_urad`.
 
-    Args:
-        key_or_rng: a ``jax.random`` key (pure, differentiable in ``x`` and ``sigma_urad``),
-            or a ``numpy.random.Generator``, or an int seed for one.
-        x: signal [microrad] (any units, consistent with ``sigma_urad``).
-        sigma_urad: noise standard deviation per sample [microrad].
-    Returns: ``x + sigma_urad * n`` with n standard normal, same shape as ``x`` (a JAX array).
+    **Arguments:**
+
+    - `key_or_rng`: a ``jax.random`` key (pure, differentiable in `x` and `sigma_urad`),
+      or a ``numpy.random.Generator``, or an int seed for one.
+    - `x`: signal [microrad] (any units, consistent with `sigma_urad`).
+    - `sigma_urad`: noise standard deviation per sample [microrad].
+
+    **Returns:**
+
+    ``x + sigma_urad * n`` with ``n`` standard normal, the shape of `x` (a JAX array).
     """
     x = jnp.asarray(x)
     if isinstance(key_or_rng, int | np.integer):

@@ -17,8 +17,8 @@ with their defaults ``window="hann"``, ``detrend="constant"``, ``scaling="densit
 
 Rigid-body drift (the paper removes it from simulations "by using a high-pass digital
 filter with a very low cutoff frequency", Tadikonda 1997, Simulation Results) is removed
-by :func:`remove_drift`: a least-squares polynomial trend, then a zero-phase FFT-domain
-high-pass (see :class:`DriftSettings` for the defaults and why).
+by [`remove_drift`][]: a least-squares polynomial trend, then a zero-phase FFT-domain
+high-pass (see [`DriftSettings`][] for the defaults and why).
 """
 
 from __future__ import annotations
@@ -89,10 +89,20 @@ def _poly_basis(n: int, degree: int) -> np.ndarray:
 
 
 def remove_polynomial(x, degree: int = 2, *, axis: int = 0):
-    """Subtract the least-squares polynomial trend of degree ``degree`` along ``axis``.
+    """Subtract the least-squares polynomial trend of degree `degree` along `axis`.
 
     Exact projection onto the orthogonal complement of the polynomials (a fixed linear map of
-    ``x``, so differentiable and zero-phase). Units: those of ``x``.
+    `x`, so differentiable and zero-phase).
+
+    **Arguments:**
+
+    - `x`: signal, any units, time along `axis`.
+    - `degree`: degree of the trend (at most the number of samples minus one is used).
+    - `axis`: the time axis.
+
+    **Returns:**
+
+    `x` less its trend, same shape and units.
     """
     x = jnp.asarray(x)
     x = jnp.moveaxis(x, axis, -1)
@@ -118,11 +128,17 @@ def highpass_fft(x, fs_hz: float, cutoff_hz: float = 0.05, *, taper: float = 0.5
     cosine in between. The FFT treats the record as one period of a periodic signal; since the
     gain is 1 above ``cutoff_hz``, the filter only ever subtracts content below ``cutoff_hz``.
 
-    Args:
-        x: signal, any units, time along ``axis``.
-        fs_hz: sample rate [Hz] (static).
-        cutoff_hz: [Hz], gain 1 at and above.
-        taper: [-], gain 0 at and below ``taper * cutoff_hz``.
+    **Arguments:**
+
+    - `x`: signal, any units, time along `axis`.
+    - `fs_hz`: sample rate [Hz] (static).
+    - `cutoff_hz`: [Hz], gain 1 at and above.
+    - `taper`: [-], gain 0 at and below ``taper * cutoff_hz``.
+    - `axis`: the time axis.
+
+    **Returns:**
+
+    The filtered signal, same shape and units as `x`.
     """
     x = jnp.asarray(x)
     n = x.shape[axis]
@@ -135,13 +151,18 @@ def highpass_fft(x, fs_hz: float, cutoff_hz: float = 0.05, *, taper: float = 0.5
 
 
 def remove_drift(x, fs_hz: float, settings: DriftSettings | None = None, *, axis: int = 0):
-    """Remove rigid-body drift: polynomial trend, then the FFT high-pass (:class:`DriftSettings`).
+    """Remove rigid-body drift: polynomial trend, then the FFT high-pass ([`DriftSettings`][]).
 
-    Args:
-        x: attitude or any signal, time along ``axis`` (default 0: an (n, 3) attitude array).
-        fs_hz: sample rate [Hz] (static).
-        settings: :class:`DriftSettings` (default: degree 2, cutoff 0.05 Hz).
-    Returns: same shape and units as ``x``.
+    **Arguments:**
+
+    - `x`: attitude or any signal, time along `axis` (default 0: an (n, 3) attitude array).
+    - `fs_hz`: sample rate [Hz] (static).
+    - `settings`: [`DriftSettings`][] (default: degree 2, cutoff 0.05 Hz).
+    - `axis`: the time axis.
+
+    **Returns:**
+
+    The signal without its drift, same shape and units as `x`.
     """
     s = DriftSettings() if settings is None else settings
     y = jnp.asarray(x)
@@ -225,16 +246,21 @@ def welch(
 ):
     """Welch power spectral density, one-sided, equal to ``scipy.signal.welch``.
 
-    Args:
-        x: real signal [u], time along ``axis`` (default -1, as in SciPy).
-        fs_hz: sample rate [Hz] (static).
-        nperseg: samples per segment; must not exceed the signal length.
-        noverlap: samples shared by consecutive segments (default ``nperseg // 2``).
-        window: ``"hann"`` (periodic) or an array of length ``nperseg``.
-        detrend: ``"constant"`` (subtract each segment's mean), ``"linear"`` or None.
-        scaling: ``"density"`` [u^2/Hz] or ``"spectrum"`` [u^2].
-    Returns: ``(f_hz, pxx)``: NumPy frequencies (nperseg//2+1,) [Hz] and the PSD, the time
-        axis ``axis`` replaced by frequency (as SciPy).
+    **Arguments:**
+
+    - `x`: real signal [u], time along `axis` (default -1, as in SciPy).
+    - `fs_hz`: sample rate [Hz] (static).
+    - `nperseg`: samples per segment; must not exceed the signal length.
+    - `noverlap`: samples shared by consecutive segments (default ``nperseg // 2``).
+    - `window`: ``"hann"`` (periodic) or an array of length `nperseg`.
+    - `detrend`: ``"constant"`` (subtract each segment's mean), ``"linear"`` or None.
+    - `scaling`: ``"density"`` [u^2/Hz] or ``"spectrum"`` [u^2].
+    - `axis`: the time axis.
+
+    **Returns:**
+
+    ``(f_hz, pxx)``: NumPy frequencies (nperseg//2+1,) [Hz] and the PSD, the time axis
+    `axis` replaced by frequency (as SciPy).
     """
     x = jnp.moveaxis(jnp.asarray(x), axis, -1)
     f, xf, scale = _segment_fft(x, fs_hz, nperseg, noverlap, window, detrend, scaling)
@@ -256,7 +282,12 @@ def csd(
 ):
     """Welch cross-spectral density ``S_xy = E[conj(X) Y]``, equal to ``scipy.signal.csd``.
 
-    Same arguments as :func:`welch`; ``x`` and ``y`` must have the same shape. Returns
+    **Arguments:**
+
+    As [`welch`][]; `x` and `y` must have the same shape.
+
+    **Returns:**
+
     ``(f_hz, pxy)`` with ``pxy`` complex [u_x u_y / Hz].
     """
     x = jnp.moveaxis(jnp.asarray(x), axis, -1)
@@ -281,11 +312,15 @@ def cross_spectral_matrix(
 ):
     """Matrix of Welch cross-spectral densities of the columns of ``x``.
 
-    Args:
-        x: (n, m) real signals, time along axis 0 (e.g. roll/pitch/yaw attitude).
-        other arguments: as :func:`welch`.
-    Returns: ``(f_hz, s)`` with ``s`` (nf, m, m) complex Hermitian,
-        ``s[k, i, j] = csd(x[:, i], x[:, j])[1][k]``; the diagonal is the real PSD.
+    **Arguments:**
+
+    - `x`: (n, m) real signals, time along axis 0 (e.g. roll/pitch/yaw attitude).
+    - the others: as [`welch`][].
+
+    **Returns:**
+
+    ``(f_hz, s)`` with ``s`` (nf, m, m) complex Hermitian,
+    ``s[k, i, j] = csd(x[:, i], x[:, j])[1][k]``; the diagonal is the real PSD.
     """
     x = jnp.asarray(x)
     if x.ndim != 2:

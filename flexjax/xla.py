@@ -7,7 +7,7 @@ backend starts).
 - ``--xla_cpu_enable_concurrency_optimized_scheduler=false``: with jax/jaxlib 0.10.2 on
   the CPU, the reverse-mode gradient of the angle-tracking linear response (vmapped
   ``expm`` and products inside ``lax.map``) deadlocks at run time: every thread idle,
-  ``block_until_ready`` never returns (reproduced in a bare script, 2 cores). With the
+  ``block_until_ready`` never returns (reproducible in a bare script, 2 cores). With the
   concurrency-optimised scheduler off it runs; no measurable cost elsewhere.
 """
 

@@ -5,6 +5,7 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
+import optimistix as optx
 import pytest
 
 import flexjax as fj
@@ -28,21 +29,44 @@ def _solve(solver, f, y0, t1, rtol, atol, ts):
     return sol
 
 
-def test_stiff_linear_system_exact():
-    """y' = A y with eigenvalues from -1e4 to -0.1 and an oscillation: exact by expm."""
+def _stiff_linear_system():
+    """y' = A y with eigenvalues from -1e4 to -0.1 and an oscillation."""
     rng = np.random.default_rng(1)
     Q, _ = np.linalg.qr(rng.standard_normal((6, 6)))
     L = np.diag([-1e4, -300.0, -0.1, -2.0, 0.0, 0.0])
     L[4, 5], L[5, 4] = 5.0, -5.0
-    A = jnp.asarray(Q @ L @ Q.T)
-    y0 = jnp.asarray(rng.standard_normal(6))
+    return jnp.asarray(Q @ L @ Q.T), jnp.asarray(rng.standard_normal(6))
+
+
+def test_stiff_linear_system_exact():
+    """The stiff linear system against its exact solution by expm."""
+    A, y0 = _stiff_linear_system()
     ts = jnp.linspace(0.0, 3.0, 31)
     rtol, atol = 1e-8, 1e-10
-    sol = _solve(
-        fj.Kvaerno5Chord(rtol=rtol, atol=atol), lambda t, y, a: A @ y, y0, 3.0, rtol, atol, ts
-    )
+    sol = _solve(fj.Kvaerno5Chord(), lambda t, y, a: A @ y, y0, 3.0, rtol, atol, ts)
     exact = jnp.stack([jax.scipy.linalg.expm(A * t) @ y0 for t in ts])
     assert float(jnp.max(jnp.abs(sol.ys - exact))) < 1e-6
+
+
+def test_tolerances_come_from_the_step_size_controller():
+    """By default rtol, atol and norm of the stage iterations are the controller's (as for
+    diffrax's implicit solvers): the same steps as with them given to the root finder.
+    Without a controller to take them from, ``step`` asks for them."""
+    A, y0 = _stiff_linear_system()
+    ts = jnp.linspace(0.0, 3.0, 4)
+    rtol, atol = 1e-8, 1e-10
+    f = lambda t, y, a: A @ y  # noqa: E731
+    given = fj.Kvaerno5Chord(
+        root_finder=diffrax.VeryChord(rtol=rtol, atol=atol, norm=optx.rms_norm)
+    )
+    a = _solve(fj.Kvaerno5Chord(), f, y0, 3.0, rtol, atol, ts)
+    b = _solve(given, f, y0, 3.0, rtol, atol, ts)
+    assert int(a.stats["num_steps"]) == int(b.stats["num_steps"])
+    np.testing.assert_array_equal(np.asarray(a.ys), np.asarray(b.ys))
+    term = diffrax.ODETerm(f)
+    state = fj.Kvaerno5Chord().init(term, 0.0, 1e-3, y0, None)
+    with pytest.raises(ValueError, match="step-size controller"):
+        fj.Kvaerno5Chord().step(term, 0.0, 1e-3, y0, None, state, jnp.array(False))
 
 
 def test_nonlinear_van_der_pol_matches_diffrax():
@@ -55,7 +79,7 @@ def test_nonlinear_van_der_pol_matches_diffrax():
     y0 = jnp.array([2.0, 0.0])
     ts = jnp.linspace(0.0, 150.0, 16)
     rtol, atol = 1e-8, 1e-10
-    a = _solve(fj.Kvaerno5Chord(rtol=rtol, atol=atol), f, y0, 150.0, rtol, atol, ts)
+    a = _solve(fj.Kvaerno5Chord(), f, y0, 150.0, rtol, atol, ts)
     ref = _solve(diffrax.Kvaerno5(), f, y0, 150.0, 1e-12, 1e-14, ts)
     assert float(jnp.max(jnp.abs(a.ys[:, 0] - ref.ys[:, 0]))) < 1e-4
     assert int(a.stats["num_steps"]) < 50_000
@@ -97,10 +121,9 @@ def test_tightening_tolerance_converges():
 
 @pytest.mark.slow  # ~1 min: the default suite checks the gradients against FD (test_simulation)
 def test_forward_mode_gradient_matches_diffrax_reverse_mode():
-    """Kvaerno5Chord in forward mode (its only mode) against diffrax's Kvaerno5 in reverse
-    mode, over a record with motor steps and rejected steps. (In reverse mode through
-    RecursiveCheckpointAdjoint, Kvaerno5Chord's recomputed steps drifted from the forward
-    ones: 0.5-8 % wrong on a 2-period record, so `simulate` refuses it.)"""
+    """Kvaerno5Chord in forward mode (its only mode: reverse mode through it is wrong,
+    flexjax/_esdirk.py) against diffrax's Kvaerno5 in reverse mode, over a record with
+    motor steps and rejected steps."""
     from jax.flatten_util import ravel_pytree
 
     sc = fj.load_spacecraft("data/goes8.toml")

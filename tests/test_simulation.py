@@ -25,7 +25,8 @@ def _rel(a, b):
 
 @pytest.mark.parametrize(("theta_deg", "variant"), [(0.0, None), (90.0, "table5")])
 def test_agrees_with_independent_scipy_implementation(theta_deg, variant):
-    """10 s of stepping from rest: flexjax (Kvaerno5, rtol 1e-7) vs NumPy/SciPy DOP853."""
+    """10 s of stepping from rest: flexjax (default Kvaerno5Chord, rtol 1e-7) vs NumPy/SciPy
+    DOP853."""
     sc = goes8(variant=variant, theta_deg=theta_deg)
     p = ref.load_params(GOES8, 5, 2, variant=variant, theta_deg=theta_deg)
     t_ref, rpy_ref, _ = ref.simulate(
@@ -73,7 +74,7 @@ def test_conservation_without_motor_and_damping():
         assert float(jnp.linalg.norm(P - P0) / jnp.linalg.norm(P0)) < 1e-9
         assert float(jnp.linalg.norm(H - H0) / jnp.linalg.norm(H0)) < 1e-9
         assert abs(float((E - E0) / E0)) < 1e-9
-    # ... and the motion was not trivial: the joint and the bus turned.
+    # ... and the motion is not trivial: the joint and the bus turn.
     assert float(jnp.abs(sim.states[-1, 7] - y0[7])) > 1e-3
 
 

@@ -1,0 +1,50 @@
+"""``identify.fit``: fitting the Table 5 parameters to a record.
+
+Minimises the stacked residual of :mod:`identify.objective` (data misfit over the record's
+noise level, plus the prior toward the finite-element values) with
+
+- ``lm`` (default): Levenberg-Marquardt with forward-mode Jacobians (:mod:`._lm`);
+- ``lbfgs``: optax L-BFGS with a zoom line search on ``0.5 |r|^2``;
+- ``adam``: optax Adam (clipped).
+
+By default a Levenberg-Marquardt stage on the exact linear fast path comes first (the
+warm start), then the main stage with the chosen method and model. The modules:
+
+- ``_options``: :class:`FitOptions` and its parts;
+- ``_problem``: :func:`build_problem`, :class:`FitProblem`;
+- ``_lm``: the Levenberg-Marquardt step;
+- ``_steppers``: the optimisers behind one ``init``/``step``/``terminate`` protocol;
+- ``_driver``: :func:`run_fit`, the one loop (history, progress, checkpoints, interruption);
+- ``_multistart``: vmapped linear-path fits from many starts;
+- ``_checkpoint``: :class:`Checkpoint` and the identity of a fit;
+- ``_uncertainty``: standard errors and identifiability;
+- ``_result``: :class:`FitResult` and its files;
+- ``_progress``: terminal progress lines.
+"""
+
+from ._checkpoint import Checkpoint as Checkpoint
+from ._checkpoint import identity as identity
+from ._driver import FitInterrupted as FitInterrupted
+from ._driver import prepare_output_dir as prepare_output_dir
+from ._driver import run_fit as run_fit
+from ._lm import LMState as LMState
+from ._lm import jacobian as jacobian
+from ._lm import lm_init as lm_init
+from ._lm import lm_step as lm_step
+from ._multistart import multistart as multistart
+from ._options import METHODS as METHODS
+from ._options import FitOptions as FitOptions
+from ._options import LMSettings as LMSettings
+from ._options import MultiStart as MultiStart
+from ._options import OptaxSettings as OptaxSettings
+from ._options import Stopping as Stopping
+from ._options import WarmStart as WarmStart
+from ._problem import FitProblem as FitProblem
+from ._problem import build_problem as build_problem
+from ._problem import default_loss_settings as default_loss_settings
+from ._problem import with_model as with_model
+from ._progress import Progress as Progress
+from ._progress import silent as silent
+from ._result import FitResult as FitResult
+from ._uncertainty import Uncertainty as Uncertainty
+from ._uncertainty import uncertainty as uncertainty

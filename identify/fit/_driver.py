@@ -1,0 +1,320 @@
+"""The fit: optional multi-start, the linear warm stage, the main stage, the results.
+
+One loop (:func:`_Fit._stage`) drives every optimiser through the protocol of
+:mod:`._steppers` and, after every iteration, records the history, prints progress and
+writes the checkpoint. Ctrl-C (and SIGTERM, which the CLI turns into
+:class:`identify._errors.Terminated`) leaves the checkpoint at the last completed
+iteration and writes ``fit.json`` with the best parameters found so far, then raises
+:class:`FitInterrupted`; ``resume=True`` continues from the checkpoint and ends where the
+uninterrupted fit ends.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import jax.numpy as jnp
+import numpy as np
+
+from .._errors import FitFailed, Terminated, UserError
+from ..parameters import values_to_nested
+from ._checkpoint import Checkpoint, identity
+from ._multistart import multistart
+from ._options import FitOptions
+from ._problem import FitProblem, with_model
+from ._progress import Progress
+from ._result import FitResult
+from ._steppers import StepInfo, stepper_for
+from ._uncertainty import Uncertainty, uncertainty
+
+
+class FitInterrupted(Exception):
+    """The fit was interrupted; ``result`` holds the best state so far (also written)."""
+
+    def __init__(self, result: FitResult, signal_name: str = "SIGINT"):
+        super().__init__(f"interrupted by {signal_name}")
+        self.result = result
+        self.signal_name = signal_name
+
+
+def prepare_output_dir(out_dir: Path) -> None:
+    """Create ``out_dir`` and make sure files can be written there, before any work.
+
+    **Raises:** [`identify.UserError`][] naming the folder.
+    """
+    out_dir = Path(out_dir)
+    if out_dir.exists() and not out_dir.is_dir():
+        raise UserError(f"--out {out_dir}: exists and is not a folder", source=str(out_dir))
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+        probe = out_dir / f".write-test-{os.getpid()}"
+        probe.write_text("")
+        probe.unlink()
+    except OSError as e:
+        raise UserError(
+            f"--out {out_dir}: cannot write there ({e.strerror or e})", source=str(out_dir)
+        ) from None
+
+
+def run_fit(
+    problem: FitProblem,
+    opts: FitOptions,
+    out_dir: Path,
+    *,
+    resume: bool = False,
+    progress: Callable | None = None,
+) -> FitResult:
+    """Run the fit of `problem` and write its results to `out_dir`.
+
+    **Arguments:**
+
+    - `problem`: from [`identify.fit.build_problem`][].
+    - `opts`: the fit's settings (the same as `problem` was built with).
+    - `out_dir`: folder for ``fit.json``, ``fitted_spacecraft.toml``, ``checkpoint.json``.
+    - `resume`: continue from the checkpoint in `out_dir` (a fit without one starts
+      afresh; ``FitResult.resumed`` says which).
+    - `progress`: called as ``progress(iteration, misfit, start_misfit, note)`` after
+      every iteration (default :class:`Progress` on stderr).
+
+    **Returns:** the [`identify.fit.FitResult`][] (also written to ``fit.json``).
+
+    **Raises:** [`identify.fit.FitInterrupted`][] on Ctrl-C or SIGTERM (the best state
+    so far written); [`identify.UserError`][] for an output folder that cannot be written
+    or a checkpoint of another fit; [`identify.FitFailed`][] when the model is invalid at
+    the start point.
+    """
+    out_dir = Path(out_dir)
+    prepare_output_dir(out_dir)
+    ident = identity(problem, opts)
+    ckpt = Checkpoint.read(out_dir, ident) if resume else None
+    fit = _Fit(problem, opts, out_dir, ident, progress or Progress(opts.stopping.max_iter), ckpt)
+    return fit.run()
+
+
+class _Fit:
+    def __init__(self, problem, opts, out_dir, ident, progress, ckpt):
+        self.problem, self.opts, self.out_dir = problem, opts, out_dir
+        self.ident, self.progress, self.ckpt = ident, progress, ckpt
+        self.history: list[dict] = list(ckpt.history) if ckpt else []
+        self.warm = ckpt.warm_start if ckpt else None
+        self.multi = ckpt.multistart if ckpt else None
+        self.misfit0 = ckpt.initial_misfit if ckpt else math.nan
+        self.best_u = np.asarray(ckpt.best_u) if ckpt else None
+        self.best_misfit = math.nan
+        self.best_objective = ckpt.best_objective if ckpt else None
+        self.stage_name = ckpt.stage if ckpt else "main"
+        self.J = None
+        self.t0 = time.perf_counter()
+
+    # ---- the whole fit
+
+    def run(self) -> FitResult:
+        try:
+            reason, converged = self._run_stages()
+        except KeyboardInterrupt as e:
+            name = "SIGTERM" if isinstance(e, Terminated) else "SIGINT"
+            result = self._interrupted_result(name)
+            result.write(self.out_dir, self.problem.space.spacecraft(jnp.asarray(result_u(self))))
+            raise FitInterrupted(result, name) from None
+        u = jnp.asarray(self.best_u)
+        final = float(self.problem.objective.data_misfit(u)[0])
+        result = self._result(u, final, converged, reason, uncertainty(self.problem, u, self.J))
+        result.write(self.out_dir, self.problem.space.spacecraft(u))
+        return result
+
+    def _run_stages(self) -> tuple[str, bool]:
+        obj, opts, ck = self.problem.objective, self.opts, self.ckpt
+        n = self.problem.space.n_free
+        u = jnp.asarray(ck.u) if ck else jnp.zeros(n)
+        if not ck:
+            m0, ok0 = obj.data_misfit(u)
+            if not bool(ok0):
+                raise FitFailed(
+                    f"the {obj.model} model is invalid at the start point (theta = "
+                    f"{opts.theta_deg:g} deg): its mass matrix is not positive definite or the "
+                    "simulation failed; check --start/--params and --theta"
+                )
+            self.misfit0 = float(m0)
+            if opts.multistart.starts > 1:
+                u, self.multi = multistart(obj, opts)
+                self.progress(
+                    0,
+                    float(obj.data_misfit(u)[0]),
+                    self.misfit0,
+                    f"best of {opts.multistart.starts} starts: start {self.multi['best']}",
+                )
+        stages = (["warm"] if opts.uses_warm_start else []) + ["main"]
+        if ck and ck.stage == "main":
+            stages = ["main"]
+        reason = "iteration limit"
+        for stage in stages:
+            resume = ck if ck and ck.stage == stage else None
+            if stage == "warm":
+                lin = with_model(obj, "linear")
+                state, info, reason = self._stage(
+                    stepper_for(lin, opts, "lm"), lin, "warm", u, opts.warm_start.max_iter,
+                    {"mu": opts.lm.mu0}, resume,
+                )
+                u = state.u
+                self.warm = {
+                    "model": "linear",
+                    "parameters": values_to_nested(self.problem.space.as_dict(u)),
+                    "data_misfit_linear_model": float(lin.data_misfit(u)[0]),
+                    "iterations": sum(1 for h in self.history if h.get("stage") == "warm") - 1,
+                    "stop_reason": reason,
+                    "final_mu": info.optimiser["mu"],
+                }
+                # The main stage starts with the damping the warm stage ended with: it is
+                # already near the optimum, and a large damping would crawl along the weak
+                # directions. Checkpointed now, so that a resume never re-enters the warm stage.
+                self.stage_name = "main"
+                self.best_u, self.best_objective = np.asarray(u), None
+                self._checkpoint(u, 0, {"mu": 10 * self.warm["final_mu"]})
+                ck = None
+            else:
+                mu0 = 10 * self.warm["final_mu"] if self.warm else opts.lm.mu0
+                state, info, reason = self._stage(
+                    stepper_for(obj, opts, opts.method), obj, "main", u,
+                    opts.stopping.max_iter, {"mu": mu0}, resume,
+                )
+                if opts.method == "lm":
+                    self.J = np.asarray(state.J)
+        converged = reason.startswith(stepper_for_name(opts.method)) and info.valid
+        accepted = any(h["accepted"] for h in self.history if h["iteration"] > 0)
+        if converged and not accepted and not reason.startswith("gradient"):
+            converged = False
+            reason = "no step accepted: every proposal was an invalid model or raised the misfit"
+        return reason, converged
+
+    # ---- one stage
+
+    def _stage(self, stepper, obj, stage, u, max_iter, optimiser, resume):
+        opts = self.opts
+        tag = f"{stage} ({obj.model} model)"
+        self.stage_name = stage
+        if hasattr(self.progress, "total"):
+            self.progress.total = max_iter
+        it = 0
+        if resume is not None:
+            u, it, optimiser = jnp.asarray(resume.u), resume.iteration, resume.optimiser
+        state = stepper.init(u, optimiser)
+        info = stepper.info(state, None)
+        if not any(h.get("stage") == stage for h in self.history):
+            self._record(it, info, f"start {tag}", stage, obj.model)
+            self.progress(it, info.data_misfit, self.misfit0, f"start {tag}")
+        self._track_best(info)
+        reason = "iteration limit"
+        if resume is not None and resume.stop_reason:
+            return state, info, resume.stop_reason
+        while it < max_iter:
+            it += 1
+            previous = info
+            state = stepper.step(state)
+            info = stepper.info(state, previous)
+            self._record(it, info, info.note, stage, obj.model)
+            self._track_best(info)
+            self.progress(it, info.data_misfit, self.misfit0, f"{tag}: {stepper.progress_note(info)}")
+            stop = stepper.terminate(info, previous, opts.stopping)
+            self._checkpoint(info.u, it, info.optimiser, stop_reason=stop)
+            if stop:
+                reason = stop
+                break
+        return state, info, reason
+
+    def _record(self, it, info: StepInfo, note, stage, model):
+        entry = {
+            "iteration": it,
+            "objective": info.objective,
+            "data_misfit": info.data_misfit,
+            "accepted": info.accepted,
+            "note": note,
+            **({"mu": info.optimiser["mu"]} if "mu" in info.optimiser and it > 0 else {}),
+            "stage": stage,
+            "model": model,
+        }
+        self.history.append(entry)
+
+    def _track_best(self, info: StepInfo):
+        if info.valid and (self.best_objective is None or info.objective <= self.best_objective):
+            self.best_u, self.best_objective = np.asarray(info.u), info.objective
+            self.best_misfit = info.data_misfit
+
+    def _checkpoint(self, u, it, optimiser, stop_reason=None):
+        Checkpoint(
+            identity=self.ident,
+            stage=self.stage_name,
+            iteration=it,
+            u=np.asarray(u).tolist(),
+            best_u=np.asarray(self.best_u if self.best_u is not None else u).tolist(),
+            best_objective=self.best_objective,
+            initial_misfit=self.misfit0,
+            history=self.history,
+            optimiser=dict(optimiser),
+            warm_start=self.warm,
+            multistart=self.multi,
+            stop_reason=stop_reason,
+        ).write(self.out_dir)
+
+    # ---- results
+
+    def _result(self, u, final, converged, reason, unc: Uncertainty, interrupted=None):
+        p, opts = self.problem, self.opts
+        return FitResult(
+            theta_deg=float(opts.theta_deg),
+            record=str(p.record.path) if p.record.path else None,
+            model=opts.model,
+            method=opts.method,
+            free=tuple(p.space.free),
+            parameters=p.space.as_dict(u),
+            initial_parameters=dict(p.initial_values),
+            prior_parameters=dict(p.prior_values),
+            uncertainty=unc,
+            initial_misfit=self.misfit0,
+            final_misfit=final,
+            converged=bool(converged),
+            stop_reason=reason,
+            interrupted=interrupted,
+            wall_s=time.perf_counter() - self.t0,
+            prior_width=float(opts.prior_width),
+            sim_duration_s=float(p.objective.duration_s),
+            history=list(self.history),
+            warm_start=self.warm,
+            multistart=self.multi,
+            resumed=self.ckpt is not None,
+        )
+
+    def _interrupted_result(self, signal_name: str) -> FitResult:
+        u = jnp.asarray(result_u(self))
+        misfit = self.best_misfit if math.isfinite(self.best_misfit) else self.misfit0
+        stage = self.stage_name
+        model = "linear" if stage == "warm" else self.opts.model
+        return self._result(
+            u,
+            misfit,
+            False,
+            f"interrupted by {signal_name} in the {stage} stage ({model} model); "
+            "continue with --resume",
+            Uncertainty.unavailable(
+                self.problem.space.free,
+                "interrupted: standard errors are computed when a fit ends; continue with --resume",
+            ),
+            interrupted={"signal": signal_name, "stage": stage, "model": model},
+        )
+
+
+def result_u(fit: _Fit) -> np.ndarray:
+    """The best point so far (the start while no iteration has completed)."""
+    if fit.best_u is not None:
+        return fit.best_u
+    return np.zeros(fit.problem.space.n_free)
+
+
+def stepper_for_name(method: str) -> tuple[str, ...]:
+    """The stop reasons that mean convergence for ``method``."""
+    from ._steppers import LMStepper, OptaxStepper
+
+    return LMStepper.converging if method == "lm" else OptaxStepper.converging

@@ -1,0 +1,113 @@
+"""Levenberg-Marquardt on a residual vector, one jitted step at a time.
+
+Each step is a pure JAX function of (objective, state), so a multi-start fit is
+``jax.vmap`` of the same step. Damping follows Nielsen (1999): ``mu`` shrinks by
+``max(1/3, 1 - (2 rho - 1)^3)`` after an accepted step and grows by ``nu`` (doubling)
+after a rejected one. The damping matrix is the identity (Levenberg): the unknowns are
+already scaled (:mod:`identify.parameters`), and Marquardt's ``diag(J^T J)`` scaling lets
+the poorly determined directions take enormous steps (measured: coefficients thrown 400
+scales away into a wrong basin). Steps are also capped at ``max_step`` (u units, max-norm).
+A step into an invalid model (mass matrix not positive definite, solver failure) is
+rejected like a step that increases the cost.
+
+Written by hand rather than with ``optimistix.LevenbergMarquardt``: the fit needs the step
+cap above, a step that is a pure function so that multi-start fits are one ``vmap``, and
+control between iterations (progress, checkpoints, interruption), which optimistix's
+``least_squares`` loop does not give.
+"""
+
+from __future__ import annotations
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+
+
+class LMState(eqx.Module):
+    """The state between two steps (all arrays, so that it vmaps)."""
+
+    u: jnp.ndarray
+    """(n,) current point, scaled units."""
+    r: jnp.ndarray
+    """(m,) stacked residual at ``u``."""
+    cost: jnp.ndarray
+    """``0.5 |r|^2``."""
+    J: jnp.ndarray
+    """(m, n) Jacobian of ``r`` at ``u`` (forward mode)."""
+    mu: jnp.ndarray
+    """Damping, relative to the largest diagonal entry of ``J^T J``."""
+    nu: jnp.ndarray
+    """Growth factor of ``mu`` after a rejected step."""
+    ok: jnp.ndarray
+    """The current point is valid."""
+    accepted: jnp.ndarray
+    """The last step was accepted."""
+    invalid_proposal: jnp.ndarray
+    """The last proposal was an invalid model."""
+    grad_norm: jnp.ndarray
+
+
+def jacobian(fun, u):
+    """Forward-mode Jacobian of the residual ``fun(u)[0]`` (one tangent per column)."""
+
+    def f(x):
+        r, _ = fun(x, forward_mode=True)
+        return r
+
+    return jax.jacfwd(f)(u)
+
+
+@eqx.filter_jit
+def lm_init(fun, u, mu0=1e-3, nu0=2.0):
+    """The state at ``u``: residual, Jacobian, damping ``mu0`` and growth factor ``nu0``
+    (given when resuming from a checkpoint)."""
+    r, ok = fun(u)
+    J = jacobian(fun, u)
+    g = J.T @ r
+    return LMState(
+        u=u,
+        r=r,
+        cost=0.5 * r @ r,
+        J=J,
+        mu=jnp.asarray(mu0, dtype=jnp.float64),
+        nu=jnp.asarray(nu0, dtype=jnp.float64),
+        ok=ok,
+        accepted=jnp.asarray(True),
+        invalid_proposal=jnp.asarray(False),
+        grad_norm=jnp.max(jnp.abs(g)),
+    )
+
+
+@eqx.filter_jit
+def lm_step(fun, s: LMState, max_step: float = 1.0) -> LMState:
+    """One damped Gauss-Newton step from ``s``, accepted or rejected (module docstring)."""
+    g = s.J.T @ s.r
+    H = s.J.T @ s.J
+    scale = jnp.maximum(jnp.max(jnp.diag(H)), 1e-12)
+    delta = jnp.linalg.solve(H + s.mu * scale * jnp.eye(H.shape[0]), -g)
+    delta = delta * jnp.minimum(1.0, max_step / jnp.maximum(jnp.max(jnp.abs(delta)), 1e-300))
+    u_new = s.u + delta
+    r_new, ok_new = fun(u_new)
+    cost_new = 0.5 * r_new @ r_new
+    pred = -(g @ delta + 0.5 * delta @ H @ delta)
+    rho = (s.cost - cost_new) / jnp.maximum(pred, 1e-300)
+    accept = ok_new & jnp.isfinite(cost_new) & (rho > 1e-4) & (cost_new < s.cost)
+    mu_acc = s.mu * jnp.maximum(1.0 / 3.0, 1.0 - (2.0 * rho - 1.0) ** 3)
+    mu = jnp.where(accept, mu_acc, s.mu * s.nu)
+    nu = jnp.where(accept, 2.0, 2.0 * s.nu)
+    u = jnp.where(accept, u_new, s.u)
+    r = jnp.where(accept, r_new, s.r)
+    J = jax.lax.cond(jnp.any(accept), lambda: jacobian(fun, u), lambda: s.J)
+    g_new = J.T @ r
+    return LMState(
+        u=u,
+        r=r,
+        cost=jnp.where(accept, cost_new, s.cost),
+        J=J,
+        mu=mu,
+        nu=nu,
+        ok=jnp.where(accept, ok_new, s.ok),
+        accepted=accept,
+        invalid_proposal=~ok_new,
+        grad_norm=jnp.max(jnp.abs(g_new)),
+    )

@@ -1,0 +1,155 @@
+"""Settings of a fit, one Module per concern; :class:`FitOptions` composes them.
+
+Every field is checked when the Module is built (``__check_init__``): a non-finite or
+out-of-range setting raises :class:`identify.UserError` naming the field.
+"""
+
+from __future__ import annotations
+
+import math
+
+import equinox as eqx
+
+import flexjax as fj
+
+from .._errors import UserError
+from ..objective import MODELS
+from ..parameters import NAMES
+
+METHODS = ("lm", "lbfgs", "adam")
+"""``lm``: Levenberg-Marquardt (default); ``lbfgs``: optax L-BFGS; ``adam``: optax Adam."""
+
+
+def _check(cond: bool, field: str, expected: str, value) -> None:
+    if not cond:
+        raise UserError(f"{field}: expected {expected}, got {value!r}", field=field)
+
+
+def _finite(x) -> bool:
+    return isinstance(x, int | float) and not isinstance(x, bool) and math.isfinite(x)
+
+
+def _whole(x) -> bool:
+    return isinstance(x, int) and not isinstance(x, bool)
+
+
+class Stopping(eqx.Module):
+    """When an optimisation stage stops."""
+
+    max_iter: int = 10
+    """Iteration limit of the main stage."""
+    ftol: float = 1e-4
+    """Stop when an accepted step lowers the objective by less than this fraction."""
+    gtol: float = 1e-6
+    """Stop when the largest gradient component (scaled units ``u``) is below this."""
+
+    def __check_init__(self):
+        _check(_whole(self.max_iter) and self.max_iter >= 0, "max_iter", "an integer >= 0", self.max_iter)
+        _check(_finite(self.ftol) and self.ftol >= 0, "ftol", "a finite number >= 0", self.ftol)
+        _check(_finite(self.gtol) and self.gtol >= 0, "gtol", "a finite number >= 0", self.gtol)
+
+
+class WarmStart(eqx.Module):
+    """A first Levenberg-Marquardt stage on the exact linear fast path (milliseconds a
+    loss), whose end point starts the main stage."""
+
+    enabled: bool = True
+    max_iter: int = 60
+    """Iteration limit of the warm stage (and of each multi-start fit)."""
+
+    def __check_init__(self):
+        _check(_whole(self.max_iter) and self.max_iter >= 0, "warm_max_iter", "an integer >= 0", self.max_iter)
+
+
+class MultiStart(eqx.Module):
+    """``starts`` linear-path LM fits vmapped over the finite-element start and
+    ``starts - 1`` draws from the prior; the best end point starts the fit."""
+
+    starts: int = 1
+    seed: int = 0
+
+    def __check_init__(self):
+        _check(_whole(self.starts) and self.starts >= 1, "starts", "an integer >= 1", self.starts)
+        _check(_whole(self.seed) and self.seed >= 0, "seed", "an integer >= 0", self.seed)
+
+
+class LMSettings(eqx.Module):
+    """Levenberg-Marquardt (:mod:`identify.fit._lm`)."""
+
+    max_step: float = 1.0
+    """Step cap (max-norm, scaled units ``u``)."""
+    mu0: float = 1e-3
+    """Initial damping (relative to the largest diagonal entry of ``J^T J``)."""
+
+    def __check_init__(self):
+        _check(_finite(self.max_step) and self.max_step > 0, "max_step", "a positive number", self.max_step)
+        _check(_finite(self.mu0) and self.mu0 > 0, "mu0", "a positive number", self.mu0)
+
+
+class OptaxSettings(eqx.Module):
+    """The optax methods (``lbfgs``, ``adam``)."""
+
+    learning_rate: float = 0.05
+    """Adam step size (scaled units ``u``)."""
+
+    def __check_init__(self):
+        _check(
+            _finite(self.learning_rate) and self.learning_rate > 0,
+            "learning_rate",
+            "a positive number",
+            self.learning_rate,
+        )
+
+
+class FitOptions(eqx.Module):
+    """What to fit and how.
+
+    **Arguments:**
+
+    - `theta_deg`: array angle of the record [deg].
+    - `free`: the free parameters (names of :data:`identify.parameters.NAMES`).
+    - `method`: one of :data:`METHODS`.
+    - `model`: ``nonlinear`` (the stiff simulation) or ``linear`` (the exact linear fast path).
+    - `prior_width`: prior standard deviation, in units of each parameter's scale.
+    - `sim_duration_s`: simulated length [s] (default: the record's).
+    - `stopping`, `warm_start`, `multistart`, `lm`, `optax`: see those Modules.
+    - `solver`: the integrator of the nonlinear model.
+    """
+
+    theta_deg: float
+    free: tuple[str, ...] = NAMES
+    method: str = "lm"
+    model: str = "nonlinear"
+    prior_width: float = 1.0
+    sim_duration_s: float | None = None
+    stopping: Stopping = eqx.field(default_factory=Stopping)
+    warm_start: WarmStart = eqx.field(default_factory=WarmStart)
+    multistart: MultiStart = eqx.field(default_factory=MultiStart)
+    lm: LMSettings = eqx.field(default_factory=LMSettings)
+    optax: OptaxSettings = eqx.field(default_factory=OptaxSettings)
+    solver: fj.SolverConfig = eqx.field(default_factory=fj.SolverConfig)
+
+    def __check_init__(self):
+        _check(_finite(self.theta_deg), "theta_deg", "a finite angle [deg]", self.theta_deg)
+        _check(len(self.free) > 0, "free", "at least one parameter", self.free)
+        unknown = [n for n in self.free if n not in NAMES]
+        _check(not unknown, "free", f"names from {', '.join(NAMES)}", unknown)
+        _check(self.method in METHODS, "method", f"one of {METHODS}", self.method)
+        _check(self.model in MODELS, "model", f"one of {MODELS}", self.model)
+        _check(
+            _finite(self.prior_width) and self.prior_width > 0,
+            "prior_width",
+            "a positive number",
+            self.prior_width,
+        )
+        _check(
+            self.sim_duration_s is None or (_finite(self.sim_duration_s) and self.sim_duration_s > 0),
+            "sim_duration_s",
+            "a positive duration [s] or None",
+            self.sim_duration_s,
+        )
+
+    @property
+    def uses_warm_start(self) -> bool:
+        """The warm stage runs: enabled, and the main model is not already the linear one."""
+        return self.warm_start.enabled and self.model != "linear"

@@ -1,0 +1,157 @@
+"""The result of a fit and its files: ``fit.json`` and ``fitted_spacecraft.toml``."""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+from typing import Any
+
+import flexjax as fj
+
+from .._io import write_json_atomic
+from ..parameters import values_to_nested
+from ._uncertainty import Uncertainty
+
+SCHEMA = "identify.fit/2"
+
+NULLS = (
+    "fit.json is strict JSON (RFC 8259): a number that does not exist is null, never NaN or "
+    "Infinity. standard_errors and relative_standard_errors are null for parameters held "
+    "fixed (listed in 'fixed') and for every parameter when 'identifiability.error' says they "
+    "could not be computed; a relative standard error is null when the fitted value is 0."
+)
+
+
+@dataclasses.dataclass
+class FitResult:
+    """What [`identify.fit.run_fit`][] returns. Parameter values are keyed by the names of
+    :data:`identify.parameters.NAMES` (``h_T1.x``, ``f_T1_hz``) in their units (modal
+    coefficients [sqrt(kg) or sqrt(kg) m], frequency [Hz])."""
+
+    theta_deg: float
+    """Array angle [deg]."""
+    record: str | None
+    """The record's path."""
+    model: str
+    """Model of the main stage (``nonlinear`` or ``linear``)."""
+    method: str
+    """Optimiser of the main stage."""
+    free: tuple[str, ...]
+    """The free parameters."""
+    parameters: dict[str, float]
+    """Fitted values (the best point found, when interrupted)."""
+    initial_parameters: dict[str, float]
+    """Values at the start point."""
+    prior_parameters: dict[str, float]
+    """Values of the prior centre (the finite-element model)."""
+    uncertainty: Uncertainty
+    """Standard errors and identifiability."""
+    initial_misfit: float
+    """Data misfit ``0.5 |r_data|^2`` at the start [-]."""
+    final_misfit: float
+    """Data misfit at ``parameters`` [-]."""
+    converged: bool
+    """A stopping criterion of convergence was met at a valid model."""
+    stop_reason: str
+    """Why the fit stopped."""
+    interrupted: dict[str, str] | None
+    """``{"signal", "stage", "model"}`` when the fit was interrupted, else ``None``."""
+    wall_s: float
+    """Wall time of this run of the fit [s]."""
+    prior_width: float
+    """Prior standard deviation, in units of each parameter's scale."""
+    sim_duration_s: float
+    """Simulated length [s]."""
+    history: list[dict[str, Any]]
+    """One entry per iteration of both stages."""
+    warm_start: dict[str, Any] | None = None
+    """The linear warm stage's report."""
+    multistart: dict[str, Any] | None = None
+    """The multi-start report."""
+    resumed: bool = False
+    """This run continued from a checkpoint."""
+
+    @property
+    def loss_reduction(self) -> float:
+        return self.initial_misfit / self.final_misfit if self.final_misfit > 0 else float("inf")
+
+    @property
+    def iterations(self) -> int:
+        return sum(1 for h in self.history if h["iteration"] > 0)
+
+    @property
+    def iterations_by_stage(self) -> dict[str, int]:
+        stages = sorted({h.get("stage", "main") for h in self.history})
+        return {
+            st: sum(1 for h in self.history if h.get("stage", "main") == st and h["iteration"] > 0)
+            for st in stages
+        }
+
+    def to_json(self) -> dict[str, Any]:
+        """The ``fit.json`` layout: nested parameters (``{"h_T1": [x, y, z], "f_T1_hz": f}``)."""
+        unc = self.uncertainty
+        models = (
+            f"parameters, final_loss, standard_errors: the {self.model} model; warm_start: "
+            "the linear fast path"
+            if self.warm_start
+            else f"all numbers from the {self.model} model"
+        )
+        return {
+            "schema": SCHEMA,
+            "theta_deg": self.theta_deg,
+            "record": self.record,
+            "model": self.model,
+            "method": self.method,
+            "free": list(self.free),
+            "fixed": list(unc.fixed),
+            "parameters": values_to_nested(self.parameters),
+            "initial_parameters": values_to_nested(self.initial_parameters),
+            "prior_parameters": values_to_nested(self.prior_parameters),
+            "standard_errors": values_to_nested(unc.standard_errors),
+            "standard_errors_fisher": values_to_nested(unc.standard_errors_fisher),
+            "standard_errors_method": unc.covariance,
+            "relative_standard_errors": unc.relative_standard_errors,
+            "identifiable": unc.identifiable,
+            "not_identifiable": unc.not_identifiable,
+            "identifiability": {
+                "combinations": unc.combinations,
+                "residual_rms": unc.residual_rms,
+                "noise_scale_prefit": unc.noise_scale_prefit,
+                "noise_level_used": unc.noise_level_used,
+                "error": unc.error,
+            },
+            "initial_loss": self.initial_misfit,
+            "final_loss": self.final_misfit,
+            "loss_reduction": self.loss_reduction,
+            "iterations": self.iterations,
+            "iterations_by_stage": self.iterations_by_stage,
+            "wall_s": self.wall_s,
+            "converged": self.converged,
+            "stop_reason": self.stop_reason,
+            "interrupted": self.interrupted,
+            "resumed": self.resumed,
+            "prior_width": self.prior_width,
+            "warm_start": self.warm_start,
+            "multistart": self.multistart,
+            "models": models,
+            "sim_duration_s": self.sim_duration_s,
+            "nulls": NULLS,
+            "history": self.history,
+        }
+
+    def write(self, out_dir: Path, spacecraft: fj.Spacecraft) -> list[Path]:
+        """Write ``fit.json`` and ``fitted_spacecraft.toml`` (the fitted model, loadable by
+        ``identify simulate --params``) atomically into `out_dir`."""
+        out_dir = Path(out_dir)
+        write_json_atomic(out_dir / "fit.json", self.to_json())
+        what = "interrupted fit, best so far" if self.interrupted else f"{self.method}, {self.model}"
+        fj.save_spacecraft(
+            out_dir / "fitted_spacecraft.toml",
+            spacecraft,
+            header=(
+                f"Spacecraft fitted by identify fit ({what}) at theta = {self.theta_deg:g} deg\n"
+                f"to {self.record}; data misfit {self.initial_misfit:.4g} -> "
+                f"{self.final_misfit:.4g}.\nUse with: identify simulate --params THIS_FILE"
+            ),
+        )
+        return [out_dir / "fit.json", out_dir / "fitted_spacecraft.toml"]

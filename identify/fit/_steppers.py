@@ -1,0 +1,200 @@
+"""The optimisers of a fit behind one protocol, so that one loop drives them all.
+
+A stepper has ``init(u, optimiser) -> state``, ``step(state) -> state``,
+``info(state, previous) -> StepInfo`` and ``terminate(info, previous, stopping)``, in the
+manner of optimistix's ``init``/``step``/``terminate``; the loop in :mod:`._driver`
+does the history, progress, checkpoints and interruption once for all of them.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ..objective import Objective, value_and_grad
+from ._lm import LMState, lm_init, lm_step
+from ._options import FitOptions, Stopping
+
+INVALID = "step rejected: invalid model (mass matrix not positive definite or solver failure)"
+
+
+@dataclasses.dataclass
+class StepInfo:
+    """What the loop records of one iteration."""
+
+    u: np.ndarray
+    """The optimiser's point after the iteration (scaled units)."""
+    objective: float
+    """Objective (data over noise scale plus prior) at ``u``."""
+    data_misfit: float
+    """``0.5 |r_data|^2`` at ``u`` [-]."""
+    accepted: bool
+    valid: bool
+    """``u`` is a physically valid model that the simulation solved."""
+    note: str
+    grad_norm: float
+    optimiser: dict[str, float] = dataclasses.field(default_factory=dict)
+    """Scalars to checkpoint (LM: ``mu``, ``nu``)."""
+
+
+def data_misfit_of(obj: Objective, r) -> float:
+    """``0.5 |r_data|^2`` from the stacked residual ``r`` (data part times its noise scale)."""
+    rd = np.asarray(r)[: -obj.space.n_free] * float(obj.noise_scale)
+    return 0.5 * float(rd @ rd)
+
+
+class LMStepper:
+    """Levenberg-Marquardt (:mod:`._lm`)."""
+
+    converging = ("relative", "gradient", "no further")
+
+    def __init__(self, obj: Objective, opts: FitOptions):
+        self.obj, self.max_step = obj, opts.lm.max_step
+
+    def init(self, u, optimiser: dict[str, float]) -> LMState:
+        # mu and nu as float64 arrays: Python floats would be static under filter_jit and
+        # recompile for every value.
+        mu0 = jnp.asarray(optimiser["mu"], dtype=jnp.float64)
+        nu0 = jnp.asarray(optimiser.get("nu", 2.0), dtype=jnp.float64)
+        return lm_init(self.obj.stacked, jnp.asarray(u), mu0, nu0)
+
+    def step(self, s: LMState) -> LMState:
+        return lm_step(self.obj.stacked, s, self.max_step)
+
+    def info(self, s: LMState, previous: StepInfo | None) -> StepInfo:
+        acc = bool(s.accepted)
+        if previous is None:
+            note = "start"
+        elif acc:
+            note = "step accepted"
+        elif bool(s.invalid_proposal):
+            note = INVALID
+        else:
+            note = "step rejected: no decrease"
+        misfit = data_misfit_of(self.obj, s.r) if acc or previous is None else previous.data_misfit
+        return StepInfo(
+            u=np.asarray(s.u),
+            objective=float(s.cost),
+            data_misfit=misfit,
+            accepted=acc,
+            valid=bool(s.ok),
+            note=note,
+            grad_norm=float(s.grad_norm),
+            optimiser={"mu": float(s.mu), "nu": float(s.nu)},
+        )
+
+    def progress_note(self, info: StepInfo) -> str:
+        return f"mu {info.optimiser['mu']:.1e}; {info.note}"
+
+    def terminate(self, info: StepInfo, previous: StepInfo, stopping: Stopping) -> str | None:
+        prev = previous.objective
+        if info.accepted and (prev - info.objective) <= stopping.ftol * prev:
+            return f"relative decrease {(prev - info.objective) / prev:.2e} <= ftol {stopping.ftol:g}"
+        if info.grad_norm <= stopping.gtol:
+            return f"gradient {info.grad_norm:.2e} <= gtol {stopping.gtol:g}"
+        if info.optimiser["mu"] > 1e8:
+            return "no further decrease possible (damping limit)"
+        return None
+
+
+@dataclasses.dataclass
+class OptaxState:
+    u: Any
+    opt_state: Any
+    value: float
+    grad: Any
+    accepted: bool
+    note: str
+
+
+class OptaxStepper:
+    """optax L-BFGS (zoom line search) or Adam (clipped) on ``0.5 |r|^2``; gradients in
+    reverse mode where the model allows it, else forward mode."""
+
+    converging = ("relative", "gradient")
+
+    def __init__(self, obj: Objective, opts: FitOptions):
+        import optax
+
+        self.obj, self.method = obj, opts.method
+
+        def make_value(forward_mode):
+            def value(x):
+                r, ok = obj.stacked(x, forward_mode=forward_mode)
+                return jnp.where(ok, 0.5 * jnp.sum(r**2), jnp.inf)
+
+            return value
+
+        value = make_value(False)
+        if opts.method == "adam":
+            self.opt = optax.chain(
+                optax.clip_by_global_norm(10.0), optax.adam(opts.optax.learning_rate)
+            )
+        else:
+            self.opt = optax.lbfgs()
+        self.vg = jax.jit(value_and_grad(obj, make_value))
+        opt, vg, method = self.opt, self.vg, self.method
+
+        @jax.jit
+        def _step(x, st):
+            v, g = vg(x)
+            if method == "adam":
+                upd, st = opt.update(g, st, x)
+            else:
+                upd, st = opt.update(g, st, x, value=v, grad=g, value_fn=value)
+            return optax.apply_updates(x, upd), st, v, g
+
+        self._step = _step
+
+    def init(self, u, optimiser: dict[str, float]) -> OptaxState:
+        u = jnp.asarray(u)
+        v, g = self.vg(u)
+        return OptaxState(u, self.opt.init(u), float(v), g, True, "start")
+
+    def step(self, s: OptaxState) -> OptaxState:
+        x_new, st_new, _, g = self._step(s.u, s.opt_state)
+        v_new = float(self.vg(x_new)[0])
+        if not math.isfinite(v_new):
+            return OptaxState(s.u, self.opt.init(s.u), s.value, g, False, INVALID)
+        return OptaxState(x_new, st_new, v_new, g, True, "step")
+
+    def info(self, s: OptaxState, previous: StepInfo | None) -> StepInfo:
+        valid = math.isfinite(s.value)
+        if s.accepted and valid:
+            misfit = float(self.obj.data_misfit(s.u)[0])
+        else:
+            misfit = previous.data_misfit if previous else math.nan
+        return StepInfo(
+            u=np.asarray(s.u),
+            objective=s.value,
+            data_misfit=misfit,
+            accepted=s.accepted,
+            valid=valid,
+            note=s.note,
+            grad_norm=float(jnp.max(jnp.abs(s.grad))),
+        )
+
+    def progress_note(self, info: StepInfo) -> str:
+        return info.note
+
+    def terminate(self, info: StepInfo, previous: StepInfo, stopping: Stopping) -> str | None:
+        prev = previous.objective
+        if (
+            self.method == "lbfgs"
+            and info.accepted
+            and abs(prev - info.objective) <= stopping.ftol * abs(prev)
+        ):
+            return f"relative change <= ftol {stopping.ftol:g}"
+        if info.grad_norm <= stopping.gtol:
+            return f"gradient {info.grad_norm:.2e} <= gtol {stopping.gtol:g}"
+        return None
+
+
+def stepper_for(obj: Objective, opts: FitOptions, method: str):
+    """The stepper of ``method`` on ``obj``."""
+    return LMStepper(obj, opts) if method == "lm" else OptaxStepper(obj, opts)

@@ -1,0 +1,189 @@
+"""Standard errors and identifiability at the end of a fit."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Any
+
+import numpy as np
+
+from ..objective import noise_residuals, white_noise_rms
+from ..parameters import NAMES
+from ._lm import jacobian
+from ._problem import FitProblem
+
+RELATIVE_SE_IDENTIFIABLE = 0.1
+"""A parameter is reported identifiable when its standard error is below 10 % of its value."""
+
+
+@dataclasses.dataclass
+class Uncertainty:
+    """What :func:`uncertainty` returns. Parameters are named as in
+    :data:`identify.parameters.NAMES`; a held (not free) parameter has no standard error
+    (``None``) and is listed in ``fixed``."""
+
+    standard_errors: dict[str, float | None]
+    """Standard error of each parameter [its unit] (Gauss-Newton sandwich)."""
+    standard_errors_fisher: dict[str, float | None]
+    """``sigma^2 (J^T J + prior)^-1`` with independent residuals, for comparison."""
+    relative_standard_errors: dict[str, float | None]
+    """Standard error over the fitted value's magnitude [-]."""
+    identifiable: list[str]
+    """Free parameters whose relative standard error is below 10 %."""
+    not_identifiable: list[str]
+    """Free parameters that are not."""
+    fixed: list[str]
+    """Parameters held at their start values."""
+    residual_rms: float
+    """RMS of the data residuals at the optimum [-]."""
+    noise_scale_prefit: float
+    """The record's noise scale of one residual, from its two halves [-]."""
+    noise_level_used: float
+    """The residual noise level of the Fisher estimate [-]."""
+    covariance: dict[str, Any]
+    """How the covariance was estimated (method, white-noise level per axis, draws, inflation)."""
+    combinations: list[dict[str, Any]]
+    """The singular directions of the scaled Jacobian: what the record determines."""
+    error: str | None = None
+    """Why some of the above could not be computed (``None`` when all was)."""
+
+    @classmethod
+    def unavailable(cls, free, reason: str) -> Uncertainty:
+        none = {n: None for n in NAMES}
+        return cls(
+            standard_errors=dict(none),
+            standard_errors_fisher=dict(none),
+            relative_standard_errors=dict(none),
+            identifiable=[],
+            not_identifiable=list(free),
+            fixed=[n for n in NAMES if n not in free],
+            residual_rms=math.nan,
+            noise_scale_prefit=math.nan,
+            noise_level_used=math.nan,
+            covariance={"method": None},
+            combinations=[],
+            error=reason,
+        )
+
+
+def uncertainty(problem: FitProblem, u, J_stacked=None, *, n_draws: int = 200) -> Uncertainty:
+    """Standard errors and the identifiability report at ``u``.
+
+    The fit minimises ``Phi(u) = |r(u)|^2 / (2 s0^2) + |u - u0|^2 / (2 w^2)`` (data
+    residuals ``r``, their pre-fit noise scale ``s0``, prior width ``w``, u units). To first
+    order a noise perturbation ``dr`` of the residuals moves the optimum by
+    ``-H^-1 J^T dr / s0^2``, ``H = J^T J / s0^2 + I / w^2`` (Gauss-Newton), and the prior
+    pulls it by ``-H^-1 (u_true - u0) / w^2``; with ``u_true - u0`` drawn from the prior, the
+    expected squared error of the estimate is
+
+        Cov(u) = H^-1 (J^T Cov(r) J / s0^4 + I / w^2) H^-1,
+
+    which is the posterior covariance ``H^-1`` when ``Cov(r) = s0^2 I``. A direction the
+    record does not determine keeps the prior's width, one it does gets the spread that
+    noise gives it.
+
+    ``Cov(r)`` is the covariance of the residual vector under the record's noise, which is
+    far from ``sigma^2 I``: the residuals of nine spectral blocks are correlated through the
+    Hann window, the overlapping segments and the shared signals, and differ in level by
+    orders of magnitude between peaks and the gaps between them. It is estimated by
+    ``n_draws`` draws: the fitted model's output plus white noise of the record's level
+    (:func:`identify.objective.white_noise_rms`: the record's spectrum above the structural
+    modes minus the model's), compared with the model through the same loss. If the residual
+    at the optimum is larger than those draws say noise makes it (a model error), ``Cov(r)``
+    is scaled up by the ratio. Over noise seeds the spread of the fitted values matches these
+    errors, where ``sigma^2 (J^T J)^-1`` is off by up to 2.8x (benchmarks/README.md); that
+    Fisher estimate is kept as ``standard_errors_fisher``. The singular vectors of
+    ``J / sigma`` are the parameter combinations the record determines (standard deviation
+    ``1/s`` in u units).
+
+    A numerical failure (a singular matrix, an SVD that does not converge) does not raise:
+    the result says what could not be computed in ``error``.
+    """
+    try:
+        with np.errstate(all="ignore"):
+            return _uncertainty(problem, u, J_stacked, n_draws)
+    except (np.linalg.LinAlgError, FloatingPointError, ValueError) as e:
+        return Uncertainty.unavailable(
+            problem.space.free, f"standard errors not computed: {type(e).__name__}: {e}"
+        )
+
+
+def _uncertainty(problem: FitProblem, u, J_stacked, n_draws: int) -> Uncertainty:
+    obj = problem.objective
+    space = problem.space
+    n = space.n_free
+    if J_stacked is None:
+        J_stacked = np.asarray(jacobian(obj.stacked, u))
+    if not np.all(np.isfinite(J_stacked)):
+        raise FloatingPointError("the Jacobian at the optimum is not finite")
+    s0 = float(obj.noise_scale)
+    Jd = np.asarray(J_stacked)[:-n] * s0  # d r_data / du
+    r, _ = obj.data_residuals(u)
+    r = np.asarray(r)
+    m = r.size
+    w2 = np.asarray(obj.prior_width) ** 2
+    H = Jd.T @ Jd / s0**2 + np.diag(1.0 / w2)
+    Hinv = np.linalg.inv(H)
+
+    # Fisher: sigma from the residual at the optimum or the record's half-vs-half
+    # estimate, independent residuals.
+    sigma2_fit = float(r @ r) / max(m - n, 1)
+    sigma2 = max(sigma2_fit, s0**2, 1e-30)
+    cov_fisher = np.linalg.inv(Jd.T @ Jd / sigma2 + np.diag(1.0 / w2))
+
+    rec = problem.record
+    model = np.asarray(obj.attitude_urad(u)[0])
+    noise = white_noise_rms(rec.attitude_urad, obj.fs_hz, model)
+    draws = noise_residuals(model, noise, obj.fs_hz, obj.settings, rec.sensor, n_draws)
+    rss_noise = float(np.mean(np.sum(draws**2, axis=1)))
+    if rss_noise > 1e-30:
+        inflation = max(1.0, float(r @ r) / rss_noise)
+        g = (draws - draws.mean(axis=0)) @ Jd / s0**2  # gradient noise, (n_draws, n)
+        cov_g = inflation * (g.T @ g) / (n_draws - 1)
+        cov_u = Hinv @ (cov_g + np.diag(1.0 / w2)) @ Hinv
+        method = "sandwich"
+    else:  # a noise-free record: nothing to draw from
+        inflation, cov_u, method = None, cov_fisher, "fisher (noise-free record)"
+    x_free = space.free_values(u)
+    dxdu = np.abs(space.dx_du(x_free))
+    se = np.sqrt(np.diag(cov_u)) * dxdu
+    se_f = np.sqrt(np.diag(cov_fisher)) * dxdu
+    se_all: dict[str, float | None] = {nm: None for nm in NAMES}
+    se_fisher = dict(se_all)
+    rel = dict(se_all)
+    for nm, e, ef, x in zip(space.free, se, se_f, x_free):
+        se_all[nm], se_fisher[nm] = float(e), float(ef)
+        rel[nm] = float(e) / abs(float(x)) if x != 0 else math.inf
+    _, sv, Vt = np.linalg.svd(Jd / math.sqrt(sigma2), full_matrices=False)
+    combos = []
+    for k in range(len(sv)):
+        v = Vt[k]
+        order = np.argsort(-np.abs(v))
+        combos.append(
+            {
+                "singular_value": float(sv[k]),
+                "std_u": float(1.0 / sv[k]) if sv[k] > 0 else None,
+                "determined": bool(sv[k] > 0 and 1.0 / sv[k] < 0.1),
+                "loadings": {space.free[i]: float(v[i]) for i in order[:4] if abs(v[i]) > 0.05},
+            }
+        )
+    identifiable = [nm for nm in space.free if rel[nm] < RELATIVE_SE_IDENTIFIABLE]
+    return Uncertainty(
+        standard_errors=se_all,
+        standard_errors_fisher=se_fisher,
+        relative_standard_errors=rel,
+        identifiable=identifiable,
+        not_identifiable=[nm for nm in space.free if nm not in identifiable],
+        fixed=[nm for nm in NAMES if nm not in space.free],
+        residual_rms=math.sqrt(sigma2_fit),
+        noise_scale_prefit=s0,
+        noise_level_used=math.sqrt(sigma2),
+        covariance={
+            "method": method,
+            "white_noise_rms_urad": [float(x) for x in noise],
+            "draws": n_draws,
+            "inflation": inflation,
+        },
+        combinations=combos,
+    )
