@@ -22,6 +22,9 @@ from ._linearise import flexible_model as flexible_model
 from ._linearise import system_modes as system_modes
 from ._mass_matrix import kinetic_energy as kinetic_energy
 from ._mass_matrix import mass_matrix as mass_matrix
+from ._schema import SchemaError as SchemaError
+from ._schema import SchemaReader as SchemaReader
+from ._schema import is_positive_definite as is_positive_definite
 from ._simulate import SOLVERS as SOLVERS
 from ._simulate import Simulation as Simulation
 from ._simulate import SimulationError as SimulationError
@@ -40,4 +43,7 @@ from ._spacecraft_file import load_spacecraft as load_spacecraft
 from ._spacecraft_file import save_spacecraft as save_spacecraft
 from ._spacecraft_file import spacecraft_from_dict as spacecraft_from_dict
 from ._spacecraft_file import spacecraft_to_dict as spacecraft_to_dict
+from ._spacecraft_file import write_bytes_atomic as write_bytes_atomic
+from ._spacecraft_file import write_text_atomic as write_text_atomic
 from ._steady import periodic_state as periodic_state
+from ._toml import dumps_toml as dumps_toml

@@ -1,7 +1,8 @@
 """Spacecraft files: TOML in the ``flexjax.spacecraft/1`` schema (see ``data/goes8.toml``).
 
-Loading validates everything before an array is built; every error names the file and
-the field (``appendages[0].modes[3].h``) and says what was expected.
+Loading validates everything before an array is built ([`SchemaReader`][]): every error
+names the file and the field (``appendages[0].modes[3].h``) and says what was expected,
+and a key the schema does not know is refused with the nearest valid name.
 """
 
 from __future__ import annotations
@@ -17,66 +18,38 @@ from typing import Any
 import jax.numpy as jnp
 import numpy as np
 
+from ._schema import SchemaError, SchemaReader
 from ._spacecraft import Appendage, Bus, Motor, Spacecraft
 from ._toml import dumps
 
 SCHEMA = "flexjax.spacecraft/1"
 
 
-class SpacecraftFileError(ValueError):
-    """A spacecraft file (or dict) that does not follow the schema."""
+class SpacecraftFileError(SchemaError):
+    """A spacecraft file (or dict) that does not follow the schema (a [`SchemaError`][])."""
 
 
-class _Reader:
-    def __init__(self, source: str):
-        self.source = source
-
-    def fail(self, field: str, msg: str):
-        raise SpacecraftFileError(f"{self.source}: field '{field}': {msg}")
-
-    def get(self, table: Mapping, key: str, where: str, default: Any = ...):
-        if key not in table:
-            if default is ...:
-                self.fail(f"{where}{key}", "missing (required)")
-            return default
-        return table[key]
-
-    def number(self, table, key, where, *, positive=False, nonneg=False, default=...):
-        v = self.get(table, key, where, default)
-        field = f"{where}{key}"
-        if isinstance(v, bool) or not isinstance(v, int | float):
-            self.fail(field, f"expected a number, got {v!r}")
-        v = float(v)
-        if not math.isfinite(v):
-            self.fail(field, f"expected a finite number, got {v!r}")
-        if positive and v <= 0:
-            self.fail(field, f"expected a positive number, got {v!r}")
-        if nonneg and v < 0:
-            self.fail(field, f"expected a non-negative number, got {v!r}")
-        return v
-
-    def array(self, table, key, where, shape, default=...):
-        v = self.get(table, key, where, default)
-        field = f"{where}{key}"
-        try:
-            a = np.asarray(v, dtype=float)
-        except (TypeError, ValueError):
-            self.fail(field, f"expected numbers of shape {shape}, got {v!r}")
-        if a.shape != shape:
-            self.fail(field, f"expected shape {shape}, got {a.shape}")
-        if not np.all(np.isfinite(a)):
-            self.fail(field, "expected finite numbers")
-        return a
-
-    def inertia(self, table, key, where):
-        a = self.array(table, key, where, (3, 3))
-        field = f"{where}{key}"
-        if not np.allclose(a, a.T, rtol=0, atol=1e-9 * max(1.0, np.abs(a).max())):
-            self.fail(field, "expected a symmetric 3x3 matrix")
-        ev = np.linalg.eigvalsh(0.5 * (a + a.T))
-        if ev.min() <= 0:
-            self.fail(field, f"expected a positive definite inertia, eigenvalues {ev.tolist()}")
-        return 0.5 * (a + a.T)
+# The keys of every table of the schema (plus METADATA_KEYS, accepted everywhere).
+_TOP_KEYS = ("schema", "name", "bus", "appendages", "variants")
+_BUS_KEYS = ("mass_kg", "r_c_m", "inertia_kg_m2")
+_APPENDAGE_KEYS = (
+    "name",
+    "mass_kg",
+    "r_c_m",
+    "interface_m",
+    "inertia_kg_m2",
+    "mounting",
+    "joint",
+    "axis",
+    "motor",
+    "default_modes",
+    "damping_ratio",
+    "modes",
+)
+_MOTOR_KEYS = ("omega_rad_s", "zeta", "step_deg", "period_s", "inertia_kg_m2")
+_MODE_DATA_KEYS = ("alpha", "h", "frequency_hz", "damping_ratio")
+_MODE_KEYS = ("name", *_MODE_DATA_KEYS)
+_VARIANT_KEYS = ("name", "angles_deg", "appendage", "modes")
 
 
 def _f(x) -> jnp.ndarray:
@@ -102,35 +75,40 @@ def spacecraft_from_dict(
       `theta_deg` (``table5``: Tadikonda's Table 5).
     - `damping_ratio`: override every modal damping ratio [-].
     """
-    r = _Reader(source)
+    r = SchemaReader(source, SpacecraftFileError)
+    if not isinstance(data, Mapping):
+        r.fail(None, f"expected a table of the {SCHEMA} schema, got {type(data).__name__}")
     data = dict(data)
+    r.keys(data, "", _TOP_KEYS)
     schema = data.get("schema", SCHEMA)
     if schema != SCHEMA:
         r.fail("schema", f"expected {SCHEMA!r}, got {schema!r}")
-    name = str(data.get("name", Path(source).stem))
-    bus_t = r.get(data, "bus", "")
-    if not isinstance(bus_t, Mapping):
-        r.fail("bus", "expected a table")
+    name = r.string(data, "name", "", default=Path(source).stem)
+    bus_t = r.table(data, "bus", "", _BUS_KEYS)
     bus = Bus(
         mass=_f(r.number(bus_t, "mass_kg", "bus.", positive=True)),
         r_c=_f(r.array(bus_t, "r_c_m", "bus.", (3,))),
         inertia=_f(r.inertia(bus_t, "inertia_kg_m2", "bus.")),
     )
-    apps_t = r.get(data, "appendages", "")
-    if not isinstance(apps_t, list) or not all(isinstance(a, Mapping) for a in apps_t):
-        r.fail("appendages", "expected an array of tables [[appendages]]")
+    apps_t = r.tables(data, "appendages", "", _APPENDAGE_KEYS)
+    # Every [[appendages.modes]] table's keys (also of the modes not kept) and names.
+    mode_names_t = {}
+    for i, a in enumerate(apps_t):
+        w = f"appendages[{i}]."
+        modes_t = r.tables(a, "modes", w, _MODE_KEYS, default=[])
+        mode_names_t[r.string(a, "name", w)] = [
+            r.string(md, "name", f"{w}modes[{j}].") for j, md in enumerate(modes_t)
+        ]
     modes = dict(modes or {})
-    overrides = _variant_overrides(r, data, variant, theta_deg, [a.get("name") for a in apps_t])
-    known = {a.get("name") for a in apps_t}
+    overrides = _variant_overrides(r, data, variant, theta_deg, mode_names_t)
+    known = [a.get("name") for a in apps_t]
     for k in modes:
         if k not in known:
-            r.fail("appendages", f"no appendage named {k!r} (have {sorted(map(str, known))})")
+            r.unknown("appendages", k, known, what=f"no appendage named {k!r}")
     appendages = []
     for i, a in enumerate(apps_t):
         w = f"appendages[{i}]."
-        aname = r.get(a, "name", w)
-        if not isinstance(aname, str) or not aname:
-            r.fail(f"{w}name", "expected a non-empty string")
+        aname = r.string(a, "name", w)
         mass = r.number(a, "mass_kg", w, positive=True)
         r_c = r.array(a, "r_c_m", w, (3,))
         interface = r.array(a, "interface_m", w, (3,))
@@ -141,18 +119,14 @@ def spacecraft_from_dict(
             or np.linalg.det(mounting) < 0
         ):
             r.fail(f"{w}mounting", "expected a proper rotation matrix")
-        joint = r.get(a, "joint", w, "fixed")
-        if joint not in ("fixed", "revolute"):
-            r.fail(f"{w}joint", f"expected 'fixed' or 'revolute', got {joint!r}")
+        joint = r.choice(a, "joint", w, ("fixed", "revolute"), default="fixed")
         axis = motor = None
         if joint == "revolute":
             axis = r.array(a, "axis", w, (3,))
             n = np.linalg.norm(axis)
             if not abs(n - 1) < 1e-9:
                 r.fail(f"{w}axis", f"expected a unit vector, got norm {n}")
-            m = r.get(a, "motor", w)
-            if not isinstance(m, Mapping):
-                r.fail(f"{w}motor", "expected a table [appendages.motor]")
+            m = r.table(a, "motor", w, _MOTOR_KEYS)
             mw = f"{w}motor."
             default_inertia = float(axis @ inertia @ axis)
             motor = Motor(
@@ -164,13 +138,16 @@ def spacecraft_from_dict(
                     r.number(m, "inertia_kg_m2", mw, positive=True, default=default_inertia)
                 ),
             )
+        else:
+            for k in ("axis", "motor"):
+                if k in a:
+                    r.fail(f"{w}{k}", "only read with joint = 'revolute' (this joint is 'fixed')")
         zeta_default = r.number(a, "damping_ratio", w, nonneg=True, default=0.005)
         if damping_ratio is not None:
             zeta_default = float(damping_ratio)
-        modes_t = r.get(a, "modes", w, [])
-        if not isinstance(modes_t, list):
-            r.fail(f"{w}modes", "expected an array of tables [[appendages.modes]]")
-        n_keep = modes.get(aname, a.get("default_modes", len(modes_t)))
+        modes_t = a.get("modes", [])
+        n_keep = r.integer(a, "default_modes", w, lo=0, default=len(modes_t))
+        n_keep = modes.get(aname, n_keep)
         if isinstance(n_keep, bool) or not isinstance(n_keep, int) or n_keep < 0:
             r.fail(f"{w}default_modes", f"expected a non-negative integer, got {n_keep!r}")
         if n_keep > len(modes_t):
@@ -181,9 +158,7 @@ def spacecraft_from_dict(
         ov = overrides.get(aname, {})
         for j, md in enumerate(modes_t[:n_keep]):
             mw = f"{w}modes[{j}]."
-            mname = r.get(md, "name", mw)
-            if not isinstance(mname, str) or not mname:
-                r.fail(f"{mw}name", "expected a non-empty string")
+            mname = r.string(md, "name", mw)
             md = {**md, **ov.get(mname, {})}
             names.append(mname)
             alphas.append(r.array(md, "alpha", mw, (3,)))
@@ -213,18 +188,39 @@ def spacecraft_from_dict(
     try:
         return Spacecraft(name=name, bus=bus, appendages=tuple(appendages))
     except ValueError as e:
-        raise SpacecraftFileError(f"{source}: {e}") from None
+        raise SpacecraftFileError(source, None, str(e)) from None
 
 
-def _variant_overrides(r: _Reader, data, variant, theta_deg, app_names) -> dict:
+def _variant_overrides(
+    r: SchemaReader, data, variant, theta_deg, mode_names: Mapping[str, list[str]]
+) -> dict:
+    """The mode data replaced by `variant` at `theta_deg`: {appendage: {mode: {key: value}}}.
+
+    Every ``[[variants]]`` row is checked (keys, appendage and mode names), whichever
+    variant is selected; the values are checked where they are used.
+    """
+    vs = r.tables(data, "variants", "", _VARIANT_KEYS, default=[])
+    for k, v in enumerate(vs):
+        w = f"variants[{k}]."
+        r.string(v, "name", w)
+        app = r.get(v, "appendage", w)
+        if app not in mode_names:
+            r.unknown(f"{w}appendage", app, mode_names, what=f"no appendage named {app!r}")
+        md = r.table(v, "modes", w)
+        for mname, vals in md.items():
+            mw = f"{w}modes.{mname}"
+            if mname not in mode_names[app]:
+                r.unknown(mw, mname, mode_names[app], f"appendage {app!r} has no mode {mname!r}")
+            if not isinstance(vals, Mapping):
+                r.fail(mw, "expected a table of mode data, e.g. { h = [...] }")
+            r.keys(vals, f"{mw}.", _MODE_DATA_KEYS)
     if variant is None:
         return {}
-    vs = data.get("variants", [])
     if theta_deg is None:
         r.fail("variants", f"variant {variant!r} needs the joint angle theta_deg")
     rows = [v for v in vs if v.get("name") == variant]
     if not rows:
-        r.fail("variants", f"no variant named {variant!r}")
+        r.unknown("variants", variant, {v["name"] for v in vs}, f"no variant named {variant!r}")
     out: dict[str, dict] = {}
     avail = []
     for k, v in enumerate(vs):
@@ -233,14 +229,9 @@ def _variant_overrides(r: _Reader, data, variant, theta_deg, app_names) -> dict:
         angles = r.array(v, "angles_deg", f"variants[{k}].", (len(v.get("angles_deg", [])),))
         avail.extend(angles.tolist())
         if np.any(np.abs(angles - theta_deg) < 1e-9):
-            app = r.get(v, "appendage", f"variants[{k}].")
-            if app not in app_names:
-                r.fail(f"variants[{k}].appendage", f"no appendage named {app!r}")
-            md = r.get(v, "modes", f"variants[{k}].")
-            if not isinstance(md, Mapping):
-                r.fail(f"variants[{k}].modes", "expected a table of modes")
-            for mname, vals in md.items():
-                out.setdefault(app, {}).setdefault(mname, {}).update(vals)
+            for mname, vals in v["modes"].items():
+                vals = {key: x for key, x in vals.items() if key in _MODE_DATA_KEYS}
+                out.setdefault(v["appendage"], {}).setdefault(mname, {}).update(vals)
     if not out:
         r.fail(
             "variants",
@@ -257,9 +248,9 @@ def load_spacecraft(path: str | os.PathLike, **kwargs) -> Spacecraft:
         with open(path, "rb") as f:
             data = tomllib.load(f)
     except FileNotFoundError:
-        raise SpacecraftFileError(f"{path}: no such spacecraft file") from None
+        raise SpacecraftFileError(str(path), None, "no such spacecraft file") from None
     except tomllib.TOMLDecodeError as e:
-        raise SpacecraftFileError(f"{path}: not valid TOML: {e}") from None
+        raise SpacecraftFileError(str(path), None, f"not valid TOML: {e}") from None
     return spacecraft_from_dict(data, source=str(path), **kwargs)
 
 
@@ -314,21 +305,65 @@ def spacecraft_to_dict(sc: Spacecraft) -> dict[str, Any]:
     }
 
 
-def write_text_atomic(path: str | os.PathLike, text: str) -> None:
-    """Write ``text`` to ``path`` atomically (a temporary file in the same folder, renamed)."""
+def _umask() -> int:
+    try:  # Linux: read it without changing it (os.umask sets it, for all threads)
+        with open("/proc/self/status") as f:
+            for line in f:
+                if line.startswith("Umask:"):
+                    return int(line.split()[1], 8)
+    except (OSError, ValueError, IndexError):
+        pass
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
+def write_bytes_atomic(path: str | os.PathLike, data: bytes) -> None:
+    """Write `data` to `path` atomically; see [`write_text_atomic`][]."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    tmp = None
     try:
-        with os.fdopen(fd, "w") as f:
-            f.write(text)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+        with open(fd, "wb") as f:
+            os.fchmod(f.fileno(), 0o644 & ~_umask())
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
         os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise
+        tmp = None
+    except OSError as e:
+        if e.errno is None:
+            raise OSError(f"{path}: {e}") from e
+        raise OSError(e.errno, e.strerror, str(path)) from e
+    finally:
+        if tmp is not None:
+            try:
+                os.unlink(tmp)
+            except OSError:
+                pass
+    try:  # make the rename itself durable
+        dfd = os.open(path.parent, os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        os.fsync(dfd)
+    except OSError:
+        pass
+    finally:
+        os.close(dfd)
+
+
+def write_text_atomic(path: str | os.PathLike, text: str, encoding: str = "utf-8") -> None:
+    """Write `text` to `path` atomically: readers see the old file or the new one, never part.
+
+    The text goes to a temporary file in the same folder (created if missing), which is
+    flushed to disk (``fsync``), given mode 0o644 less the umask, and renamed over
+    `path` (``os.replace``); on any failure the temporary file is removed and `path` is
+    left as it was. Errors are ``OSError`` (its errno's subclass, e.g.
+    ``PermissionError``) naming `path`.
+    """
+    write_bytes_atomic(path, text.encode(encoding))
 
 
 def save_spacecraft(path: str | os.PathLike, sc: Spacecraft, header: str = "") -> None:

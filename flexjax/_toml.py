@@ -77,3 +77,6 @@ def dumps(data: Mapping[str, Any], header: str = "") -> str:
         out.append("")
     _emit(data, "", out)
     return "\n".join(out).strip("\n") + "\n"
+
+
+dumps_toml = dumps  # the public name, ``flexjax.dumps_toml``

@@ -2,28 +2,31 @@
 angular momentum; and the `identify fem` command end to end."""
 
 import argparse
+import dataclasses
 import json
 import tomllib
+from pathlib import Path
 
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
+import flexjax as fj
 from flexjax import fem
 from identify.commands import fem as fem_cmd
+
+CTS_INPUT = Path(__file__).parents[1] / "data" / "cts_like_array.toml"
 
 
 @pytest.fixture(scope="module")
 def result():
-    cfg = fem_cmd.load_input(
-        __import__("pathlib").Path(__file__).parents[1] / "data" / "cts_like_array.toml"
-    )
-    cfg["mesh"].update(n_along=10, n_across=2)
-    return cfg, fem_cmd.analyse(cfg, 6)
+    inp = fem.load_cts_input(CTS_INPUT)
+    inp = dataclasses.replace(inp, mesh={**inp.mesh, "n_along": 10, "n_across": 2})
+    return inp, fem.analyse_cts(inp, 6)
 
 
 def _system(cfg, craft):
-    b = cfg["bus"]
+    b = cfg.bus
     apps = [fem.appendage_from_record(a) for a in craft["appendages"]]
     return fem.hybrid_system(b["mass"], b["r_c"], b["inertia"], apps), apps
 
@@ -31,7 +34,7 @@ def _system(cfg, craft):
 def test_constrained_frequencies_lie_below_unconstrained(result):
     # Appendix C: the constrained (bus held) frequencies interlace below the free ones.
     cfg, res = result
-    system, apps = _system(cfg, res["craft"])
+    system, apps = _system(cfg, res.craft)
     fu, _ = fem.unconstrained_modes(system)
     fu = np.asarray(fu)
     assert np.all(np.abs(fu[:6]) < 1e-6)  # six rigid-body modes
@@ -44,7 +47,7 @@ def test_constrained_frequencies_lie_below_unconstrained(result):
 def test_inertance_from_constrained_modes_equals_unconstrained_modal_gains(result):
     # Eq. (94): the inertance does not depend on the modal expansion.
     cfg, res = result
-    system, _ = _system(cfg, res["craft"])
+    system, _ = _system(cfg, res.craft)
     f, gains = fem.modal_gains(system)
     Om2 = (2 * np.pi * np.asarray(f)) ** 2
     Minv = np.linalg.inv(np.asarray(system.M[:6, :6]))
@@ -56,7 +59,7 @@ def test_inertance_from_constrained_modes_equals_unconstrained_modal_gains(resul
 
 def test_stored_angular_momentum_limits(result):
     cfg, res = result
-    system, apps = _system(cfg, res["craft"])
+    system, apps = _system(cfg, res.craft)
     fu = np.asarray(fem.unconstrained_modes(system)[0])[6:]
     # h_s = 0: the unconstrained frequencies.
     f0 = np.asarray(fem.gyroscopic_frequencies(system, jnp.zeros(3)))
@@ -86,9 +89,7 @@ def test_identify_fem_end_to_end(tmp_path, capsys):
     ap = argparse.ArgumentParser()
     fem_cmd.register(ap.add_subparsers())
     src = tmp_path / "in.toml"
-    text = (
-        __import__("pathlib").Path(__file__).parents[1] / "data" / "cts_like_array.toml"
-    ).read_text()
+    text = CTS_INPUT.read_text()
     src.write_text(
         text.replace("n_along = 20", "n_along = 8").replace("n_across = 4", "n_across = 2")
     )
@@ -112,3 +113,63 @@ def test_identify_fem_end_to_end(tmp_path, capsys):
     args = ap.parse_args(["fem", str(src), "--out", str(out)])
     with pytest.raises(fem_cmd.UserError, match="array.tension_n"):
         args.func(args)
+
+
+def _fem_error(tmp_path, text, *fragments):
+    src = tmp_path / "in.toml"
+    src.write_text(text)
+    with pytest.raises(fj.SchemaError) as e:
+        fem.load_cts_input(src)
+    msg = str(e.value)
+    assert e.value.source == str(src) and msg.startswith(f"{src}: "), msg
+    for f in fragments:
+        assert f in msg, msg
+    return e.value
+
+
+def test_fem_input_refuses_unknown_keys_with_the_nearest_name(tmp_path):
+    text = CTS_INPUT.read_text()
+    e = _fem_error(
+        tmp_path,
+        text.replace("tension_n = 20.0", "tension_N = 20.0"),
+        "field 'array.tension_N': unknown key; did you mean 'tension_n'?",
+    )
+    assert e.field == "array.tension_N"
+    _fem_error(
+        tmp_path,
+        text.replace("n_across = 4 ", "n_acros = 4  "),
+        "field 'mesh.n_acros'",
+        "did you mean 'n_across'?",
+    )
+    _fem_error(tmp_path, text.replace("[modal]", "[modals]"), "field 'modals'", "'modal'?")
+    _fem_error(
+        tmp_path,
+        text.replace('direction = "-y"', 'direction = "-y"\nmount = 1'),
+        "field 'arrays[1].mount': unknown key; expected one of 'direction', 'interface_m', 'name'",
+    )
+    # the motor inertia is computed, so a value in the file would be silently replaced
+    _fem_error(
+        tmp_path,
+        text.replace("period_s = 1.69", "period_s = 1.69\ninertia_kg_m2 = 1.0"),
+        "field 'motor.inertia_kg_m2': not read",
+    )
+
+
+def test_fem_input_bundled_file_and_the_command_reports_schema_errors(tmp_path):
+    inp = fem.load_cts_input(CTS_INPUT)
+    assert inp.name == "CTS-like" and [a["name"] for a in inp.arrays] == [
+        "array_north",
+        "array_south",
+    ]
+    assert inp.array["tension"] == 20.0 and inp.mesh["across"] == "chord"
+    np.testing.assert_array_equal(inp.bus["wheel"], [0.0, -20.0, 0.0])
+    from_dict = fem.cts_input_from_dict(tomllib.loads(CTS_INPUT.read_text()))
+    assert from_dict.source == "<fem input>" and from_dict.array == inp.array
+    src = tmp_path / "in.toml"
+    src.write_text(CTS_INPUT.read_text().replace("[bus]", "[buss]"))
+    ap = argparse.ArgumentParser()
+    fem_cmd.register(ap.add_subparsers())
+    args = ap.parse_args(["fem", str(src), "--out", str(tmp_path / "out.toml")])
+    with pytest.raises(fem_cmd.UserError, match=r"field 'buss': unknown key; did you mean 'bus'\?"):
+        args.func(args)
+    assert not (tmp_path / "out.toml").exists()

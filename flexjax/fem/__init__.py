@@ -4,7 +4,9 @@ Elements (beam, tensioned plate, rigid bodies), assembly, constraints, the
 differentiable generalised eigenproblem, fixed-free component modes with their
 momentum coefficients alpha, h (the GOES-8 schema), the CTS-like array, and the
 system-level analysis of Section 2 (unconstrained modes, inertance, modal gains,
-stored angular momentum). Nothing here reads files or changes global JAX settings.
+stored angular momentum), and the finite-element input of a CTS-like spacecraft
+(``flexjax.fem.cts/1``: `load_cts_input`, `analyse_cts`). Nothing here changes global JAX
+settings; the only file read is the one handed to `load_cts_input`.
 """
 
 from ._assembly import Structure as Structure
@@ -33,6 +35,12 @@ from ._elements import skew as skew
 from ._export import appendage_from_record as appendage_from_record
 from ._export import appendage_record as appendage_record
 from ._export import mode_names as mode_names
+from ._input import CTS_SCHEMA as CTS_SCHEMA
+from ._input import CTSAnalysis as CTSAnalysis
+from ._input import CTSInput as CTSInput
+from ._input import analyse_cts as analyse_cts
+from ._input import cts_input_from_dict as cts_input_from_dict
+from ._input import load_cts_input as load_cts_input
 from ._modes import ComponentModes as ComponentModes
 from ._modes import component_modes as component_modes
 from ._modes import modal_sums as modal_sums

@@ -3,7 +3,8 @@
 Hybrid coordinates x = (V, omega, q_1, ..., q_k): bus-origin velocity and angular
 velocity (bus frame) and the constrained modal amplitudes of each appendage. The
 appendage with interface point r_i (bus frame) and rotation C_i (appendage to bus)
-contributes (the kinetic energy to second order, as GOES-8 Eq. 3 read in model-notes):
+contributes (the kinetic energy to second order, as GOES-8 Eq. 3; see docs/model.md,
+"Finite-element component modes"):
 
     M_rr += T_i^T M6_i T_i,   L_i = [alpha_i, h_i] T_i,   T_i = [[C^T, -C^T r_i^x], [0, C^T]]
 
