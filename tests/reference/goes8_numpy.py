@@ -1,14 +1,14 @@
 """Independent NumPy/SciPy reference model of GOES-8 (Tadikonda 1997, Eq. (1)-(14)).
 
-Written from the paper and ``shared/model-notes.md`` only; it does not import or read
-``flexjax`` or ``identify``. It exists to check the JAX implementation.
+Written from the paper and the project's notes (``docs/model.md``) only; it does not import
+or read ``flexjax`` or ``identify``. It exists to check the JAX implementation.
 
 Model
 -----
 Generalised velocities ``v = (V(3), w(3), thetadot, etadot1(N1), etadot2(N2))``: ``V`` is the
 velocity of the bus-frame origin and ``w`` the bus angular velocity, both in bus components.
 The mass matrix ``M(theta)`` is Eq. (3), checked here against the kinetic energy (see
-``_derivation_notes`` below), with the corrections of model-notes:
+``_derivation_notes`` below), with the corrections of ``docs/model.md`` ("Mass matrix"):
 
 * V-theta block ``l x (m_1 C r_c1)`` (Eq. (3) prints [0]);
 * w-eta2 block ``r~_2 alpha2 + h2`` (Eq. (3) prints ``h2`` alone);
@@ -349,7 +349,7 @@ def _mass_pair(p, theta, want_d=True):
 
 
 def mass_matrix(p, theta) -> np.ndarray:
-    """M(theta), Eq. (3) with the model-notes corrections; theta in rad (absolute)."""
+    """M(theta), Eq. (3) with the docs/model.md corrections; theta in rad (absolute)."""
     return _mass_pair(p, theta, want_d=False)[0]
 
 
