@@ -21,7 +21,7 @@ nonlinear model):
    ``--repeats``: ``obj.data_misfit(u)`` (one simulation), the gradient of
    ``0.5 |stacked|^2`` (``identify.objective.value_and_grad``: reverse mode for the linear
    path, forward mode for the default solver, which allows no other), and the
-   forward-mode Jacobian of the stacked residual (``identify.lm._jac``: 13 tangents in one
+   forward-mode Jacobian of the stacked residual (``identify.fit.jacobian``: 13 tangents in one
    pass, what LM uses), for the nonlinear model and the linear fast path, at u = 0. Also the
    error of 2-point finite-difference Jacobians (SciPy's formula, steps ``--fd-steps``)
    against the forward-mode one: through an adaptive-step solver at rtol 1e-7, SciPy's
@@ -84,8 +84,15 @@ import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
 import flexjax as fj  # noqa: E402
-from identify.fit import FitOptions, build_problem, run_fit, with_model  # noqa: E402
-from identify.lm import _jac  # noqa: E402
+from identify.fit import (  # noqa: E402
+    FitOptions,
+    Stopping,
+    WarmStart,
+    build_problem,
+    run_fit,
+    with_model,
+)
+from identify.fit import jacobian as _jac  # noqa: E402
 from identify.objective import value_and_grad  # noqa: E402
 from identify.records import read_record  # noqa: E402
 from identify.spacecraft import default_spacecraft_file  # noqa: E402
@@ -416,11 +423,11 @@ class Recorder:
 
 
 def timed_fit(problem, opts, label: str) -> dict:
-    rec = Recorder(opts.max_iter)
+    rec = Recorder(opts.stopping.max_iter)
     print(f"\n[in-process fit: {label}]  (load {load()})", flush=True)
     with tempfile.TemporaryDirectory(prefix="flexjax-fitbench-") as tmp:
         t0 = time.time()
-        res = run_fit(problem, opts, Path(tmp), progress=rec)
+        res = run_fit(problem, opts, Path(tmp), progress=rec).to_json()
         t1 = time.time()
     marks = rec.marks
     stamps = [t0] + [m["t"] for m in marks] + [t1]
@@ -1050,10 +1057,8 @@ def main(argv=None) -> int:
     base = fj.load_spacecraft(default_spacecraft_file())
     opts = FitOptions(
         theta_deg=THETA_DEG,
-        max_iter=max_iter,
-        warm_max_iter=warm_max_iter,
-        ftol=FTOL,
-        gtol=GTOL,
+        stopping=Stopping(max_iter=max_iter, ftol=FTOL, gtol=GTOL),
+        warm_start=WarmStart(max_iter=warm_max_iter),
         sim_duration_s=sim_duration,
     )
     problem = build_problem(rec, base, opts)
@@ -1065,7 +1070,11 @@ def main(argv=None) -> int:
         if not args.skip_lm_direct:
             # as many iterations as the warm stage gets: from u = 0 the fit needs about as many
             opts_d = dataclasses.replace(
-                opts, warm_start="none", max_iter=max_iter if args.quick else warm_max_iter
+                opts,
+                warm_start=WarmStart(enabled=False),
+                stopping=Stopping(
+                    max_iter=max_iter if args.quick else warm_max_iter, ftol=FTOL, gtol=GTOL
+                ),
             )
             res["fit_direct"] = timed_fit(
                 build_problem(rec, base, opts_d), opts_d, "nonlinear from u = 0"

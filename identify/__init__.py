@@ -1,0 +1,29 @@
+"""identify: the Table 5 coefficients of Tadikonda (1997) from attitude records.
+
+The public API, by module (each one concept):
+
+- :mod:`identify.records`: read, validate, write, window and resample attitude records
+  (``read_record``, ``write_record``, ``Record``);
+- :mod:`identify.loss`: the PSD/CSD-matching loss (``LossSettings``, ``precompute``,
+  ``residuals``, ``loss``);
+- :mod:`identify.parameters`: the 13 fitted parameters and their scaling
+  (``NAMES``, ``ParameterSpace``, ``parameter_space``);
+- :mod:`identify.objective`: the stacked residual a fit minimises (``Objective``);
+- :mod:`identify.fit`: the fit (``FitOptions``, ``build_problem``, ``run_fit``,
+  ``FitResult``, ``uncertainty``);
+- :mod:`identify.sweep`: loss landscapes over a parameter grid (``landscape``);
+- :mod:`identify.synthesis`: records from the model (``simulate_record``, ``synthesize``);
+- :mod:`identify.spacecraft`: choosing the model (``load_model``, ``check_physical``);
+- :mod:`identify.resources`: memory estimates made before a run;
+- :mod:`identify.plots`, :mod:`identify.plot_fit`, :mod:`identify.plot_bode`: figures;
+- :mod:`identify.cli` and :mod:`identify.commands`: the ``identify`` command line.
+
+Errors: the library raises :class:`UserError` (a ``ValueError`` naming the file, field or
+flag; :class:`ResourceError` for a run too large for the machine) and :class:`FitFailed`;
+the CLI turns them into one-line messages and exit codes.
+"""
+
+from ._errors import FitFailed as FitFailed
+from ._errors import ResourceError as ResourceError
+from ._errors import Terminated as Terminated
+from ._errors import UserError as UserError

@@ -1,9 +1,15 @@
-"""The ``identify`` command line: argument parsing only; the work is in library functions."""
+"""The ``identify`` command line: argument parsing only; the work is in library functions.
+
+Exit codes: 0 success; 1 a fit or run that failed (the message says why); 2 bad input
+(the file, field or flag is named); 130 interrupted by Ctrl-C; 143 by SIGTERM. An
+interrupted fit or sweep writes what it had computed first.
+"""
 
 from __future__ import annotations
 
 import argparse
 import os
+import signal
 import sys
 
 # equinox's runtime checks compile to host callbacks, and JAX does not put executables with
@@ -37,24 +43,58 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _raise_terminated(signum, frame):
+    from identify._errors import Terminated
+
+    raise Terminated()
+
+
 def main(argv: list[str] | None = None) -> int:
+    from identify._errors import FitFailed, ResourceError, Terminated, UserError
     from identify._runtime import setup_jax
+    from identify.commands._args import join_dash_values
 
     parser = build_parser()
-    args = parser.parse_args(argv)
+    args = parser.parse_args(join_dash_values(list(sys.argv[1:] if argv is None else argv)))
     setup_jax()
-    from identify._errors import UserError
-
+    in_main_thread = hasattr(signal, "SIGTERM") and _is_main_thread()
+    if in_main_thread:
+        previous = signal.signal(signal.SIGTERM, _raise_terminated)
     try:
         return int(args.func(args) or 0)
+    except ResourceError as e:
+        print(f"identify {args.command}: refused: {e}", file=sys.stderr)
+        return 2
     except UserError as e:
         print(f"identify {args.command}: error: {e}", file=sys.stderr)
         return 2
+    except FitFailed as e:
+        print(f"identify {args.command}: failed: {e}", file=sys.stderr)
+        return 1
     except BrokenPipeError:  # e.g. `identify ... --json | head`
         return 0
+    except OSError as e:
+        print(f"identify {args.command}: error: {e}", file=sys.stderr)
+        return 1
+    except Terminated:
+        print(f"identify {args.command}: terminated", file=sys.stderr)
+        return 143
     except KeyboardInterrupt:
         print(f"identify {args.command}: interrupted", file=sys.stderr)
         return 130
+    finally:
+        if in_main_thread:
+            signal.signal(signal.SIGTERM, previous)
+        if argv is None:
+            # The work is done: a Ctrl-C while the interpreter exits (JAX's atexit
+            # callbacks) ends the process quietly instead of printing a traceback.
+            signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
+def _is_main_thread() -> bool:
+    import threading
+
+    return threading.current_thread() is threading.main_thread()
 
 
 if __name__ == "__main__":

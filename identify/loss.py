@@ -186,12 +186,14 @@ def attitude_psd(
 ):
     """Auto PSDs of an attitude history as the loss sees them (drift removed, Welch/Hann).
 
-    Args:
-        att_urad: (n, 3) roll/pitch/yaw [microrad].
-        fs_hz: sample rate [Hz].
+    **Arguments:**
+
+    - `att_urad`: (n, 3) roll/pitch/yaw [microrad].
+    - `fs_hz`: sample rate [Hz].
+
         nperseg, noverlap: Welch segment settings [samples].
         drift: drift removal (default :class:`DriftSettings`).
-    Returns: NumPy ``(f_hz (nf,), psd (nf, 3))`` [Hz], [microrad^2/Hz].
+    **Returns:** NumPy ``(f_hz (nf,), psd (nf, 3))`` [Hz], [microrad^2/Hz].
     """
     _check_attitude(att_urad, "attitude_psd", nperseg)
     y = remove_drift(jnp.asarray(att_urad), fs_hz, drift, axis=0)
@@ -225,11 +227,12 @@ def precompute(
 ) -> RecordSpectra:
     """Record-side spectra of the loss, computed once per fit.
 
-    Args:
-        rec_urad: (n', 3) record attitude [microrad], as stored (raw or corrected).
-        fs_hz: its sample rate [Hz] (the simulation must use the same).
-        settings: :class:`LossSettings`.
-        sensor: the record's sensor (``corrected`` or ``raw-ads``).
+    **Arguments:**
+
+    - `rec_urad`: (n', 3) record attitude [microrad], as stored (raw or corrected).
+    - `fs_hz`: its sample rate [Hz] (the simulation must use the same).
+    - `settings`: :class:`LossSettings`.
+    - `sensor`: the record's sensor (``corrected`` or ``raw-ads``).
     """
     s = LossSettings() if settings is None else settings
     if sensor not in ("corrected", "raw-ads"):
@@ -265,14 +268,16 @@ def precompute_record(record, settings: LossSettings | None = None) -> RecordSpe
 def residuals(sim_urad, rec, fs_hz: float, settings: LossSettings | None = None, *, sensor=None):
     """Residual vector of the PSD-matching loss (module docstring for the definition).
 
-    Args:
-        sim_urad: (n, 3) simulated true attitude [microrad], JAX array (differentiable).
-        rec: (n', 3) record attitude [microrad] or its :class:`RecordSpectra`.
-        fs_hz: common sample rate [Hz].
-        settings: :class:`LossSettings` (default instance if None).
-        sensor: the record's sensor when ``rec`` is an array (default ``corrected``); taken
-            from ``rec`` when it is a :class:`RecordSpectra`.
-    Returns: 1-D array: 3*nb auto residuals (roll, pitch, yaw), then, with cross terms,
+    **Arguments:**
+
+    - `sim_urad`: (n, 3) simulated true attitude [microrad], JAX array (differentiable).
+    - `rec`: (n', 3) record attitude [microrad] or its :class:`RecordSpectra`.
+    - `fs_hz`: common sample rate [Hz].
+    - `settings`: :class:`LossSettings` (default instance if None).
+    - `sensor`: the record's sensor when ``rec`` is an array (default ``corrected``); taken
+      from ``rec`` when it is a :class:`RecordSpectra`.
+
+    **Returns:** 1-D array: 3*nb auto residuals (roll, pitch, yaw), then, with cross terms,
         3*nb real and 3*nb imaginary coherency residuals.
     """
     s = LossSettings() if settings is None else settings
@@ -293,13 +298,22 @@ def residuals(sim_urad, rec, fs_hz: float, settings: LossSettings | None = None,
         raise UserError("record spectra do not match the loss settings' band")
     x = prepare_model_output(sim_urad, rs.sensor, fs_hz, s.ads, detrend_degree=2)
     csm = _band_csm(x, fs_hz, s, idx)
-    _, reg, coh = _auto_and_coherency(csm, rs.floor, rs.coh_floor)
-    nb = idx.size
-    w = jnp.asarray(s.axis_weights, dtype=reg.dtype)[:, None]
+    auto, _, coh = _auto_and_coherency(csm, rs.floor, rs.coh_floor)
+    return spectra_residuals(auto, coh, rs, s)
+
+
+def spectra_residuals(auto, coherency, rs: RecordSpectra, settings: LossSettings):
+    """The residual vector of :func:`residuals` from the other side's band spectra: its
+    auto-PSDs ``auto`` (3, nb) [microrad^2/Hz] and coherencies ``coherency`` (3, nb),
+    against the record spectra ``rs``. The one place the residual is defined."""
+    s = settings
+    nb = rs.f_hz.shape[0]
+    w = jnp.asarray(s.axis_weights, dtype=jnp.result_type(auto))[:, None]
+    reg = auto + rs.floor[:, None]
     r_auto = w * (jnp.log(reg) - jnp.log(rs.psd + rs.floor[:, None])) / np.sqrt(nb)
     parts = [r_auto.ravel()]
     if s.cross_terms:
-        d = (coh - rs.coherency) * (s.cross_weight / np.sqrt(nb))
+        d = (coherency - rs.coherency) * (s.cross_weight / np.sqrt(nb))
         parts += [jnp.real(d).ravel(), jnp.imag(d).ravel()]
     return jnp.concatenate(parts)
 

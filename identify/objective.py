@@ -14,8 +14,6 @@ directions the record does not determine. The *data misfit* reported everywhere 
 
 from __future__ import annotations
 
-import math
-
 import diffrax
 import equinox as eqx
 import jax
@@ -25,7 +23,14 @@ import numpy as np
 import flexjax as fj
 from flexjax.spectra import remove_polynomial, welch
 
-from .loss import LossSettings, RecordSpectra, precompute, prepare_model_output, residuals
+from .loss import (
+    LossSettings,
+    RecordSpectra,
+    precompute,
+    prepare_model_output,
+    residuals,
+    spectra_residuals,
+)
 from .parameters import ParameterSpace
 
 MODELS = ("nonlinear", "linear")
@@ -123,8 +128,7 @@ def value_and_grad(obj: Objective, make_f, *, has_aux: bool = False):
 
 def mass_matrix_ok(sc: fj.Spacecraft, theta0) -> jnp.ndarray:
     """True where the mass matrix is positive definite at ``theta0`` (physically valid)."""
-    M = fj.mass_matrix(sc, theta0)
-    return jnp.linalg.eigvalsh(M)[0] > 1e-9 * jnp.trace(M)
+    return fj.is_positive_definite(fj.mass_matrix(sc, theta0))
 
 
 def record_noise_scale(
@@ -144,20 +148,7 @@ def record_noise_scale(
     a, b = rec_urad[:n], rec_urad[n : 2 * n]
     sb = precompute(b, fs_hz, settings, sensor=sensor)
     sa = precompute(a, fs_hz, settings, sensor=sensor)
-    # compare a's spectra to b's: build a pseudo-"simulation" residual through the same code
-    r = np.concatenate(
-        [
-            np.asarray(
-                jnp.log(sa.psd + sb.floor[:, None]) - jnp.log(sb.psd + sb.floor[:, None])
-            ).ravel()
-            / math.sqrt(sa.psd.shape[1]),
-        ]
-    )
-    if settings.cross_terms:
-        d = np.asarray(sa.coherency - sb.coherency) * (
-            settings.cross_weight / math.sqrt(sa.psd.shape[1])
-        )
-        r = np.concatenate([r, d.real.ravel(), d.imag.ravel()])
+    r = np.asarray(spectra_residuals(sa.psd, sa.coherency, sb, settings))
     return max(float(np.sqrt(np.mean(r**2))) / 2.0, 1e-6)
 
 

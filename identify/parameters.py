@@ -15,7 +15,6 @@ mode's largest coefficient, for near-zero entries), and one optimiser setting se
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping, Sequence
 
 import equinox as eqx
@@ -34,8 +33,11 @@ F_SCALE = 0.05
 APPENDAGE = "array"
 
 
-def expand_names(spec: str | Sequence[str] | None) -> tuple[str, ...]:
-    """``"h_T1,f_T1_hz"`` -> the scalar names, in canonical order. ``None``/"all": all 13."""
+def expand_names(spec: str | Sequence[str] | None, flag: str = "--free") -> tuple[str, ...]:
+    """``"h_T1,f_T1_hz"`` -> the scalar names, in canonical order. ``None``/"all": all 13.
+
+    **Raises:** [`identify.UserError`][] for an unknown name or an empty list (``flag``
+    names the option in the message)."""
     if spec is None or spec == "all":
         return NAMES
     items = [s.strip() for s in (spec.split(",") if isinstance(spec, str) else spec) if s.strip()]
@@ -47,9 +49,15 @@ def expand_names(spec: str | Sequence[str] | None) -> tuple[str, ...]:
             out.add(it)
         else:
             raise UserError(
-                f"unknown parameter {it!r}; expected one of {', '.join(GROUPS)}, f_T1_hz, "
-                f"or a component such as h_T1.x"
+                f"{flag}: unknown parameter {it!r}; expected one of {', '.join(GROUPS)}, "
+                "f_T1_hz, or a component such as h_T1.x",
+                field=flag,
             )
+    if not out:
+        raise UserError(
+            f"{flag} {spec!r}: expected at least one parameter, e.g. h_T1,f_T1_hz or all",
+            field=flag,
+        )
     return tuple(n for n in NAMES if n in out)
 
 
@@ -76,10 +84,15 @@ def read_values(sc: fj.Spacecraft) -> dict[str, float]:
     return out
 
 
-def values_to_nested(values: Mapping[str, float]) -> dict:
-    """``{"alpha_IP1": [x, y, z], ..., "f_T1_hz": f}`` (the fit.json layout)."""
-    out: dict = {g: [float(values[f"{g}.{a}"]) for a in AXES] for g in GROUPS}
-    out["f_T1_hz"] = float(values["f_T1_hz"])
+def values_to_nested(values: Mapping[str, float | None]) -> dict:
+    """``{"alpha_IP1": [x, y, z], ..., "f_T1_hz": f}`` (the fit.json layout); ``None``
+    values (e.g. the standard error of a fixed parameter) stay ``None``."""
+
+    def num(x):
+        return None if x is None else float(x)
+
+    out: dict = {g: [num(values[f"{g}.{a}"]) for a in AXES] for g in GROUPS}
+    out["f_T1_hz"] = num(values["f_T1_hz"])
     return out
 
 
@@ -125,14 +138,34 @@ class ParameterSpace(eqx.Module):
 
     def u_of(self, values: Mapping[str, float]) -> jnp.ndarray:
         """The free vector that gives ``values`` (the inverse of :meth:`values`)."""
-        u = []
-        for n, i in zip(self.free, self.free_index):
-            v = float(values[n])
-            if n == "f_T1_hz":
-                u.append(math.log(v / float(self.start[i])) / F_SCALE)
-            else:
-                u.append((v - float(self.start[i])) / float(self.scale[i]))
-        return jnp.asarray(u, dtype=float)
+        return jnp.asarray(self.u_of_free(np.array([float(values[n]) for n in self.free])))
+
+    def u_of_free(self, x) -> np.ndarray:
+        """(..., n_free) free values [their units] -> (..., n_free) ``u`` (NumPy)."""
+        x = np.asarray(x, dtype=float)
+        x0, s, is_f = self._free_arrays()
+        if np.any(is_f & ~(x > 0)):
+            raise UserError("f_T1_hz: expected a positive frequency [Hz]", field="f_T1_hz")
+        with np.errstate(divide="ignore", invalid="ignore"):
+            return np.where(is_f, np.log(np.where(is_f, x, 1.0) / x0) / F_SCALE, (x - x0) / s)
+
+    def dx_du(self, x) -> np.ndarray:
+        """(..., n_free) derivative of each free value [its unit] with respect to its ``u``,
+        at the free values ``x``."""
+        x = np.asarray(x, dtype=float)
+        _, s, is_f = self._free_arrays()
+        return np.where(is_f, F_SCALE * x, s)
+
+    def _free_arrays(self):
+        idx = list(self.free_index)
+        x0 = np.asarray(self.start)[idx]
+        s = np.asarray(self.scale)[idx]
+        is_f = np.array([n == "f_T1_hz" for n in self.free])
+        return x0, s, is_f
+
+    def free_values(self, u) -> np.ndarray:
+        """(n_free,) values of the free parameters at ``u`` [their units]."""
+        return np.asarray(self.values(u))[list(self.free_index)]
 
     def spacecraft(self, u) -> fj.Spacecraft:
         return with_values(self.base, self.values(u))

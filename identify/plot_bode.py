@@ -12,7 +12,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from identify.plots import AXES, STEP_HZ, _save
+from identify.plots import AXES, STEP_HZ, save_figure
 
 __all__ = ["bode_frequencies", "plot_bode"]
 
@@ -43,16 +43,18 @@ def plot_bode(
 ):
     """Magnitude (log-log) and phase (semilog-x) of ``H`` (nf, 3) for roll, pitch, yaw.
 
-    Args:
-        f_hz: (nf,) frequencies [Hz], ascending.
-        H: (nf, 3) complex transfer functions, attitude / commanded joint angle [rad/rad].
-        out_png: output image path.
-        step_hz: step rate [Hz]; its multiples in range are marked (dashed, labelled
-            ``k x``) and the magnitudes there are dotted on the curves.
-        modes: ``(frequency [Hz], label)`` of the system modes, marked (dotted) and labelled.
-        title: figure title (a second line explains the staircase relation).
-        f_range: x-axis range [Hz] (default: that of ``f_hz``).
-    Returns: the path written.
+    **Arguments:**
+
+    - `f_hz`: (nf,) frequencies [Hz], ascending.
+    - `H`: (nf, 3) complex transfer functions, attitude / commanded joint angle [rad/rad].
+    - `out_png`: output image path.
+    - `step_hz`: step rate [Hz]; its multiples in range are marked (dashed, labelled
+      ``k x``) and the magnitudes there are dotted on the curves.
+    - `modes`: ``(frequency [Hz], label)`` of the system modes, marked (dotted) and labelled.
+    - `title`: figure title (a second line explains the staircase relation).
+    - `f_range`: x-axis range [Hz] (default: that of ``f_hz``).
+
+    **Returns:** the path written.
     """
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
@@ -122,4 +124,30 @@ def plot_bode(
         "amplitude |H(k/T)| delta / (pi k) on top of the ramp H(0) delta t / T"
     )
     fig.suptitle(f"{title}\n{sub}" if title else sub, fontsize=9)
-    return _save(fig, out_png)
+    return save_figure(fig, out_png)
+
+
+def write_bode(sc, theta_deg: float, out_png, params: str = ""):
+    """The Bode plot of ``--bode``: ``flexjax.frequency_response`` on a log grid with the
+    system modes (joint on its motor) and the step harmonics inserted."""
+    import math
+
+    import flexjax as fj
+
+    theta = np.asarray([math.radians(theta_deg)] * sc.n_joints, dtype=float)
+    modes = fj.system_modes(sc, theta, locked=False)
+    fm = [float(x) for x in np.asarray(modes.frequencies_hz)]
+    period = float(sc.articulated[0].motor.period)
+    step_hz = 1.0 / period
+    f = bode_frequencies((0.05, 10.0), extra=fm + [k * step_hz for k in range(1, 17)])
+    H = np.asarray(fj.frequency_response(sc, theta, f))
+    title = f"{sc.name}: theta = {theta_deg:g} deg{', ' + params if params else ''}"
+    return plot_bode(
+        f,
+        H,
+        out_png,
+        step_hz=step_hz,
+        modes=list(zip(fm, modes.dominant, strict=True)),
+        title=title,
+        f_range=(0.05, 10.0),
+    )

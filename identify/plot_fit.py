@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .plots import _save, plot_psd, plot_time
+from .plots import plot_psd, plot_time, save_figure
 from .records import Record
 
 
@@ -48,16 +48,15 @@ def plot_loss_history(history: list[dict], out_png) -> Path:
     ax.grid(True, which="both", alpha=0.3)
     ax.legend()
     fig.tight_layout()
-    return _save(fig, out_png)
+    return save_figure(fig, out_png)
 
 
-def plot_fit_results(problem, result: dict, out_dir: Path) -> list[Path]:
+def plot_fit_results(problem, result, out_dir: Path) -> list[Path]:
+    """``psd.png``, ``time.png`` and ``loss.png`` of a [`identify.fit.FitResult`][]."""
     import jax.numpy as jnp
 
     space = problem.space
-    from .parameters import nested_to_values
-
-    u_fit = space.u_of(nested_to_values(result["parameters"]))
+    u_fit = space.u_of(result.parameters)
     initial = _model_record(problem, jnp.zeros(space.n_free), "initial model")
     fitted = _model_record(problem, u_fit, "fitted model")
     rec = problem.record
@@ -77,6 +76,6 @@ def plot_fit_results(problem, result: dict, out_dir: Path) -> list[Path]:
             out_dir / "time.png",
             window=(0.0, min(10.0, rec.duration_s)),
         ),
-        plot_loss_history(result["history"], out_dir / "loss.png"),
+        plot_loss_history(result.history, out_dir / "loss.png"),
     ]
     return files

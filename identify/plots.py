@@ -7,17 +7,26 @@ same folder, then ``os.replace``).
 
 from __future__ import annotations
 
+import io
 import os
-import tempfile
 from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
 
+from flexjax import write_bytes_atomic
 from identify._errors import UserError
 from identify.records import Record
 
-__all__ = ["STEP_HZ", "AXES", "default_nperseg", "plot_psd", "plot_time"]
+__all__ = [
+    "STEP_HZ",
+    "AXES",
+    "check_image_path",
+    "default_nperseg",
+    "plot_psd",
+    "plot_time",
+    "save_figure",
+]
 
 STEP_HZ = 1.0 / 1.69
 """Step rate [Hz]: one step every 1.69 s (Tadikonda 1997: 0.5917 Hz)."""
@@ -40,25 +49,40 @@ def _figure(nrows: int):
     return fig, axes
 
 
-def _save(fig, out_png) -> Path:
+IMAGE_FORMATS = ("png", "pdf", "svg")
+
+
+def check_image_path(out_png) -> Path:
+    """Refuse, before any work, an image path that cannot be written.
+
+    **Raises:** [`identify.UserError`][] naming the path and what was expected.
+    """
     out = Path(out_png)
+    if out.is_dir():
+        raise UserError(f"{out}: is a folder; expected an image file name such as plot.png")
+    fmt = out.suffix.lower().lstrip(".")
+    if fmt not in IMAGE_FORMATS:
+        raise UserError(
+            f"{out}: unknown image format {out.suffix!r}; expected "
+            + ", ".join(f".{f}" for f in IMAGE_FORMATS)
+        )
     folder = out.parent if str(out.parent) else Path(".")
     if not folder.is_dir():
         raise UserError(f"{out}: folder {str(folder)!r} does not exist")
-    fmt = out.suffix.lower().lstrip(".") or "png"
-    fd, tmp = tempfile.mkstemp(dir=folder, prefix=f".{out.name}.", suffix=".tmp")
-    os.close(fd)
+    if not os.access(folder, os.W_OK):
+        raise UserError(f"{out}: folder {str(folder)!r} is not writable")
+    return out
+
+
+def save_figure(fig, out_png) -> Path:
+    """Write a matplotlib figure atomically (PNG, PDF or SVG by the suffix)."""
+    out = check_image_path(out_png)
+    buf = io.BytesIO()
+    fig.savefig(buf, format=out.suffix.lower().lstrip("."), dpi=120)
     try:
-        fig.savefig(tmp, format=fmt, dpi=120)
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, out)
-    except ValueError as e:  # unknown format
-        os.unlink(tmp)
-        raise UserError(f"{out}: cannot write this image format ({e})") from None
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+        write_bytes_atomic(out, buf.getvalue())
+    except OSError as e:
+        raise UserError(f"{out}: cannot write the image ({e.strerror or e})") from None
     return out
 
 
@@ -88,14 +112,16 @@ def plot_psd(
     :func:`identify.loss.attitude_psd`). The step rate and its harmonics are marked with
     dashed vertical lines and labelled; the loss band is shaded.
 
-    Args:
-        records: ``(label, Record)`` pairs, drawn in order.
-        out_png: output image path (format from the suffix, normally ``.png``).
-        step_hz: step rate [Hz]; n_harmonics: how many multiples to mark.
-        band: frequency range shown [Hz].
-        loss_band: band to shade [Hz] (None: none).
-        nperseg: Welch segment [samples] (default :func:`default_nperseg`).
-    Returns: the path written.
+    **Arguments:**
+
+    - `records`: ``(label, Record)`` pairs, drawn in order.
+    - `out_png`: output image path (format from the suffix, normally ``.png``).
+    - `step_hz`: step rate [Hz]; n_harmonics: how many multiples to mark.
+    - `band`: frequency range shown [Hz].
+    - `loss_band`: band to shade [Hz] (None: none).
+    - `nperseg`: Welch segment [samples] (default :func:`default_nperseg`).
+
+    **Returns:** the path written.
     """
     from identify.loss import attitude_psd
 
@@ -132,7 +158,7 @@ def plot_psd(
     axes[-1].set_xlabel("frequency [Hz]")
     axes[-1].set_xlim(*band)
     fig.suptitle(f"Attitude PSD (dashed: step rate {step_hz:.4f} Hz and harmonics)", fontsize=10)
-    return _save(fig, out_png)
+    return save_figure(fig, out_png)
 
 
 def plot_time(
@@ -142,11 +168,13 @@ def plot_time(
 ) -> Path:
     """Time histories of roll, pitch and yaw (3 stacked panels) [microrad] against t [s].
 
-    Args:
-        records: ``(label, Record)`` pairs.
-        out_png: output image path.
-        window: ``(start_s, end_s)`` to show (see :func:`identify.records.window`).
-    Returns: the path written.
+    **Arguments:**
+
+    - `records`: ``(label, Record)`` pairs.
+    - `out_png`: output image path.
+    - `window`: ``(start_s, end_s)`` to show (see :func:`identify.records.window`).
+
+    **Returns:** the path written.
     """
     from identify.records import window as cut
 
@@ -162,4 +190,4 @@ def plot_time(
     axes[0].legend(fontsize=8, loc="upper right")
     axes[-1].set_xlabel("time [s]")
     fig.suptitle("Attitude time histories", fontsize=10)
-    return _save(fig, out_png)
+    return save_figure(fig, out_png)

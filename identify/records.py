@@ -33,7 +33,6 @@ import io
 import math
 import os
 import re
-import tempfile
 import zipfile
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -42,6 +41,7 @@ from pathlib import Path
 
 import numpy as np
 
+from flexjax import write_bytes_atomic
 from identify._errors import UserError
 
 __all__ = [
@@ -140,10 +140,12 @@ class Record:
 def read_record(path, *, min_samples: int | None = None) -> Record:
     """Read and validate a ``.csv`` or ``.npz`` record (format: module docstring).
 
-    Args:
-        path: file path; the suffix picks the format.
-        min_samples: fewest samples accepted (e.g. one Welch segment); default 2.
-    Raises: :class:`UserError` naming the file, line/field and what was expected.
+    **Arguments:**
+
+    - `path`: file path; the suffix picks the format.
+    - `min_samples`: fewest samples accepted (e.g. one Welch segment); default 2.
+
+    **Raises:** :class:`UserError` naming the file, line/field and what was expected.
     """
     path = Path(path)
     if not path.exists():
@@ -166,6 +168,8 @@ def _read_csv(path: Path):
         text = path.read_text(encoding="utf-8")
     except (OSError, UnicodeDecodeError) as e:
         raise UserError(f"{name}: cannot read the file ({e})") from None
+    # A UTF-8 byte-order mark (spreadsheet exports) is not part of the first column's name.
+    text = text.removeprefix("\ufeff")
     lines = text.splitlines()
     meta: dict[str, str] = {}
     meta_line: dict[str, int] = {}
@@ -267,6 +271,11 @@ def _find_bad_cell(name, rows, row_line):
 
 def _read_npz(path: Path):
     name = str(path)
+    if not zipfile.is_zipfile(path):
+        raise UserError(
+            f"{name}: not a .npz file (an .npz is a zip archive of NumPy arrays, written by "
+            "numpy.savez); for a text record use the .csv suffix"
+        )
     try:
         with np.load(path, allow_pickle=False) as z:
             entries = {k: z[k] for k in z.files}
@@ -396,30 +405,31 @@ def _validate(
 # --------------------------------------------------------------------------------------
 
 
-def _umask() -> int:
-    m = os.umask(0)
-    os.umask(m)
-    return m
+def check_writable(path) -> Path:
+    """Refuse, before any work, a record path that cannot be written: a folder, a missing
+    or read-only folder, an unknown suffix.
 
-
-def _atomic_write(path: Path, write: Callable, binary: bool) -> None:
+    **Raises:** [`identify.UserError`][] naming the path.
+    """
+    path = Path(path)
+    if path.suffix.lower() not in (".csv", ".npz"):
+        raise UserError(f"{path}: unknown record format {path.suffix!r}; expected .csv or .npz")
+    if path.is_dir():
+        raise UserError(f"{path}: is a folder; expected a record file name (.csv or .npz)")
     folder = path.parent if str(path.parent) else Path(".")
     if not folder.is_dir():
         raise UserError(f"{path}: folder {str(folder)!r} does not exist")
-    fd, tmp = tempfile.mkstemp(dir=folder, prefix=f".{path.name}.", suffix=".tmp")
+    if not os.access(folder, os.W_OK):
+        raise UserError(f"{path}: folder {str(folder)!r} is not writable")
+    return path
+
+
+def _atomic_write(path: Path, data: bytes) -> None:
+    check_writable(path)
     try:
-        with os.fdopen(fd, "wb" if binary else "w", **({} if binary else {"newline": "\n"})) as fh:
-            write(fh)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.chmod(tmp, 0o666 & ~_umask())
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
-        raise
+        write_bytes_atomic(path, data)
+    except OSError as e:
+        raise UserError(f"{path}: cannot write the record ({e.strerror or e})") from None
 
 
 def write_record(path, record: Record) -> Path:
@@ -433,24 +443,20 @@ def write_record(path, record: Record) -> Path:
     path = Path(path)
     suffix = path.suffix.lower()
     if suffix == ".csv":
-
-        def write(fh):
-            fh.write(f"# theta_deg: {record.theta_deg!r}\n")
-            fh.write(f"# fs_hz: {record.fs_hz!r}\n")
-            fh.write(f"# sensor: {record.sensor}\n")
-            for k, v in record.meta.items():
-                fh.write(f"# {k}: {v}\n")
-            fh.write(",".join(COLUMNS) + "\n")
-            buf = io.StringIO()
-            np.savetxt(
-                buf,
-                np.column_stack([record.t_s, record.attitude_urad]),
-                fmt=["%.9f", "%.10g", "%.10g", "%.10g"],
-                delimiter=",",
-            )
-            fh.write(buf.getvalue())
-
-        _atomic_write(path, write, binary=False)
+        fh = io.StringIO()
+        fh.write(f"# theta_deg: {record.theta_deg!r}\n")
+        fh.write(f"# fs_hz: {record.fs_hz!r}\n")
+        fh.write(f"# sensor: {record.sensor}\n")
+        for k, v in record.meta.items():
+            fh.write(f"# {k}: {v}\n")
+        fh.write(",".join(COLUMNS) + "\n")
+        np.savetxt(
+            fh,
+            np.column_stack([record.t_s, record.attitude_urad]),
+            fmt=["%.9f", "%.10g", "%.10g", "%.10g"],
+            delimiter=",",
+        )
+        _atomic_write(path, fh.getvalue().encode("utf-8"))
     elif suffix == ".npz":
         arrays = {
             "t_s": record.t_s,
@@ -464,10 +470,9 @@ def write_record(path, record: Record) -> Path:
         for k, v in record.meta.items():
             arrays[k] = np.array(v)
 
-        def write(fh):
-            np.savez(fh, **arrays)
-
-        _atomic_write(path, write, binary=True)
+        buf = io.BytesIO()
+        np.savez(buf, **arrays)
+        _atomic_write(path, buf.getvalue())
     else:
         raise UserError(f"{path}: unknown record format {path.suffix!r}; expected .csv or .npz")
     return path
@@ -564,3 +569,40 @@ def window(record: Record, start_s: float, end_s: float) -> Record:
         meta=meta,
         path=record.path,
     )
+
+
+STEP_PERIOD_S = 1.69
+"""The motor's step period [s] (Tadikonda 1997, Eq. 14)."""
+MIN_STEP_PERIODS = 3
+"""Fewest step periods a record must span for its spectrum to separate the step harmonics
+(resolution ``1/duration`` below a third of the step rate)."""
+
+
+def require_step_resolution(record: Record, step_period_s: float = STEP_PERIOD_S) -> Record:
+    """``record``, if it spans at least :data:`MIN_STEP_PERIODS` step periods.
+
+    **Raises:** [`identify.UserError`][] naming the file, its length and what is needed.
+    """
+    need = MIN_STEP_PERIODS * step_period_s
+    span = record.n_samples / record.fs_hz
+    if span < need - 1e-9:
+        raise UserError(
+            f"{record.name}: {record.n_samples} samples ({span:.3g} s) is too short to resolve "
+            f"the step harmonics; expected at least {MIN_STEP_PERIODS} step periods "
+            f"({need:.3g} s)",
+            source=record.name,
+        )
+    return record
+
+
+def record_for_fit(
+    record: Record, *, window_text: str | None = None, fs_model_hz: float | None = None
+) -> Record:
+    """The part of `record` a fit uses: the ``START:END`` window `window_text` [s],
+    resampled to the model's rate `fs_model_hz` [Hz] (anti-alias filtered), checked to
+    resolve the steps."""
+    if window_text:
+        record = window(record, *parse_window(window_text))
+    if fs_model_hz is not None and abs(record.fs_hz - fs_model_hz) > 1e-9 * fs_model_hz:
+        record = resample(record, fs_model_hz)
+    return require_step_resolution(record)

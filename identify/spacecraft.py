@@ -1,9 +1,16 @@
-"""Choosing the spacecraft model from CLI arguments: ``--params nominal|table5|FILE``."""
+"""Choosing the spacecraft model: ``nominal`` (Tables 1-3 of Tadikonda 1997), ``table5``
+(the on-orbit values of Table 5 at the angle given) or a spacecraft TOML file."""
 
 from __future__ import annotations
 
-import argparse
+import json
+import math
+from collections.abc import Mapping
 from pathlib import Path
+
+import equinox as eqx
+import jax.numpy as jnp
+import numpy as np
 
 import flexjax as fj
 
@@ -12,79 +19,118 @@ from ._runtime import repo_data_dir
 
 
 def default_spacecraft_file() -> Path:
+    """The bundled GOES-8 spacecraft file (``data/goes8.toml``)."""
     return repo_data_dir() / "goes8.toml"
 
 
-def add_model_arguments(p: argparse.ArgumentParser) -> None:
-    """``--params``, ``--array-modes``, ``--sail-modes``, ``--modes``, ``--damping``."""
-    p.add_argument(
-        "--params",
-        default="nominal",
-        metavar="nominal|table5|FILE",
-        help="spacecraft data: 'nominal' (Tables 1-3 of Tadikonda 1997), 'table5' (the on-orbit "
-        "values of Table 5 for the array angle given), or a spacecraft TOML file "
-        "(schema of data/goes8.toml)",
-    )
-    p.add_argument("--array-modes", type=int, metavar="N", help="array modes kept (1-5; default 5)")
-    p.add_argument("--sail-modes", type=int, metavar="N", help="sail modes kept (0-5; default 2)")
-    p.add_argument(
-        "--modes",
-        metavar="NAME=N,...",
-        help="modes kept per appendage, by name (for spacecraft files with other appendages)",
-    )
-    p.add_argument(
-        "--damping",
-        type=float,
-        metavar="ZETA",
-        help="modal damping ratio of every mode (default 0.005)",
-    )
-
-
-def _mode_counts(args) -> dict[str, int]:
-    counts: dict[str, int] = {}
-    if getattr(args, "modes", None):
-        for item in args.modes.split(","):
-            name, _, n = item.partition("=")
-            try:
-                counts[name.strip()] = int(n)
-            except ValueError:
-                raise UserError(
-                    f"--modes {args.modes!r}: expected NAME=N,... e.g. array=5,sail=2"
-                ) from None
-    for flag, name, lo, hi in (("array_modes", "array", 1, 5), ("sail_modes", "sail", 0, 5)):
-        n = getattr(args, flag, None)
-        if n is not None:
-            if not lo <= n <= hi:
-                raise UserError(f"--{flag.replace('_', '-')} {n}: expected {lo} to {hi}")
-            counts[name] = n
-    return counts
-
-
-def load_model(args, theta_deg: float) -> fj.Spacecraft:
-    """The spacecraft selected by ``--params`` and the mode options, validated."""
-    params = args.params
-    counts = _mode_counts(args)
-    kwargs = dict(modes=counts, damping_ratio=getattr(args, "damping", None))
+def _load(path: Path, **kwargs) -> fj.Spacecraft:
     try:
-        if params in ("nominal", "table5"):
-            path = default_spacecraft_file()
-            variant = "table5" if params == "table5" else None
-            return fj.load_spacecraft(path, variant=variant, theta_deg=theta_deg, **kwargs)
-        return fj.load_spacecraft(Path(params), **kwargs)
+        return fj.load_spacecraft(path, **kwargs)
     except fj.SpacecraftFileError as e:
-        raise UserError(str(e)) from None
+        raise UserError(str(e), source=str(path)) from None
 
 
-def check_physical(sc: fj.Spacecraft, theta_rad) -> None:
-    """The mass matrix must be positive definite at the start angle."""
-    import jax.numpy as jnp
-    import numpy as np
+def load_default_spacecraft() -> fj.Spacecraft:
+    """The nominal GOES-8 model (the prior of a fit)."""
+    return _load(default_spacecraft_file())
 
-    M = np.asarray(fj.mass_matrix(sc, jnp.atleast_1d(jnp.asarray(theta_rad, dtype=float))))
-    ev = np.linalg.eigvalsh(M)
-    if ev.min() <= 0:
+
+def load_model(
+    params: str,
+    theta_deg: float,
+    *,
+    modes: Mapping[str, int] | None = None,
+    damping_ratio: float | None = None,
+) -> fj.Spacecraft:
+    """The spacecraft named by `params`, checked to be physically valid at `theta_deg`.
+
+    **Arguments:**
+
+    - `params`: ``nominal``, ``table5`` or the path of a spacecraft TOML file.
+    - `theta_deg`: array angle [deg] (selects the Table 5 values; every joint starts there).
+    - `modes`: modes kept per appendage name (default: each file's ``default_modes``).
+    - `damping_ratio`: modal damping ratio of every mode [-] (default: the file's).
+
+    **Raises:** [`identify.UserError`][] naming the file and field, or the flag.
+    """
+    if damping_ratio is not None and not (math.isfinite(damping_ratio) and 0 <= damping_ratio < 1):
         raise UserError(
-            f"spacecraft {sc.name!r}: the mass matrix is not positive definite (smallest "
-            f"eigenvalue {ev.min():.3g}); the modal momentum coefficients are too large for "
-            "the body masses and inertias"
+            f"--damping {damping_ratio!r}: expected a damping ratio in [0, 1)", field="--damping"
         )
+    kwargs = dict(modes=dict(modes or {}), damping_ratio=damping_ratio)
+    if params in ("nominal", "table5"):
+        path = default_spacecraft_file()
+        variant = "table5" if params == "table5" else None
+        sc = _load(path, variant=variant, theta_deg=theta_deg, **kwargs)
+    else:
+        path = Path(params)
+        if path.is_dir():
+            raise UserError(f"--params {params}: is a folder; expected a spacecraft TOML file")
+        if not path.exists():
+            raise UserError(f"--params {params}: no such file (or 'nominal', 'table5')")
+        sc = _load(path, **kwargs)
+    check_physical(sc, [math.radians(theta_deg)] * sc.n_joints, source=str(path))
+    return sc
+
+
+def check_physical(sc: fj.Spacecraft, theta_rad, source: str | None = None) -> None:
+    """The mass matrix must be positive definite at the angle ``theta_rad`` [rad].
+
+    **Raises:** [`identify.UserError`][] naming the file and the appendage whose modal
+    momentum coefficients are too large for the body masses and inertias.
+    """
+    theta = jnp.atleast_1d(jnp.asarray(theta_rad, dtype=float))
+    if bool(fj.is_positive_definite(fj.mass_matrix(sc, theta))):
+        return
+    culprits = []
+    for k, a in enumerate(sc.appendages):
+        # The appendage alone on the bus (the others' coefficients set to zero).
+        trial = sc
+        for j, b in enumerate(sc.appendages):
+            if j != k:
+                trial = eqx.tree_at(
+                    lambda s, j=j: (s.appendages[j].alpha, s.appendages[j].h),
+                    trial,
+                    (jnp.zeros_like(b.alpha), jnp.zeros_like(b.h)),
+                )
+        if not bool(fj.is_positive_definite(fj.mass_matrix(trial, theta))):
+            culprits.append(a.name)
+    M = np.asarray(fj.mass_matrix(sc, theta))
+    where = f"{source}: " if source else ""
+    names = ", ".join(f"appendages '{c}'" for c in culprits) or "the appendages together"
+    raise UserError(
+        f"{where}spacecraft {sc.name!r}: the mass matrix is not positive definite (smallest "
+        f"eigenvalue {np.linalg.eigvalsh(M).min():.3g}); the modal momentum coefficients "
+        f"(alpha, h) of {names} are too large for the body masses and inertias",
+        source=source,
+        field="alpha/h",
+    )
+
+
+def component_frequencies(sc: fj.Spacecraft) -> dict[str, float]:
+    """``{"array.T1": f_hz, ...}``: every component mode's frequency [Hz]."""
+    return {
+        f"{a.name}.{m}": float(a.frequency_hz[j])
+        for a in sc.appendages
+        for j, m in enumerate(a.mode_names)
+    }
+
+
+def read_start_values(path: str | Path | None) -> dict[str, float] | None:
+    """Start values of a fit from a ``fit.json`` or a spacecraft TOML (``None``: none)."""
+    if path is None:
+        return None
+    from .parameters import nested_to_values, read_values
+
+    p = Path(path)
+    if p.suffix == ".json":
+        try:
+            d = json.loads(p.read_text())
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
+            raise UserError(f"{p}: cannot read start values ({e})", source=str(p)) from None
+        if not isinstance(d, dict):
+            raise UserError(f"{p}: expected a JSON object with 'parameters'", source=str(p))
+        return nested_to_values(d.get("parameters", d), where=str(p))
+    if p.is_dir() or not p.exists():
+        raise UserError(f"--start {p}: expected a fit.json or spacecraft TOML file", source=str(p))
+    return read_values(_load(p))

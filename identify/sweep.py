@@ -18,25 +18,46 @@ import numpy as np
 
 from ._errors import UserError
 from .objective import Objective, value_and_grad
-from .parameters import F_SCALE
 
 
-def parse_values(text: str) -> np.ndarray:
-    """``"A:B:N"`` -> N values from A to B inclusive; ``"v1,v2,..."`` -> those values."""
-    msg = f"--values {text!r}: expected A:B:N (N >= 2 points from A to B) or a comma list"
+def parse_values(text: str, flag: str = "--values") -> np.ndarray:
+    """``"A:B:N"`` -> N >= 2 values from A to B inclusive (A != B); ``"v1,v2,..."`` -> those
+    values (distinct). Every value finite.
+
+    **Raises:** [`identify.UserError`][] naming `flag` and what was expected.
+    """
+    msg = (
+        f"{flag} {text!r}: expected A:B:N (N >= 2 points from A to B, A != B, all finite) or "
+        "a comma list of distinct finite numbers"
+    )
     try:
         if ":" in text:
             a, b, n = text.split(":")
-            n = int(n)
-            if n < 1:
+            a, b, n = float(a), float(b), int(n)
+            if n < 2 or a == b:
                 raise ValueError
-            return np.linspace(float(a), float(b), n)
-        vals = np.array([float(x) for x in text.split(",") if x.strip()])
-        if vals.size == 0:
+            vals = np.linspace(a, b, n)
+        else:
+            items = text.split(",")
+            if any(not x.strip() for x in items):
+                raise ValueError
+            vals = np.array([float(x) for x in items])
+            if vals.size == 0 or np.unique(vals).size != vals.size:
+                raise ValueError
+        if not np.all(np.isfinite(vals)):
             raise ValueError
         return vals
     except ValueError:
-        raise UserError(msg) from None
+        raise UserError(msg, field=flag) from None
+
+
+class SweepInterrupted(Exception):
+    """Ctrl-C or SIGTERM during a sweep; ``partial`` is :func:`landscape`'s result with the
+    points not yet computed as NaN, ``computed`` which points were."""
+
+    def __init__(self, partial, computed):
+        super().__init__("interrupted")
+        self.partial, self.computed = partial, computed
 
 
 @eqx.filter_jit
@@ -57,53 +78,70 @@ def _batch_value_and_grad(obj: Objective, U):
     return jax.lax.map(one, U)
 
 
-def landscape(obj: Objective, grids: Sequence[np.ndarray], chunk: int = 256):
-    """Misfit [-], its gradient with respect to the swept parameters [1/unit] and validity
-    on the tensor grid of ``grids`` (one array per free parameter of ``obj.space``, in the
-    order of ``obj.space.free``). Returns arrays of shape ``[len(g) for g in grids]``."""
+def landscape(obj: Objective, grids: Sequence[np.ndarray], chunk: int = 256, progress=None):
+    """The data misfit over a tensor grid of the free parameters.
+
+    **Arguments:**
+
+    - `obj`: the objective; its free parameters are the swept ones.
+    - `grids`: one array of values [their units] per free parameter of ``obj.space``, in
+      the order of ``obj.space.free``.
+    - `chunk`: grid points per compiled batch.
+    - `progress`: called as ``progress(points_done, points_total)`` after every batch.
+
+    **Returns:** ``(mesh, misfit, grad, ok)``: the meshgrid, the misfit [-] (NaN where the
+    model is invalid), its gradient with respect to the swept parameters [1/unit] and
+    validity; arrays of shape ``[len(g) for g in grids]`` (``grad`` with a trailing axis).
+
+    **Raises:** :class:`SweepInterrupted` on Ctrl-C, with the points computed so far.
+    """
     space = obj.space
     if len(grids) != space.n_free:
         raise ValueError("one grid per free parameter")
     mesh = np.meshgrid(*grids, indexing="ij")
     pts = np.stack([m.ravel() for m in mesh], axis=1)  # physical values
-    U = np.empty_like(pts)
-    dudx = np.empty_like(pts)
-    for k, (name, i) in enumerate(zip(space.free, space.free_index)):
-        x0 = float(space.start[i])
-        if name == "f_T1_hz":
-            if np.any(pts[:, k] <= 0):
-                raise UserError("f_T1_hz values must be positive")
-            U[:, k] = np.log(pts[:, k] / x0) / F_SCALE
-            dudx[:, k] = 1.0 / (F_SCALE * pts[:, k])
-        else:
-            s = float(space.scale[i])
-            U[:, k] = (pts[:, k] - x0) / s
-            dudx[:, k] = 1.0 / s
+    U = space.u_of_free(pts)
+    dudx = 1.0 / space.dx_du(pts)
     n = U.shape[0]
     size = min(chunk, n)
-    outs_m, outs_g, outs_ok = [], [], []
-    for a in range(0, n, size):
-        blk = U[a : a + size]
-        pad = size - blk.shape[0]
-        if pad:
-            blk = np.concatenate([blk, np.repeat(blk[-1:], pad, axis=0)])
-        m, g, ok = _batch_value_and_grad(obj, jnp.asarray(blk))
-        outs_m.append(np.asarray(m)[: size - pad])
-        outs_g.append(np.asarray(g)[: size - pad])
-        outs_ok.append(np.asarray(ok)[: size - pad])
     shape = tuple(len(g) for g in grids)
-    misfit = np.concatenate(outs_m).reshape(shape)
-    grad = (np.concatenate(outs_g) * dudx).reshape(shape + (space.n_free,))
-    ok = np.concatenate(outs_ok).reshape(shape)
-    misfit = np.where(ok, misfit, math.nan)
-    return mesh, misfit, grad, ok
+    misfit = np.full(n, math.nan)
+    grad = np.full((n, space.n_free), math.nan)
+    ok = np.zeros(n, dtype=bool)
+    computed = np.zeros(n, dtype=bool)
+
+    def result():
+        m = np.where(ok, misfit, math.nan)
+        return (
+            mesh,
+            m.reshape(shape),
+            (grad * dudx).reshape(shape + (space.n_free,)),
+            ok.reshape(shape),
+        )
+
+    try:
+        for a in range(0, n, size):
+            blk = U[a : a + size]
+            k = blk.shape[0]
+            if k < size:
+                blk = np.concatenate([blk, np.repeat(blk[-1:], size - k, axis=0)])
+            m, g, v = _batch_value_and_grad(obj, jnp.asarray(blk))
+            misfit[a : a + k] = np.asarray(m)[:k]
+            grad[a : a + k] = np.asarray(g)[:k]
+            ok[a : a + k] = np.asarray(v)[:k]
+            computed[a : a + k] = True
+            if progress is not None:
+                progress(a + k, n)
+    except KeyboardInterrupt:
+        raise SweepInterrupted(result(), computed.reshape(shape)) from None
+    return result()
 
 
 def plot_landscape(names, grids, misfit, out_png, marks: dict | None = None):
     """1-D: misfit against the value (log scale); 2-D: contours of log10 misfit."""
     from matplotlib.figure import Figure
 
-    from .plots import _save
+    from .plots import save_figure
 
     fig = Figure(figsize=(6.4, 4.8))
     ax = fig.add_subplot(1, 1, 1)
@@ -138,4 +176,4 @@ def plot_landscape(names, grids, misfit, out_png, marks: dict | None = None):
         ax.set_ylabel(names[1])
         ax.legend(fontsize=8, loc="best")
     fig.tight_layout()
-    return _save(fig, out_png)
+    return save_figure(fig, out_png)

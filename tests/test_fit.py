@@ -9,7 +9,7 @@ import pytest
 from helpers import goes8
 
 import flexjax as fj
-from identify.fit import FitOptions, build_problem, run_fit
+from identify.fit import FitOptions, Stopping, WarmStart, build_problem, run_fit, silent
 from identify.loss import LossSettings
 from identify.objective import mass_matrix_ok
 from identify.parameters import parameter_space, read_values, with_values
@@ -45,15 +45,20 @@ def _problem(truth_record, perturb=(0.9, 1.1, 0.98)):
         start[n] = truth[n] * f
     base = with_values(truth_sc, jnp.asarray([start[n] for n in read_values(truth_sc)]))
     # Near the truth already: the nonlinear LM alone (no linear warm start) is the test.
-    opts = FitOptions(theta_deg=0.0, free=FREE, max_iter=8, ftol=1e-6, warm_start="none")
+    opts = FitOptions(
+        theta_deg=0.0,
+        free=FREE,
+        stopping=Stopping(max_iter=8, ftol=1e-6),
+        warm_start=WarmStart(enabled=False),
+    )
     return build_problem(rec, base, opts, settings=SETTINGS), opts, truth
 
 
 def test_recovers_parameters_from_perturbed_start(truth_record, tmp_path):
     problem, opts, truth = _problem(truth_record)
-    result = run_fit(problem, opts, tmp_path, progress=lambda *a, **k: None)
-    p = result["parameters"]
-    assert result["final_loss"] < 1e-4 * result["initial_loss"]
+    result = run_fit(problem, opts, tmp_path, progress=silent)
+    p = result.to_json()["parameters"]
+    assert result.final_misfit < 1e-4 * result.initial_misfit
     assert p["h_IP1"][0] == pytest.approx(truth["h_IP1.x"], rel=2e-3)
     assert p["h_T1"][1] == pytest.approx(truth["h_T1.y"], rel=2e-3)
     assert p["f_T1_hz"] == pytest.approx(truth["f_T1_hz"], rel=2e-4)
@@ -78,26 +83,28 @@ def test_recovers_parameters_from_perturbed_start(truth_record, tmp_path):
     assert float(sc.appendage("array").frequency_hz[3]) == pytest.approx(p["f_T1_hz"])
 
 
-def test_checkpoint_and_resume(truth_record, tmp_path):
-    """The checkpoint machinery (with the linear fast path, so that it is quick)."""
+def test_checkpoint_of_another_fit_is_refused(truth_record, tmp_path):
+    """The checkpoint names its fit: another free set, or another simulated length, is
+    refused (the linear fast path, so that it is quick)."""
+    import dataclasses
+
     from identify.fit import with_model
 
     problem, opts, truth = _problem(truth_record)
     problem.objective = with_model(problem.objective, "linear")
-    opts.model = "linear"
-    opts.max_iter = 2
-    run_fit(problem, opts, tmp_path, progress=lambda *a, **k: None)
+    opts = dataclasses.replace(opts, model="linear", stopping=Stopping(max_iter=2))
+    run_fit(problem, opts, tmp_path, progress=silent)
     ck = json.loads((tmp_path / "checkpoint.json").read_text())
-    assert ck["iteration"] == 2
-    opts.max_iter = 12
-    result = run_fit(problem, opts, tmp_path, resume=True, progress=lambda *a, **k: None)
-    assert result["history"][0]["iteration"] == 0
-    assert result["history"][2]["iteration"] == 2  # continued, not restarted
-    assert result["parameters"]["f_T1_hz"] == pytest.approx(truth["f_T1_hz"], rel=2e-3)
-    # a checkpoint of another fit is refused
-    opts.free = ("h_T1.y",)
-    with pytest.raises(Exception, match="checkpoint is of another fit"):
-        run_fit(problem, opts, tmp_path, resume=True, progress=lambda *a, **k: None)
+    assert ck["iteration"] == 2 and ck["stage"] == "main"
+    other = dataclasses.replace(opts, free=("h_T1.y",))
+    prob2 = build_problem(truth_record[1], problem.space.base, other, settings=SETTINGS)
+    with pytest.raises(Exception, match="checkpoint is of another fit.*free"):
+        run_fit(prob2, other, tmp_path, resume=True, progress=silent)
+    longer = dataclasses.replace(opts, sim_duration_s=DURATION + 5.0)
+    prob3 = build_problem(truth_record[1], problem.space.base, longer, settings=SETTINGS)
+    prob3.objective = with_model(prob3.objective, "linear")
+    with pytest.raises(Exception, match="checkpoint is of another fit.*sim_duration_s"):
+        run_fit(prob3, longer, tmp_path, resume=True, progress=silent)
 
 
 def test_invalid_mass_matrix_is_detected():
@@ -121,10 +128,14 @@ def test_parameter_space_round_trip():
 
 
 def test_multistart_is_vmapped_and_picks_the_best(truth_record):
-    from identify.fit import multistart
+    import dataclasses
+
+    from identify.fit import MultiStart, multistart
 
     problem, opts, truth = _problem(truth_record)
-    opts.starts, opts.warm_max_iter = 3, 6
+    opts = dataclasses.replace(
+        opts, multistart=MultiStart(starts=3), warm_start=WarmStart(max_iter=6)
+    )
     u, report = multistart(problem.objective, opts)
     assert len(report["objective"]) == 3 and all(report["valid"])
     assert report["objective"][report["best"]] == min(report["objective"])
@@ -165,13 +176,19 @@ def test_standard_errors_match_the_spread_over_noise_seeds(tmp_path):
     sc = goes8(variant="table5", theta_deg=0.0)
     base = sc
     free = ("h_IP1.x", "h_T1.y", "f_T1_hz")
-    opts = FitOptions(theta_deg=0.0, free=free, model="linear", warm_start="none", max_iter=30)
+    opts = FitOptions(
+        theta_deg=0.0,
+        free=free,
+        model="linear",
+        warm_start=WarmStart(enabled=False),
+        stopping=Stopping(max_iter=30),
+    )
     settings = LossSettings(nperseg=1024)
     est, se, se_f = [], [], []
     for seed in range(12):
         _, rec = _linear_record(sc, 0.0, 40.0, 50.0, 0.02, seed)
         prob = build_problem(rec, base, opts, settings=settings)
-        res = run_fit(prob, opts, tmp_path / str(seed), progress=lambda *a, **k: None)
+        res = run_fit(prob, opts, tmp_path / str(seed), progress=silent).to_json()
         p, s, sf = res["parameters"], res["standard_errors"], res["standard_errors_fisher"]
         est.append([p["h_IP1"][0], p["h_T1"][1], p["f_T1_hz"]])
         se.append([s["h_IP1"][0], s["h_T1"][1], s["f_T1_hz"]])

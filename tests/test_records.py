@@ -183,7 +183,7 @@ def test_malformed_npz_messages(tmp_path):
         for s in expected:
             assert s in msg, msg
     p.write_bytes(b"not a zip")
-    with pytest.raises(UserError, match="bad.npz: not a readable .npz"):
+    with pytest.raises(UserError, match="bad.npz: not a .npz file"):
         read_record(p)
 
 

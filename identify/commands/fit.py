@@ -2,12 +2,21 @@
 
 from __future__ import annotations
 
-import json
 import sys
 from datetime import UTC, datetime
 from pathlib import Path
 
 from identify._errors import UserError
+from identify.commands import _args
+from identify.fit import FitOptions, LMSettings, MultiStart, OptaxSettings, Stopping, WarmStart
+
+_STOP, _WARM, _LM, _OPTAX, _MULTI = (
+    Stopping(),
+    WarmStart(),
+    LMSettings(),
+    OptaxSettings(),
+    MultiStart(),
+)
 
 
 def register(subparsers) -> None:
@@ -17,7 +26,9 @@ def register(subparsers) -> None:
         description="Gradient-based identification through the stiff simulation and the PSD "
         "loss. Without --record, fits the bundled Table 5 record of the angle given.",
     )
-    p.add_argument("--theta", type=float, required=True, metavar="DEG", help="array angle [deg]")
+    p.add_argument(
+        "--theta", type=_args.finite, required=True, metavar="DEG", help="array angle [deg]"
+    )
     p.add_argument(
         "--record",
         metavar="FILE",
@@ -38,7 +49,10 @@ def register(subparsers) -> None:
         help="start values: a fit.json or a spacecraft TOML (default: nominal Table 2)",
     )
     p.add_argument(
-        "--method", choices=("lm", "lbfgs", "adam"), default="lm", help="optimiser (default lm)"
+        "--method",
+        choices=("lm", "lbfgs", "adam"),
+        default="lm",
+        help="optimiser of the main stage (default lm: Levenberg-Marquardt; lbfgs and adam: optax)",
     )
     p.add_argument(
         "--model",
@@ -53,67 +67,85 @@ def register(subparsers) -> None:
         help="first fit with the exact linear fast path, then refine with --model (default linear)",
     )
     p.add_argument(
-        "--max-iter", type=int, default=10, help="iteration limit of the main fit (default 10)"
+        "--max-iter",
+        type=_args.count,
+        default=_STOP.max_iter,
+        help=f"iteration limit of the main fit (default {_STOP.max_iter})",
     )
     p.add_argument(
         "--warm-max-iter",
-        type=int,
-        default=60,
-        help="iteration limit of the linear warm start (default 60)",
+        type=_args.count,
+        default=_WARM.max_iter,
+        help=f"iteration limit of the linear warm start (default {_WARM.max_iter})",
     )
     p.add_argument(
         "--ftol",
-        type=float,
-        default=1e-4,
-        help="stop at this relative decrease per step (default 1e-4)",
+        type=_args.non_negative,
+        default=_STOP.ftol,
+        help=f"stop at this relative decrease per step (default {_STOP.ftol:g})",
     )
     p.add_argument(
-        "--gtol", type=float, default=1e-6, help="stop at this gradient size (default 1e-6)"
+        "--gtol",
+        type=_args.non_negative,
+        default=_STOP.gtol,
+        help=f"stop at this gradient size (default {_STOP.gtol:g})",
     )
     p.add_argument(
         "--prior-width",
-        type=float,
-        default=1.0,
+        type=_args.positive,
+        default=FitOptions.__dataclass_fields__["prior_width"].default,
         metavar="W",
         help="prior standard deviation, in units of each parameter's scale (the finite-element "
         "value, or a tenth of the mode's largest coefficient; 5 %% for f_T1) (default 1)",
     )
     p.add_argument(
         "--sim-duration",
-        type=float,
+        type=_args.positive,
         metavar="S",
         help="simulated length [s] (default: the record's)",
     )
     p.add_argument("--window", metavar="START:END", help="use only this part of the record [s]")
     p.add_argument(
         "--fs-model",
-        type=float,
+        type=_args.positive,
         default=100.0,
         metavar="HZ",
         help="rate the model runs at; records at other rates are resampled with an anti-alias filter (default 100)",
     )
     p.add_argument(
         "--learning-rate",
-        type=float,
-        default=0.05,
-        help="Adam step size in scaled units (default 0.05)",
+        type=_args.positive,
+        default=_OPTAX.learning_rate,
+        help=f"Adam step size in scaled units (default {_OPTAX.learning_rate:g})",
     )
     p.add_argument(
         "--starts",
-        type=int,
-        default=1,
+        type=_args.positive_count,
+        default=_MULTI.starts,
         metavar="N",
         help="multi-start: N linear-path LM fits vmapped over the FE start and N-1 draws "
         "from the prior; the best seeds the fit (default 1)",
     )
-    p.add_argument("--seed", type=int, default=0, help="seed of the multi-start draws (default 0)")
+    p.add_argument(
+        "--seed",
+        type=_args.count,
+        default=_MULTI.seed,
+        help="seed of the multi-start draws (default 0)",
+    )
+    p.add_argument(
+        "--max-memory-gb",
+        type=_args.memory_gb,
+        metavar="GB",
+        help="memory the fit may use (default: 80 %% of the memory available)",
+    )
     p.add_argument("--resume", action="store_true", help="continue from the checkpoint in --out")
     p.add_argument("--no-plots", action="store_true", help="skip the figures")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
     p.set_defaults(func=run)
 
 
-def _default_record(theta: float) -> Path:
+def default_record(theta: float) -> Path:
+    """The bundled Table 5 record of the angle ``theta`` [deg]."""
     from identify._runtime import repo_data_dir
 
     t = f"{theta:g}"
@@ -123,66 +155,61 @@ def _default_record(theta: float) -> Path:
     return p
 
 
-def _start_values(path: str | None):
-    if path is None:
-        return None
-    from identify.parameters import nested_to_values, read_values
+def options_from_args(args) -> FitOptions:
+    from identify.parameters import expand_names
 
-    p = Path(path)
-    if p.suffix == ".json":
-        try:
-            d = json.loads(p.read_text())
-        except (OSError, json.JSONDecodeError) as e:
-            raise UserError(f"{p}: cannot read start values ({e})") from None
-        return nested_to_values(d.get("parameters", d), where=str(p))
-    import flexjax as fj
-
-    try:
-        return read_values(fj.load_spacecraft(p))
-    except fj.SpacecraftFileError as e:
-        raise UserError(str(e)) from None
+    return FitOptions(
+        theta_deg=args.theta,
+        free=expand_names(args.free, flag="--free"),
+        method=args.method,
+        model=args.model,
+        prior_width=args.prior_width,
+        sim_duration_s=args.sim_duration,
+        stopping=Stopping(max_iter=args.max_iter, ftol=args.ftol, gtol=args.gtol),
+        warm_start=WarmStart(enabled=args.warm_start == "linear", max_iter=args.warm_max_iter),
+        multistart=MultiStart(starts=args.starts, seed=args.seed),
+        optax=OptaxSettings(learning_rate=args.learning_rate),
+    )
 
 
 def run(args) -> int:
-    import flexjax as fj
-    from identify.fit import FitInterrupted, FitOptions, Progress, build_problem, run_fit
-    from identify.parameters import expand_names
-    from identify.records import parse_window, read_record, resample, window
-    from identify.spacecraft import default_spacecraft_file
+    from identify.fit import FitInterrupted, Progress, build_problem, prepare_output_dir, run_fit
+    from identify.records import read_record, record_for_fit
+    from identify.resources import check_memory, simulation_bytes
+    from identify.spacecraft import load_default_spacecraft, read_start_values
 
-    rec_path = Path(args.record) if args.record else _default_record(args.theta)
-    record = read_record(rec_path)
+    opts = options_from_args(args)
+    rec_path = Path(args.record) if args.record else default_record(args.theta)
+    raw = read_record(rec_path)
     if args.window:
+        from identify.records import parse_window
+
         a, b = parse_window(args.window)
-        record = window(record, a, b)
-    if abs(record.fs_hz - args.fs_model) > 1e-9 * args.fs_model:
-        record = resample(record, args.fs_model)
-    free = expand_names(args.free)
-    try:
-        base = fj.load_spacecraft(default_spacecraft_file())
-    except fj.SpacecraftFileError as e:
-        raise UserError(str(e)) from None
-    opts = FitOptions(
-        theta_deg=args.theta,
-        free=free,
-        method=args.method,
-        model=args.model,
-        max_iter=args.max_iter,
-        ftol=args.ftol,
-        gtol=args.gtol,
-        prior_width=args.prior_width,
-        sim_duration_s=args.sim_duration,
-        learning_rate=args.learning_rate,
-        warm_start=args.warm_start,
-        warm_max_iter=args.warm_max_iter,
+        span = min(b, raw.t_s[-1]) - max(a, raw.t_s[0])
+    else:
+        span = raw.duration_s
+    base = load_default_spacecraft()
+    duration = args.sim_duration or span
+    n_state = 2 * (6 + sum(a.n_modes for a in base.appendages) + base.n_joints) + 4
+    check_memory(
+        simulation_bytes(int(duration * args.fs_model) + 1, n_state, n_tangents=len(opts.free)),
+        f"fitting {duration:g} s at {args.fs_model:g} Hz with {len(opts.free)} free parameters",
+        limit_gb=args.max_memory_gb,
+        hint="fit a part of the record (--window START:END or --sim-duration S), or run the "
+        "model at a lower rate (--fs-model)",
     )
+    record = record_for_fit(raw, window_text=args.window, fs_model_hz=args.fs_model)
     out = (
         Path(args.out)
         if args.out
         else Path("runs")
         / (f"fit_theta{args.theta:g}_" + datetime.now(UTC).strftime("%Y%m%dT%H%M%S"))
     )
-    problem = build_problem(record, base, opts, start_values=_start_values(args.start))
+    if args.resume and not (out / "checkpoint.json").exists():
+        print(f"--resume: no checkpoint in {out}; starting afresh", file=sys.stderr)
+    prepare_output_dir(out)
+    problem = build_problem(record, base, opts, start_values=read_start_values(args.start))
+    free = opts.free
     print(
         f"fitting {len(free)} parameters ({', '.join(free) if len(free) < 13 else 'all 13'}) "
         f"to {rec_path} at theta = {args.theta:g} deg: {args.method}, {args.model} model, "
@@ -195,50 +222,49 @@ def run(args) -> int:
             opts,
             out,
             resume=args.resume,
-            progress=Progress(opts.max_iter, enabled=not args.quiet),
+            progress=Progress(opts.stopping.max_iter, enabled=not args.quiet),
         )
     except FitInterrupted as e:
         print(
-            f"interrupted: best parameters so far written to {out}/fit.json; continue with --resume",
+            f"interrupted ({e.signal_name}): best parameters so far written to {out / 'fit.json'}; "
+            f"the checkpoint holds the last completed iteration: continue with --resume --out {out}",
             file=sys.stderr,
         )
-        _summary(e.result, out)
-        return 130
+        summary(e.result, out)
+        return 143 if e.signal_name == "SIGTERM" else 130
     if not args.no_plots:
         from identify.plot_fit import plot_fit_results
 
         for f in plot_fit_results(problem, result, out):
             print(f"wrote {f}", file=sys.stderr)
-    _summary(result, out)
+    summary(result, out)
     return 0
 
 
-def _summary(result: dict, out: Path) -> None:
+def summary(result, out: Path) -> None:
+    """The end of a fit on stderr: the misfit, why it stopped, a table of the parameters."""
+    from identify.parameters import NAMES
+
     print(
-        f"data misfit {result['initial_loss']:.4e} -> {result['final_loss']:.4e} "
-        f"(/{result['loss_reduction']:.3g}) in {result['iterations']} iterations, "
-        f"{result['wall_s']:.1f} s; converged: {result['converged']} ({result['stop_reason']})",
+        f"data misfit {result.initial_misfit:.4e} -> {result.final_misfit:.4e} "
+        f"(/{result.loss_reduction:.3g}) in {result.iterations} iterations, "
+        f"{result.wall_s:.1f} s; converged: {result.converged} ({result.stop_reason})",
         file=sys.stderr,
     )
-    rel = result["relative_standard_errors"]
-    p0, p = result["initial_parameters"], result["parameters"]
-    se = result["standard_errors"]
+    unc = result.uncertainty
+    if unc.error:
+        print(unc.error, file=sys.stderr)
     print(
         f"{'parameter':<12} {'start':>10} {'fitted':>10} {'std err':>10}  identifiable",
         file=sys.stderr,
     )
-    for g in ("alpha_IP1", "alpha_T1", "h_IP1", "h_T1"):
-        for i, a in enumerate("xyz"):
-            n = f"{g}.{a}"
-            print(
-                f"{n:<12} {p0[g][i]:10.4f} {p[g][i]:10.4f} {se[g][i]:10.3g}  "
-                f"{'yes' if n in result['identifiable'] else 'no'}",
-                file=sys.stderr,
-            )
-    print(
-        f"{'f_T1_hz':<12} {p0['f_T1_hz']:10.4f} {p['f_T1_hz']:10.4f} {se['f_T1_hz']:10.3g}  "
-        f"{'yes' if 'f_T1_hz' in result['identifiable'] else 'no'}",
-        file=sys.stderr,
-    )
+    for n in NAMES:
+        se = unc.standard_errors[n]
+        status = "fixed" if n in unc.fixed else ("yes" if n in unc.identifiable else "no")
+        se_text = f"{se:10.3g}" if se is not None else f"{'-':>10}"
+        print(
+            f"{n:<12} {result.initial_parameters[n]:10.4f} {result.parameters[n]:10.4f} "
+            f"{se_text}  {status}",
+            file=sys.stderr,
+        )
     print(f"results: {out / 'fit.json'}, {out / 'fitted_spacecraft.toml'}", file=sys.stderr)
-    del rel

@@ -8,7 +8,7 @@ import math
 import numpy as np
 
 from identify._errors import UserError
-from identify.spacecraft import add_model_arguments, check_physical, load_model
+from identify.commands._args import add_model_arguments, finite, model_from_args
 
 
 def register(subparsers) -> None:
@@ -18,7 +18,7 @@ def register(subparsers) -> None:
         description="Linearise Eq. (13) at rest at the given array angle and solve the "
         "eigenproblem; the six rigid-body modes are removed (zero total momentum).",
     )
-    p.add_argument("--theta", type=float, required=True, metavar="DEG", help="array angle [deg]")
+    p.add_argument("--theta", type=finite, required=True, metavar="DEG", help="array angle [deg]")
     add_model_arguments(p)
     p.add_argument(
         "--joint",
@@ -37,54 +37,21 @@ def register(subparsers) -> None:
     p.set_defaults(func=run)
 
 
-def compute(args):
-    import flexjax as fj
-
-    sc = load_model(args, args.theta)
-    theta = [math.radians(args.theta)] * sc.n_joints
-    check_physical(sc, theta)
-    modes = fj.system_modes(sc, np.asarray(theta, dtype=float), locked=args.joint == "locked")
-    comp = {
-        f"{a.name}.{m}": float(a.frequency_hz[j])
-        for a in sc.appendages
-        for j, m in enumerate(a.mode_names)
-    }
-    return sc, modes, comp
-
-
-def write_bode(sc, theta_deg: float, out_png, params: str = ""):
-    """The Bode plot of ``--bode``: ``flexjax.frequency_response`` on a log grid with the
-    system modes (joint on its motor) and the step harmonics inserted."""
-    import flexjax as fj
-    from flexjax._linear_response import frequency_response
-    from identify.plot_bode import bode_frequencies, plot_bode
-
-    theta = np.asarray([math.radians(theta_deg)] * sc.n_joints, dtype=float)
-    modes = fj.system_modes(sc, theta, locked=False)
-    fm = [float(x) for x in np.asarray(modes.frequencies_hz)]
-    period = float(sc.articulated[0].motor.period)
-    step_hz = 1.0 / period
-    f = bode_frequencies((0.05, 10.0), extra=fm + [k * step_hz for k in range(1, 17)])
-    H = np.asarray(frequency_response(sc, theta, f))
-    title = f"{sc.name}: theta = {theta_deg:g} deg{', ' + params if params else ''}"
-    return plot_bode(
-        f,
-        H,
-        out_png,
-        step_hz=step_hz,
-        modes=list(zip(fm, modes.dominant, strict=True)),
-        title=title,
-        f_range=(0.05, 10.0),
-    )
-
-
 def run(args) -> int:
-    sc, modes, comp = compute(args)
+    import flexjax as fj
+    from identify.spacecraft import component_frequencies
+
+    sc = model_from_args(args, args.theta)
+    theta = np.asarray([math.radians(args.theta)] * sc.n_joints, dtype=float)
+    modes = fj.system_modes(sc, theta, locked=args.joint == "locked")
+    comp = component_frequencies(sc)
     f = np.asarray(modes.frequencies_hz)
     bode = None
     if args.bode:
         if sc.n_joints == 0:
             raise UserError("--bode needs an articulated appendage (a motor to step)")
+        from identify.plot_bode import write_bode
+
         bode = str(write_bode(sc, args.theta, args.bode, args.params))
     if args.json:
         out = {

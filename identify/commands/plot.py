@@ -21,10 +21,11 @@ def register(subparsers) -> None:
 
 def run(args) -> int:
     from identify.commands.psd import load_records
-    from identify.plots import plot_time
+    from identify.plots import check_image_path, plot_time
 
     if not args.plot:
         raise UserError("--plot FILE.png is required")
+    check_image_path(args.plot)
     records = load_records(args.files, args.window)
     out = plot_time(records, args.plot)
     print(f"wrote {out}")

@@ -8,6 +8,7 @@ import sys
 import numpy as np
 
 from identify._errors import UserError
+from identify.commands._args import positive, positive_count
 
 HELP = "PSDs of attitude records (per axis, with the peaks at the step harmonics)"
 
@@ -26,7 +27,7 @@ def register(subparsers) -> None:
     p.add_argument("--window", metavar="START:END", help="use only START <= t < END [s]")
     p.add_argument(
         "--nperseg",
-        type=int,
+        type=positive_count,
         metavar="N",
         help="Welch segment length [samples] (default: 20.48 s of samples)",
     )
@@ -34,10 +35,14 @@ def register(subparsers) -> None:
         "--band", default="0.3:3.0", metavar="LO:HI", help="band reported [Hz] (default 0.3:3.0)"
     )
     p.add_argument(
-        "--step-hz", type=float, default=None, metavar="F", help="step rate [Hz] (1/1.69 s)"
+        "--step-hz", type=positive, default=None, metavar="F", help="step rate [Hz] (1/1.69 s)"
     )
     p.add_argument(
-        "--harmonics", type=int, default=3, metavar="K", help="harmonics reported (default 3)"
+        "--harmonics",
+        type=positive_count,
+        default=3,
+        metavar="K",
+        help="harmonics reported (default 3)",
     )
     p.set_defaults(func=run)
 
@@ -57,8 +62,9 @@ def _parse_band(text: str) -> tuple[float, float]:
 
 
 def load_records(files, window_text, min_samples=2):
-    """Read records and apply an optional ``START:END`` window: ``[(label, Record)]``."""
-    from identify.records import parse_window, read_record, window
+    """Read records, apply an optional ``START:END`` window and refuse records too short
+    to resolve the step harmonics: ``[(label, Record)]``."""
+    from identify.records import parse_window, read_record, require_step_resolution, window
 
     win = parse_window(window_text) if window_text else None
     out = []
@@ -66,7 +72,7 @@ def load_records(files, window_text, min_samples=2):
         rec = read_record(path, min_samples=min_samples)
         if win is not None:
             rec = window(rec, *win)
-        out.append((rec.name, rec))
+        out.append((rec.name, require_step_resolution(rec)))
     return out
 
 
@@ -115,6 +121,10 @@ def run(args) -> int:
         raise UserError(f"--step-hz must be > 0, got {args.step_hz}")
     if args.nperseg is not None and args.nperseg < 8:
         raise UserError(f"--nperseg must be at least 8 samples, got {args.nperseg}")
+    if args.plot:
+        from identify.plots import check_image_path
+
+        check_image_path(args.plot)
     records = load_records(args.files, args.window, min_samples=args.nperseg or 8)
     results = []
     for label, rec in records:

@@ -2,14 +2,17 @@
 
 from __future__ import annotations
 
-import math
 import sys
-import time
-
-import numpy as np
 
 from identify._errors import UserError
-from identify.spacecraft import add_model_arguments, check_physical, load_model
+from identify.commands._args import (
+    add_model_arguments,
+    finite,
+    memory_gb,
+    model_from_args,
+    non_negative,
+    positive,
+)
 
 
 def register(subparsers) -> None:
@@ -19,12 +22,16 @@ def register(subparsers) -> None:
         description="Integrate Eq. (13) of Tadikonda (1997) with the stepper motor of Eq. (14) "
         "and write roll, pitch, yaw [microrad] in the project's record format.",
     )
-    p.add_argument("--theta", type=float, required=True, metavar="DEG", help="array angle [deg]")
+    p.add_argument("--theta", type=finite, required=True, metavar="DEG", help="array angle [deg]")
     p.add_argument(
-        "--duration", type=float, default=80.0, metavar="S", help="record length [s] (default 80)"
+        "--duration",
+        type=positive,
+        default=80.0,
+        metavar="S",
+        help="record length [s] (default 80)",
     )
     p.add_argument(
-        "--fs", type=float, default=100.0, metavar="HZ", help="sample rate [Hz] (default 100)"
+        "--fs", type=positive, default=100.0, metavar="HZ", help="sample rate [Hz] (default 100)"
     )
     p.add_argument(
         "--start",
@@ -34,7 +41,7 @@ def register(subparsers) -> None:
     )
     p.add_argument(
         "--phase",
-        type=float,
+        type=non_negative,
         default=0.0,
         metavar="S",
         help="time of the first step after t = 0 [s]",
@@ -48,8 +55,16 @@ def register(subparsers) -> None:
         "tableau with a Jacobian and LU every step, 7-10x slower), kvaerno3/4, tsit5, dopri5, "
         "dopri8",
     )
-    p.add_argument("--rtol", type=float, default=1e-7, help="relative tolerance (default 1e-7)")
-    p.add_argument("--atol", type=float, default=1e-13, help="absolute tolerance (default 1e-13)")
+    p.add_argument("--rtol", type=positive, default=1e-7, help="relative tolerance (default 1e-7)")
+    p.add_argument(
+        "--atol", type=positive, default=1e-13, help="absolute tolerance (default 1e-13)"
+    )
+    p.add_argument(
+        "--max-memory-gb",
+        type=memory_gb,
+        metavar="GB",
+        help="memory the run may use (default: 80 %% of the memory available)",
+    )
     p.add_argument(
         "--out", default="simulation.csv", metavar="FILE.csv", help="record to write (.csv or .npz)"
     )
@@ -57,65 +72,40 @@ def register(subparsers) -> None:
     p.set_defaults(func=run)
 
 
-def simulate_record(args, sc, theta_deg: float):
+def solver_config(args):
+    """The ``--solver``/``--rtol``/``--atol`` of a command as a ``flexjax.SolverConfig``."""
     import flexjax as fj
-    from identify.records import Record
 
     try:
-        config = fj.SolverConfig(solver=args.solver, rtol=args.rtol, atol=args.atol)
+        return fj.SolverConfig(solver=args.solver, rtol=args.rtol, atol=args.atol)
     except ValueError as e:
         raise UserError(f"--solver: {e}") from None
-    t0 = time.perf_counter()
-    try:
-        sim = fj.simulate(
-            sc,
-            [math.radians(theta_deg)] * sc.n_joints,  # every joint starts at --theta
-            duration_s=args.duration,
-            fs_hz=args.fs,
-            start=args.start,
-            phase_s=args.phase,
-            config=config,
-        )
-    except (ValueError, fj.SimulationError) as e:
-        raise UserError(str(e)) from None
-    att = np.asarray(sim.attitude_urad)
-    wall = time.perf_counter() - t0
-    meta = {
-        "source": "identify simulate",
-        "params": args.params,
-        "start": args.start,
-        "phase_s": repr(float(args.phase)),
-        "solver": config.solver,
-        "rtol": repr(config.rtol),
-        "atol": repr(config.atol),
-        "modes": ",".join(f"{a.name}={a.n_modes}" for a in sc.appendages),
-        "num_steps": str(int(sim.num_steps)),
-    }
-    rec = Record(
-        t_s=np.asarray(sim.t),
-        attitude_urad=att,
-        fs_hz=args.fs,
-        theta_deg=theta_deg,
-        sensor="corrected",
-        meta=meta,
-    )
-    return rec, sim, wall
 
 
 def run(args) -> int:
-    from identify.records import write_record
+    from identify.records import check_writable, write_record
+    from identify.synthesis import simulate_record
 
-    if not args.duration > 0 or not args.fs > 0:
-        raise UserError("--duration and --fs must be positive")
-    sc = load_model(args, args.theta)
-    check_physical(sc, [math.radians(args.theta)] * sc.n_joints)
+    check_writable(args.out)
+    config = solver_config(args)
+    sc = model_from_args(args, args.theta)
     print(
         f"simulating {args.duration:g} s at theta = {args.theta:g} deg ({args.params}, "
         f"{', '.join(f'{a.name} {a.n_modes} modes' for a in sc.appendages)}, {args.solver}, "
         f"start {args.start}) ...",
         file=sys.stderr,
     )
-    rec, sim, wall = simulate_record(args, sc, args.theta)
+    rec, sim, wall = simulate_record(
+        sc,
+        args.theta,
+        duration_s=args.duration,
+        fs_hz=args.fs,
+        start=args.start,
+        phase_s=args.phase,
+        config=config,
+        params_label=args.params,
+        max_memory_gb=args.max_memory_gb,
+    )
     path = write_record(args.out, rec)
     att = rec.attitude_urad
     pp = att.max(axis=0) - att.min(axis=0)

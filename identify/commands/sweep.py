@@ -10,6 +10,7 @@ from datetime import UTC, datetime
 from pathlib import Path
 
 from identify._errors import UserError
+from identify.commands._args import finite, positive, positive_count
 
 
 def register(subparsers) -> None:
@@ -19,7 +20,7 @@ def register(subparsers) -> None:
         description="Evaluate the PSD-matching data misfit and its gradient on a grid of one or "
         "two of the fit parameters (others at their start values), write CSV and a plot.",
     )
-    p.add_argument("--theta", type=float, required=True, metavar="DEG", help="array angle [deg]")
+    p.add_argument("--theta", type=finite, required=True, metavar="DEG", help="array angle [deg]")
     p.add_argument(
         "--param",
         action="append",
@@ -32,7 +33,8 @@ def register(subparsers) -> None:
         action="append",
         required=True,
         metavar="A:B:N",
-        help="values of the matching --param: A:B:N or v1,v2,...",
+        help="values of the matching --param: A:B:N or v1,v2,... (negative values are fine: "
+        "--values -3:0:50)",
     )
     p.add_argument("--record", metavar="FILE", help="record (default: the bundled Table 5 record)")
     p.add_argument(
@@ -48,78 +50,107 @@ def register(subparsers) -> None:
     )
     p.add_argument(
         "--sim-duration",
-        type=float,
+        type=positive,
         metavar="S",
         help="simulated length [s] (default: the record's)",
     )
     p.add_argument("--out", metavar="DIR", help="output folder (default runs/sweep_<time>)")
     p.add_argument(
-        "--chunk", type=int, default=256, help="grid points per vmapped batch (default 256)"
+        "--chunk",
+        type=positive_count,
+        default=256,
+        help="grid points per vmapped batch (default 256)",
     )
     p.set_defaults(func=run)
+
+
+def _write_csv(path: Path, names, mesh, misfit, grad, ok, computed, header: str) -> None:
+    import numpy as np
+
+    from flexjax import write_text_atomic
+
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(names + ["data_misfit"] + [f"dmisfit_d_{n}" for n in names] + ["valid", "computed"])
+    for idx in np.ndindex(misfit.shape):
+        w.writerow(
+            [repr(float(m[idx])) for m in mesh]
+            + [repr(float(misfit[idx]))]
+            + [repr(float(grad[idx][k])) for k in range(len(names))]
+            + [int(ok[idx]), int(computed[idx])]
+        )
+    write_text_atomic(path, header + buf.getvalue())
 
 
 def run(args) -> int:
     import numpy as np
 
-    import flexjax as fj
-    from identify.commands.fit import _default_record, _start_values
-    from identify.fit import FitOptions, build_problem
+    from identify.commands.fit import default_record
+    from identify.fit import FitOptions, build_problem, prepare_output_dir
     from identify.parameters import expand_names, read_values
-    from identify.records import read_record
-    from identify.spacecraft import default_spacecraft_file
-    from identify.sweep import landscape, parse_values, plot_landscape
+    from identify.records import read_record, require_step_resolution
+    from identify.spacecraft import load_default_spacecraft, read_start_values
+    from identify.sweep import SweepInterrupted, landscape, parse_values, plot_landscape
 
     if len(args.param) != len(args.values) or len(args.param) not in (1, 2):
         raise UserError("give one or two --param, each followed by its --values")
     names = []
     for n in args.param:
-        e = expand_names(n)
+        e = expand_names(n, flag="--param")
         if len(e) != 1:
             raise UserError(f"--param {n!r}: give a single component, e.g. {e[0]}")
         names.append(e[0])
     if len(set(names)) != len(names):
         raise UserError("the two --param must differ")
     grids = [parse_values(v) for v in args.values]
-    rec_path = Path(args.record) if args.record else _default_record(args.theta)
-    record = read_record(rec_path)
-    base = fj.load_spacecraft(default_spacecraft_file())
+    from identify.resources import check_memory
+
+    npts = int(np.prod([len(g) for g in grids], dtype=float))
+    check_memory(
+        npts * 8 * (6 * len(names) + 8),
+        f"a grid of {npts} points",
+        limit_gb=None,
+        hint="use fewer points in --values",
+    )
+    rec_path = Path(args.record) if args.record else default_record(args.theta)
+    record = require_step_resolution(read_record(rec_path))
+    base = load_default_spacecraft()
     opts = FitOptions(
         theta_deg=args.theta, free=tuple(names), model=args.model, sim_duration_s=args.sim_duration
     )
-    problem = build_problem(record, base, opts, start_values=_start_values(args.start))
+    problem = build_problem(record, base, opts, start_values=read_start_values(args.start))
     out = (
         Path(args.out)
         if args.out
         else Path("runs") / ("sweep_" + datetime.now(UTC).strftime("%Y%m%dT%H%M%S"))
     )
-    out.mkdir(parents=True, exist_ok=True)
-    npts = int(np.prod([len(g) for g in grids]))
+    prepare_output_dir(out)
     print(
         f"sweeping {' x '.join(f'{n} ({len(g)})' for n, g in zip(names, grids))} = {npts} points, "
         f"{args.model} model, record {rec_path}",
         file=sys.stderr,
     )
-    t0 = time.perf_counter()
-    mesh, misfit, grad, ok = landscape(problem.objective, grids, chunk=args.chunk)
-    wall = time.perf_counter() - t0
-    buf = io.StringIO()
-    w = csv.writer(buf, lineterminator="\n")
-    w.writerow(names + ["data_misfit"] + [f"dmisfit_d_{n}" for n in names] + ["valid"])
-    for idx in np.ndindex(misfit.shape):
-        w.writerow(
-            [repr(float(m[idx])) for m in mesh]
-            + [repr(float(misfit[idx]))]
-            + [repr(float(grad[idx][k])) for k in range(len(names))]
-            + [int(ok[idx])]
-        )
-    from flexjax._spacecraft_file import write_text_atomic
+    header = f"# theta_deg: {args.theta!r}\n# record: {rec_path}\n# model: {args.model}\n"
 
-    write_text_atomic(
-        out / "sweep.csv",
-        f"# theta_deg: {args.theta!r}\n# record: {rec_path}\n# model: {args.model}\n"
-        + buf.getvalue(),
-    )
+    def progress(done, total):
+        print(f"  {done}/{total} points, {time.perf_counter() - t0:.1f} s", file=sys.stderr)
+
+    t0 = time.perf_counter()
+    try:
+        mesh, misfit, grad, ok = landscape(
+            problem.objective, grids, chunk=args.chunk, progress=progress
+        )
+    except SweepInterrupted as e:
+        mesh, misfit, grad, ok = e.partial
+        _write_csv(out / "sweep.csv", names, mesh, misfit, grad, ok, e.computed, header)
+        print(
+            f"interrupted: {int(e.computed.sum())} of {npts} points written to {out / 'sweep.csv'} "
+            "(column 'computed')",
+            file=sys.stderr,
+        )
+        return 130
+    wall = time.perf_counter() - t0
+    _write_csv(out / "sweep.csv", names, mesh, misfit, grad, ok, np.ones_like(ok), header)
     start = read_values(problem.space.base)
     marks = {"start": [start[n] for n in names]}
     if np.isfinite(misfit).any():

@@ -121,8 +121,18 @@ class _Fit:
             result.write(self.out_dir, self.problem.space.spacecraft(jnp.asarray(result_u(self))))
             raise FitInterrupted(result, name) from None
         u = jnp.asarray(self.best_u)
-        final = float(self.problem.objective.data_misfit(u)[0])
-        result = self._result(u, final, converged, reason, uncertainty(self.problem, u, self.J))
+        say = getattr(self.progress, "message", None)
+        if say is not None:
+            say(f"{reason}; computing the standard errors (200 noise draws)")
+        try:
+            final = float(self.problem.objective.data_misfit(u)[0])
+            unc = uncertainty(self.problem, u, self.J)
+        except KeyboardInterrupt as e:
+            name = "SIGTERM" if isinstance(e, Terminated) else "SIGINT"
+            result = self._interrupted_result(name)
+            result.write(self.out_dir, self.problem.space.spacecraft(u))
+            raise FitInterrupted(result, name) from None
+        result = self._result(u, final, converged, reason, unc)
         result.write(self.out_dir, self.problem.space.spacecraft(u))
         return result
 
@@ -156,8 +166,13 @@ class _Fit:
             if stage == "warm":
                 lin = with_model(obj, "linear")
                 state, info, reason = self._stage(
-                    stepper_for(lin, opts, "lm"), lin, "warm", u, opts.warm_start.max_iter,
-                    {"mu": opts.lm.mu0}, resume,
+                    stepper_for(lin, opts, "lm"),
+                    lin,
+                    "warm",
+                    u,
+                    opts.warm_start.max_iter,
+                    {"mu": opts.lm.mu0},
+                    resume,
                 )
                 u = state.u
                 self.warm = {
@@ -178,8 +193,13 @@ class _Fit:
             else:
                 mu0 = 10 * self.warm["final_mu"] if self.warm else opts.lm.mu0
                 state, info, reason = self._stage(
-                    stepper_for(obj, opts, opts.method), obj, "main", u,
-                    opts.stopping.max_iter, {"mu": mu0}, resume,
+                    stepper_for(obj, opts, opts.method),
+                    obj,
+                    "main",
+                    u,
+                    opts.stopping.max_iter,
+                    {"mu": mu0},
+                    resume,
                 )
                 if opts.method == "lm":
                     self.J = np.asarray(state.J)
@@ -217,9 +237,11 @@ class _Fit:
             info = stepper.info(state, previous)
             self._record(it, info, info.note, stage, obj.model)
             self._track_best(info)
-            self.progress(it, info.data_misfit, self.misfit0, f"{tag}: {stepper.progress_note(info)}")
             stop = stepper.terminate(info, previous, opts.stopping)
             self._checkpoint(info.u, it, info.optimiser, stop_reason=stop)
+            self.progress(
+                it, info.data_misfit, self.misfit0, f"{tag}: {stepper.progress_note(info)}"
+            )
             if stop:
                 reason = stop
                 break

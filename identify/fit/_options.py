@@ -44,7 +44,12 @@ class Stopping(eqx.Module):
     """Stop when the largest gradient component (scaled units ``u``) is below this."""
 
     def __check_init__(self):
-        _check(_whole(self.max_iter) and self.max_iter >= 0, "max_iter", "an integer >= 0", self.max_iter)
+        _check(
+            _whole(self.max_iter) and self.max_iter >= 0,
+            "max_iter",
+            "an integer >= 0",
+            self.max_iter,
+        )
         _check(_finite(self.ftol) and self.ftol >= 0, "ftol", "a finite number >= 0", self.ftol)
         _check(_finite(self.gtol) and self.gtol >= 0, "gtol", "a finite number >= 0", self.gtol)
 
@@ -58,7 +63,12 @@ class WarmStart(eqx.Module):
     """Iteration limit of the warm stage (and of each multi-start fit)."""
 
     def __check_init__(self):
-        _check(_whole(self.max_iter) and self.max_iter >= 0, "warm_max_iter", "an integer >= 0", self.max_iter)
+        _check(
+            _whole(self.max_iter) and self.max_iter >= 0,
+            "warm_max_iter",
+            "an integer >= 0",
+            self.max_iter,
+        )
 
 
 class MultiStart(eqx.Module):
@@ -82,7 +92,12 @@ class LMSettings(eqx.Module):
     """Initial damping (relative to the largest diagonal entry of ``J^T J``)."""
 
     def __check_init__(self):
-        _check(_finite(self.max_step) and self.max_step > 0, "max_step", "a positive number", self.max_step)
+        _check(
+            _finite(self.max_step) and self.max_step > 0,
+            "max_step",
+            "a positive number",
+            self.max_step,
+        )
         _check(_finite(self.mu0) and self.mu0 > 0, "mu0", "a positive number", self.mu0)
 
 
@@ -143,7 +158,8 @@ class FitOptions(eqx.Module):
             self.prior_width,
         )
         _check(
-            self.sim_duration_s is None or (_finite(self.sim_duration_s) and self.sim_duration_s > 0),
+            self.sim_duration_s is None
+            or (_finite(self.sim_duration_s) and self.sim_duration_s > 0),
             "sim_duration_s",
             "a positive duration [s] or None",
             self.sim_duration_s,

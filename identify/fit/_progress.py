@@ -29,6 +29,11 @@ class Progress:
             flush=True,
         )
 
+    def message(self, text: str) -> None:
+        """A line about work between iterations (e.g. the standard errors)."""
+        if self.enabled:
+            print(f"{text} ({time.perf_counter() - self.t0:.1f} s)", file=self.stream, flush=True)
+
 
 def silent(*args, **kwargs) -> None:
     """A progress callback that prints nothing."""

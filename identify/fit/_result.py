@@ -144,7 +144,9 @@ class FitResult:
         ``identify simulate --params``) atomically into `out_dir`."""
         out_dir = Path(out_dir)
         write_json_atomic(out_dir / "fit.json", self.to_json())
-        what = "interrupted fit, best so far" if self.interrupted else f"{self.method}, {self.model}"
+        what = (
+            "interrupted fit, best so far" if self.interrupted else f"{self.method}, {self.model}"
+        )
         fj.save_spacecraft(
             out_dir / "fitted_spacecraft.toml",
             spacecraft,

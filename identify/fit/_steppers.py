@@ -94,7 +94,9 @@ class LMStepper:
     def terminate(self, info: StepInfo, previous: StepInfo, stopping: Stopping) -> str | None:
         prev = previous.objective
         if info.accepted and (prev - info.objective) <= stopping.ftol * prev:
-            return f"relative decrease {(prev - info.objective) / prev:.2e} <= ftol {stopping.ftol:g}"
+            return (
+                f"relative decrease {(prev - info.objective) / prev:.2e} <= ftol {stopping.ftol:g}"
+            )
         if info.grad_norm <= stopping.gtol:
             return f"gradient {info.grad_norm:.2e} <= gtol {stopping.gtol:g}"
         if info.optimiser["mu"] > 1e8:

@@ -1,0 +1,146 @@
+"""Argument types shared by the commands: every number is checked for finiteness and
+range by the parser, so that a bad value is refused with the flag named, before any work."""
+
+from __future__ import annotations
+
+import argparse
+import math
+
+
+def _number(text: str, kind):
+    try:
+        x = kind(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"expected {'an integer' if kind is int else 'a number'}, got {text!r}"
+        ) from None
+    if kind is float and not math.isfinite(x):
+        raise argparse.ArgumentTypeError(f"expected a finite number, got {text!r}")
+    return x
+
+
+def finite(text: str) -> float:
+    """Any finite number."""
+    return _number(text, float)
+
+
+def positive(text: str) -> float:
+    """A finite number > 0."""
+    x = _number(text, float)
+    if not x > 0:
+        raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}")
+    return x
+
+
+def non_negative(text: str) -> float:
+    """A finite number >= 0."""
+    x = _number(text, float)
+    if not x >= 0:
+        raise argparse.ArgumentTypeError(f"expected a number >= 0, got {text!r}")
+    return x
+
+
+def fraction(text: str) -> float:
+    """A finite number in [0, 1)."""
+    x = _number(text, float)
+    if not 0 <= x < 1:
+        raise argparse.ArgumentTypeError(f"expected a number in [0, 1), got {text!r}")
+    return x
+
+
+def count(text: str) -> int:
+    """An integer >= 0."""
+    x = _number(text, int)
+    if x < 0:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {text!r}")
+    return x
+
+
+def positive_count(text: str) -> int:
+    """An integer >= 1."""
+    x = _number(text, int)
+    if x < 1:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {text!r}")
+    return x
+
+
+def memory_gb(text: str) -> float:
+    """A memory limit [GB] > 0."""
+    return positive(text)
+
+
+# Options whose values may start with '-' (negative ranges, e.g. --values -3:0:50): argparse
+# takes such a value for an option unless it is a plain negative number.
+DASH_VALUES = ("--values", "--window", "--band")
+
+
+def join_dash_values(argv: list[str]) -> list[str]:
+    """``[..., "--values", "-3:0:50"]`` -> ``[..., "--values=-3:0:50"]`` for the options
+    of :data:`DASH_VALUES`."""
+    out: list[str] = []
+    i = 0
+    while i < len(argv):
+        a = argv[i]
+        if (
+            a in DASH_VALUES
+            and i + 1 < len(argv)
+            and argv[i + 1].startswith("-")
+            and not argv[i + 1].startswith("--")
+        ):
+            out.append(f"{a}={argv[i + 1]}")
+            i += 2
+            continue
+        out.append(a)
+        i += 1
+    return out
+
+
+def add_model_arguments(p: argparse.ArgumentParser) -> None:
+    """``--params``, ``--array-modes``, ``--sail-modes``, ``--modes``, ``--damping``."""
+    p.add_argument(
+        "--params",
+        default="nominal",
+        metavar="nominal|table5|FILE",
+        help="spacecraft data: 'nominal' (Tables 1-3 of Tadikonda 1997), 'table5' (the on-orbit "
+        "values of Table 5 for the array angle given), or a spacecraft TOML file "
+        "(schema of data/goes8.toml)",
+    )
+    p.add_argument("--array-modes", type=int, metavar="N", help="array modes kept (1-5; default 5)")
+    p.add_argument("--sail-modes", type=int, metavar="N", help="sail modes kept (0-5; default 2)")
+    p.add_argument(
+        "--modes",
+        metavar="NAME=N,...",
+        help="modes kept per appendage, by name (for spacecraft files with other appendages)",
+    )
+    p.add_argument(
+        "--damping",
+        type=fraction,
+        metavar="ZETA",
+        help="modal damping ratio of every mode, in [0, 1) (default 0.005)",
+    )
+
+
+def model_from_args(args, theta_deg: float):
+    """The spacecraft of ``--params`` and the mode options (:func:`identify.spacecraft.load_model`)."""
+    from identify._errors import UserError
+    from identify.spacecraft import load_model
+
+    counts: dict[str, int] = {}
+    if getattr(args, "modes", None):
+        for item in args.modes.split(","):
+            name, _, n = item.partition("=")
+            try:
+                counts[name.strip()] = int(n)
+            except ValueError:
+                raise UserError(
+                    f"--modes {args.modes!r}: expected NAME=N,... e.g. array=5,sail=2"
+                ) from None
+    for flag, name, lo, hi in (("array_modes", "array", 1, 5), ("sail_modes", "sail", 0, 5)):
+        n = getattr(args, flag, None)
+        if n is not None:
+            if not lo <= n <= hi:
+                raise UserError(f"--{flag.replace('_', '-')} {n}: expected {lo} to {hi}")
+            counts[name] = n
+    return load_model(
+        args.params, theta_deg, modes=counts, damping_ratio=getattr(args, "damping", None)
+    )
