@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 from pathlib import Path
 from typing import Any
 
@@ -31,3 +32,25 @@ def strict(obj: Any) -> Any:
 def write_json_atomic(path: Path, obj: Any) -> None:
     """Write ``obj`` as strict JSON (RFC 8259: non-finite numbers become ``null``)."""
     write_text_atomic(Path(path), json.dumps(strict(obj), indent=2, allow_nan=False) + "\n")
+
+
+def check_output_file(path, suffixes: tuple[str, ...], what: str) -> Path:
+    """Refuse, before any work, an output file that cannot be written: a folder, an
+    unknown suffix, a missing or read-only folder.
+
+    **Raises:** [`identify.UserError`][] naming the path and what was expected.
+    """
+    from ._errors import UserError
+
+    path = Path(path)
+    expected = " or ".join(suffixes)
+    if path.is_dir():
+        raise UserError(f"{path}: is a folder; expected a {what} file name ({expected})")
+    if path.suffix.lower() not in suffixes:
+        raise UserError(f"{path}: unknown {what} format {path.suffix!r}; expected {expected}")
+    folder = path.parent if str(path.parent) else Path(".")
+    if not folder.is_dir():
+        raise UserError(f"{path}: folder {str(folder)!r} does not exist")
+    if not os.access(folder, os.W_OK):
+        raise UserError(f"{path}: folder {str(folder)!r} is not writable")
+    return path

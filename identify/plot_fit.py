@@ -64,7 +64,7 @@ def plot_fit_results(problem, result, out_dir: Path) -> list[Path]:
     files = [
         plot_psd(
             [
-                (f"record {rec.name}", rec),
+                (f"record {rec.label}", rec),
                 ("initial model (nominal)", initial),
                 ("fitted model", fitted),
             ],
@@ -72,7 +72,7 @@ def plot_fit_results(problem, result, out_dir: Path) -> list[Path]:
             nperseg=nper,
         ),
         plot_time(
-            [(f"record {rec.name}", rec), ("fitted model", fitted)],
+            [(f"record {rec.label}", rec), ("fitted model", fitted)],
             out_dir / "time.png",
             window=(0.0, min(10.0, rec.duration_s)),
         ),

@@ -8,7 +8,6 @@ same folder, then ``os.replace``).
 from __future__ import annotations
 
 import io
-import os
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -16,6 +15,7 @@ import numpy as np
 
 from flexjax import write_bytes_atomic
 from identify._errors import UserError
+from identify._io import check_output_file
 from identify.records import Record
 
 __all__ = [
@@ -57,21 +57,7 @@ def check_image_path(out_png) -> Path:
 
     **Raises:** [`identify.UserError`][] naming the path and what was expected.
     """
-    out = Path(out_png)
-    if out.is_dir():
-        raise UserError(f"{out}: is a folder; expected an image file name such as plot.png")
-    fmt = out.suffix.lower().lstrip(".")
-    if fmt not in IMAGE_FORMATS:
-        raise UserError(
-            f"{out}: unknown image format {out.suffix!r}; expected "
-            + ", ".join(f".{f}" for f in IMAGE_FORMATS)
-        )
-    folder = out.parent if str(out.parent) else Path(".")
-    if not folder.is_dir():
-        raise UserError(f"{out}: folder {str(folder)!r} does not exist")
-    if not os.access(folder, os.W_OK):
-        raise UserError(f"{out}: folder {str(folder)!r} is not writable")
-    return out
+    return check_output_file(out_png, tuple(f".{f}" for f in IMAGE_FORMATS), "image")
 
 
 def save_figure(fig, out_png) -> Path:

@@ -31,7 +31,6 @@ from __future__ import annotations
 
 import io
 import math
-import os
 import re
 import zipfile
 from collections.abc import Callable
@@ -43,6 +42,7 @@ import numpy as np
 
 from flexjax import write_bytes_atomic
 from identify._errors import UserError
+from identify._io import check_output_file
 
 __all__ = [
     "COLUMNS",
@@ -128,7 +128,12 @@ class Record:
 
     @property
     def name(self) -> str:
-        """File name, or ``"<record>"`` for one built in memory."""
+        """The file's path as given, or ``"<record>"`` for one built in memory."""
+        return str(self.path) if self.path is not None else "<record>"
+
+    @property
+    def label(self) -> str:
+        """A short label for figures: the file's name, or ``"<record>"``."""
         return self.path.name if self.path is not None else "<record>"
 
 
@@ -411,17 +416,7 @@ def check_writable(path) -> Path:
 
     **Raises:** [`identify.UserError`][] naming the path.
     """
-    path = Path(path)
-    if path.suffix.lower() not in (".csv", ".npz"):
-        raise UserError(f"{path}: unknown record format {path.suffix!r}; expected .csv or .npz")
-    if path.is_dir():
-        raise UserError(f"{path}: is a folder; expected a record file name (.csv or .npz)")
-    folder = path.parent if str(path.parent) else Path(".")
-    if not folder.is_dir():
-        raise UserError(f"{path}: folder {str(folder)!r} does not exist")
-    if not os.access(folder, os.W_OK):
-        raise UserError(f"{path}: folder {str(folder)!r} is not writable")
-    return path
+    return check_output_file(path, (".csv", ".npz"), "record")
 
 
 def _atomic_write(path: Path, data: bytes) -> None:

@@ -196,3 +196,145 @@ def test_standard_errors_match_the_spread_over_noise_seeds(tmp_path):
     spread = np.std(np.array(est), axis=0, ddof=1)
     ratio = spread / np.mean(se, axis=0)
     assert np.all((ratio > 0.55) & (ratio < 1.6)), (ratio, spread / np.mean(se_f, axis=0))
+
+
+# --------------------------------------------------------------------------------------
+# Interruption and resume: a resumed fit ends where the uninterrupted one does and redoes
+# no finished iteration, in the warm (linear) stage and in the main (nonlinear) stage.
+
+
+def _two_stage(truth_record):
+    import dataclasses
+
+    problem, opts, truth = _problem(truth_record)
+    opts = dataclasses.replace(
+        opts,
+        warm_start=WarmStart(enabled=True, max_iter=6),
+        stopping=Stopping(max_iter=4, ftol=1e-12),
+    )
+    return problem, opts
+
+
+class _Interrupt:
+    """A progress callback that raises KeyboardInterrupt at iteration ``at`` of ``stage``
+    and records every (stage, iteration) it is shown."""
+
+    def __init__(self, stage=None, at=None):
+        self.stage, self.at, self.seen = stage, at, []
+
+    def __call__(self, it, misfit, start, note=""):
+        stage = note.split()[1] if note.startswith("start ") else note.split()[0]
+        self.seen.append((stage, it, note.startswith("start ")))
+        if stage == self.stage and it == self.at:
+            raise KeyboardInterrupt
+
+
+@pytest.fixture(scope="module")
+def uninterrupted(truth_record, tmp_path_factory):
+    problem, opts = _two_stage(truth_record)
+    rec = _Interrupt()
+    result = run_fit(problem, opts, tmp_path_factory.mktemp("full"), progress=rec)
+    assert result.iterations_by_stage == {"main": 4, "warm": 6}
+    return result, rec.seen
+
+
+@pytest.mark.parametrize("stage", ["warm", "main"])
+def test_interrupted_fit_resumes_to_the_uninterrupted_answer(
+    truth_record, uninterrupted, tmp_path, stage
+):
+    from identify.fit import FitInterrupted
+
+    full, _ = uninterrupted
+    problem, opts = _two_stage(truth_record)
+    with pytest.raises(FitInterrupted) as e:
+        run_fit(problem, opts, tmp_path, progress=_Interrupt(stage, 3))
+    # fit.json holds the best point so far (not the start), strict JSON
+    fit = json.loads(
+        (tmp_path / "fit.json").read_text(), parse_constant=lambda c: pytest.fail(f"bare {c}")
+    )
+    ck = json.loads((tmp_path / "checkpoint.json").read_text())
+    assert fit["interrupted"]["stage"] == stage and ck["stage"] == stage
+    assert ck["iteration"] == 3
+    best = problem.space.as_dict(jnp.asarray(ck["best_u"]))
+    assert e.value.result.parameters == pytest.approx(best, rel=1e-12)
+    assert fit["parameters"]["f_T1_hz"] == pytest.approx(best["f_T1_hz"], rel=1e-12)
+    assert fit["parameters"]["f_T1_hz"] != pytest.approx(
+        fit["initial_parameters"]["f_T1_hz"], rel=1e-9
+    )
+    # resume: no finished iteration redone, the same answer as without the interruption
+    rec = _Interrupt()
+    resumed = run_fit(problem, opts, tmp_path, resume=True, progress=rec)
+    assert resumed.resumed
+    redone = [(s, it) for s, it, start in rec.seen if not start and s == stage and it <= 3]
+    assert not redone, redone
+    if stage == "main":
+        assert not [s for s, it, start in rec.seen if s == "warm"]
+    for name in FREE:
+        assert resumed.parameters[name] == pytest.approx(full.parameters[name], rel=1e-8)
+    assert resumed.iterations_by_stage == full.iterations_by_stage
+    assert [h["iteration"] for h in resumed.history] == [h["iteration"] for h in full.history]
+
+
+def test_converged_is_false_when_no_step_succeeds(truth_record, tmp_path):
+    """A fit whose every proposal is rejected does not report convergence."""
+    import dataclasses
+
+    from identify.fit import LMSettings, with_model
+
+    problem, opts, truth = _problem(truth_record)
+    problem.objective = with_model(problem.objective, "linear")
+    # a vanishing step cap: every proposal is too small to lower the misfit measurably...
+    opts = dataclasses.replace(
+        opts, model="linear", lm=LMSettings(max_step=1e-300), stopping=Stopping(max_iter=40)
+    )
+    result = run_fit(problem, opts, tmp_path, progress=silent)
+    # ... (1e-300 added to O(1) values leaves them unchanged), so all are rejected
+    assert not [h for h in result.history if h["iteration"] > 0 and h["accepted"]]
+    assert not result.converged
+    assert "no step accepted" in result.stop_reason
+
+
+def test_invalid_start_is_refused(truth_record, tmp_path):
+    """A start whose mass matrix is not positive definite fails before any iteration."""
+    from identify import FitFailed
+
+    problem, opts, truth = _problem(truth_record)
+    bad = dict(truth)
+    bad["h_IP1.x"] = 10 * truth["h_IP1.x"]
+    prob = build_problem(
+        truth_record[1], problem.space.base, opts, start_values=bad, settings=SETTINGS
+    )
+    with pytest.raises(FitFailed, match="invalid at the start point"):
+        run_fit(prob, opts, tmp_path, progress=silent)
+
+
+@pytest.mark.parametrize("method", ["lbfgs", "adam"])
+def test_optax_methods_recover_parameters(truth_record, tmp_path, method):
+    """L-BFGS and Adam on the linear fast path, from a perturbed start, on a record made by
+    the linear path (so the model can reach it exactly)."""
+    from identify.fit import OptaxSettings
+
+    sc = goes8(variant="table5", theta_deg=0.0)
+    _, rec = _linear_record(sc, 0.0, DURATION, FS, 0.0, seed=0)
+    truth = read_values(sc)
+    start = dict(truth)
+    for n, f in zip(FREE, (0.97, 1.03, 0.995)):
+        start[n] = truth[n] * f
+    base = with_values(sc, jnp.asarray([start[n] for n in read_values(sc)]))
+    opts = FitOptions(
+        theta_deg=0.0,
+        free=FREE,
+        model="linear",
+        method=method,
+        warm_start=WarmStart(enabled=False),
+        stopping=Stopping(max_iter=150 if method == "adam" else 60, ftol=1e-10, gtol=1e-9),
+        optax=OptaxSettings(learning_rate=0.02),
+    )
+    problem = build_problem(rec, base, opts, settings=SETTINGS)
+    result = run_fit(problem, opts, tmp_path, progress=silent)
+    assert result.final_misfit < 1e-3 * result.initial_misfit
+    tol = {"lbfgs": 2e-3, "adam": 1e-2}[method]
+    for n in FREE:
+        assert result.parameters[n] == pytest.approx(
+            truth[n], rel=tol * (0.1 if n == "f_T1_hz" else 1)
+        )

@@ -144,3 +144,105 @@ def model_from_args(args, theta_deg: float):
     return load_model(
         args.params, theta_deg, modes=counts, damping_ratio=getattr(args, "damping", None)
     )
+
+
+def display_path(path) -> str:
+    """``path`` relative to the working folder when it lies below it (messages and
+    outputs then carry no machine-specific prefix), else as given."""
+    import os
+    from pathlib import Path
+
+    p = Path(path)
+    try:
+        return str(p.resolve().relative_to(Path.cwd().resolve()))
+    except ValueError:
+        return os.fspath(path)
+
+
+def add_theta(p: argparse.ArgumentParser) -> None:
+    """``--theta DEG``, required: the array angle."""
+    p.add_argument("--theta", type=finite, required=True, metavar="DEG", help="array angle [deg]")
+
+
+def add_memory_argument(p: argparse.ArgumentParser) -> None:
+    """``--max-memory-gb``: the memory guard's limit."""
+    p.add_argument(
+        "--max-memory-gb",
+        type=memory_gb,
+        metavar="GB",
+        help="memory the run may use (default: 80 %% of the memory available)",
+    )
+
+
+def add_simulation_arguments(
+    p: argparse.ArgumentParser, solver: str, solver_help: str, out_default: str | None
+) -> None:
+    """``--duration``, ``--fs``, ``--phase``, ``--solver``, ``--rtol``, ``--atol``,
+    ``--max-memory-gb``, ``--out`` (required when `out_default` is None) and ``--plot`` of
+    the commands that simulate."""
+    for flag, kind, default, metavar, text in (
+        ("--duration", positive, 80.0, "S", "record length [s]"),
+        ("--fs", positive, 100.0, "HZ", "sample rate [Hz]"),
+        ("--phase", non_negative, 0.0, "S", "time of the first motor step after t = 0 [s]"),
+    ):
+        p.add_argument(
+            flag, type=kind, default=default, metavar=metavar, help=f"{text} (default {default:g})"
+        )
+    p.add_argument("--solver", default=solver, help=solver_help)
+    for flag, default, text in (("--rtol", 1e-7, "relative"), ("--atol", 1e-13, "absolute")):
+        p.add_argument(
+            flag, type=positive, default=default, help=f"{text} tolerance (default {default:g})"
+        )
+    add_memory_argument(p)
+    p.add_argument(
+        "--out",
+        default=out_default,
+        required=out_default is None,
+        metavar="FILE.csv",
+        help="record to write (.csv or .npz)",
+    )
+    p.add_argument("--plot", metavar="FILE.png", help="also plot the time histories")
+
+
+def command(subparsers, name: str, *, help: str, description: str, theta: bool = True):
+    """A sub-command's parser, with ``--theta`` unless ``theta`` is False."""
+    p = subparsers.add_parser(name, help=help, description=description)
+    if theta:
+        add_theta(p)
+    return p
+
+
+def simulation_settings(args) -> dict:
+    """The keyword arguments of :func:`identify.synthesis.simulate_record` (and
+    ``synthesize``) given by :func:`add_simulation_arguments`'s flags and ``--params``,
+    after checking that ``--out`` and ``--plot`` can be written."""
+    import flexjax as fj
+    from identify._errors import UserError
+    from identify.plots import check_image_path
+    from identify.records import check_writable
+
+    check_writable(args.out)
+    if args.plot:
+        check_image_path(args.plot)
+    try:
+        config = fj.SolverConfig(solver=args.solver, rtol=args.rtol, atol=args.atol)
+    except ValueError as e:
+        raise UserError(f"--solver: {e}") from None
+    return dict(
+        duration_s=args.duration,
+        fs_hz=args.fs,
+        phase_s=args.phase,
+        config=config,
+        params_label=args.params,
+        max_memory_gb=args.max_memory_gb,
+    )
+
+
+def write_record_and_plot(args, rec):
+    """Write ``rec`` to ``--out`` and, with ``--plot``, its time histories; returns the
+    paths written."""
+    from identify.plots import plot_time
+    from identify.records import write_record
+
+    path = write_record(args.out, rec)
+    return [path] + ([plot_time([(path.name, rec)], args.plot)] if args.plot else [])

@@ -20,14 +20,12 @@ _STOP, _WARM, _LM, _OPTAX, _MULTI = (
 
 
 def register(subparsers) -> None:
-    p = subparsers.add_parser(
+    p = _args.command(
+        subparsers,
         "fit",
         help="fit the Table 5 parameters (IP1/T1 momentum coefficients, T1 frequency) to a record",
         description="Gradient-based identification through the stiff simulation and the PSD "
         "loss. Without --record, fits the bundled Table 5 record of the angle given.",
-    )
-    p.add_argument(
-        "--theta", type=_args.finite, required=True, metavar="DEG", help="array angle [deg]"
     )
     p.add_argument(
         "--record",
@@ -66,38 +64,26 @@ def register(subparsers) -> None:
         default="linear",
         help="first fit with the exact linear fast path, then refine with --model (default linear)",
     )
-    p.add_argument(
-        "--max-iter",
-        type=_args.count,
-        default=_STOP.max_iter,
-        help=f"iteration limit of the main fit (default {_STOP.max_iter})",
+    numbers = (
+        ("--max-iter", _args.count, _STOP.max_iter, "iteration limit of the main fit"),
+        (
+            "--warm-max-iter",
+            _args.count,
+            _WARM.max_iter,
+            "iteration limit of the linear warm start",
+        ),
+        ("--ftol", _args.non_negative, _STOP.ftol, "stop at this relative decrease per step"),
+        ("--gtol", _args.non_negative, _STOP.gtol, "stop at this gradient size"),
+        (
+            "--prior-width",
+            _args.positive,
+            FitOptions.__dataclass_fields__["prior_width"].default,
+            "prior standard deviation, in units of each parameter's scale (the finite-element "
+            "value, or a tenth of the mode's largest coefficient; 5 %% for f_T1)",
+        ),
     )
-    p.add_argument(
-        "--warm-max-iter",
-        type=_args.count,
-        default=_WARM.max_iter,
-        help=f"iteration limit of the linear warm start (default {_WARM.max_iter})",
-    )
-    p.add_argument(
-        "--ftol",
-        type=_args.non_negative,
-        default=_STOP.ftol,
-        help=f"stop at this relative decrease per step (default {_STOP.ftol:g})",
-    )
-    p.add_argument(
-        "--gtol",
-        type=_args.non_negative,
-        default=_STOP.gtol,
-        help=f"stop at this gradient size (default {_STOP.gtol:g})",
-    )
-    p.add_argument(
-        "--prior-width",
-        type=_args.positive,
-        default=FitOptions.__dataclass_fields__["prior_width"].default,
-        metavar="W",
-        help="prior standard deviation, in units of each parameter's scale (the finite-element "
-        "value, or a tenth of the mode's largest coefficient; 5 %% for f_T1) (default 1)",
-    )
+    for flag, kind, default, text in numbers:
+        p.add_argument(flag, type=kind, default=default, help=f"{text} (default {default:g})")
     p.add_argument(
         "--sim-duration",
         type=_args.positive,
@@ -112,12 +98,11 @@ def register(subparsers) -> None:
         metavar="HZ",
         help="rate the model runs at; records at other rates are resampled with an anti-alias filter (default 100)",
     )
-    p.add_argument(
-        "--learning-rate",
-        type=_args.positive,
-        default=_OPTAX.learning_rate,
-        help=f"Adam step size in scaled units (default {_OPTAX.learning_rate:g})",
-    )
+    for flag, kind, default, text in (
+        ("--learning-rate", _args.positive, _OPTAX.learning_rate, "Adam step size in scaled units"),
+        ("--seed", _args.count, _MULTI.seed, "seed of the multi-start draws"),
+    ):
+        p.add_argument(flag, type=kind, default=default, help=f"{text} (default {default:g})")
     p.add_argument(
         "--starts",
         type=_args.positive_count,
@@ -126,18 +111,7 @@ def register(subparsers) -> None:
         help="multi-start: N linear-path LM fits vmapped over the FE start and N-1 draws "
         "from the prior; the best seeds the fit (default 1)",
     )
-    p.add_argument(
-        "--seed",
-        type=_args.count,
-        default=_MULTI.seed,
-        help="seed of the multi-start draws (default 0)",
-    )
-    p.add_argument(
-        "--max-memory-gb",
-        type=_args.memory_gb,
-        metavar="GB",
-        help="memory the fit may use (default: 80 %% of the memory available)",
-    )
+    _args.add_memory_argument(p)
     p.add_argument("--resume", action="store_true", help="continue from the checkpoint in --out")
     p.add_argument("--no-plots", action="store_true", help="skip the figures")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
@@ -212,7 +186,7 @@ def run(args) -> int:
     free = opts.free
     print(
         f"fitting {len(free)} parameters ({', '.join(free) if len(free) < 13 else 'all 13'}) "
-        f"to {rec_path} at theta = {args.theta:g} deg: {args.method}, {args.model} model, "
+        f"to {_args.display_path(rec_path)} at theta = {args.theta:g} deg: {args.method}, {args.model} model, "
         f"{problem.objective.duration_s:g} s simulated; output in {out}",
         file=sys.stderr,
     )

@@ -8,17 +8,18 @@ import math
 import numpy as np
 
 from identify._errors import UserError
-from identify.commands._args import add_model_arguments, finite, model_from_args
+from identify.commands import _args
+from identify.commands._args import add_model_arguments, model_from_args
 
 
 def register(subparsers) -> None:
-    p = subparsers.add_parser(
+    p = _args.command(
+        subparsers,
         "frequencies",
         help="system natural frequencies with the array locked (Table 4) or on its motor",
         description="Linearise Eq. (13) at rest at the given array angle and solve the "
         "eigenproblem; the six rigid-body modes are removed (zero total momentum).",
     )
-    p.add_argument("--theta", type=finite, required=True, metavar="DEG", help="array angle [deg]")
     add_model_arguments(p)
     p.add_argument(
         "--joint",

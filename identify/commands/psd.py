@@ -72,7 +72,7 @@ def load_records(files, window_text, min_samples=2):
         rec = read_record(path, min_samples=min_samples)
         if win is not None:
             rec = window(rec, *win)
-        out.append((rec.name, require_step_resolution(rec)))
+        out.append((rec.label, require_step_resolution(rec)))
     return out
 
 

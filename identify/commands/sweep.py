@@ -10,17 +10,18 @@ from datetime import UTC, datetime
 from pathlib import Path
 
 from identify._errors import UserError
-from identify.commands._args import finite, positive, positive_count
+from identify.commands import _args
+from identify.commands._args import positive, positive_count
 
 
 def register(subparsers) -> None:
-    p = subparsers.add_parser(
+    p = _args.command(
+        subparsers,
         "sweep",
         help="data misfit and its gradient over a 1-D or 2-D grid of parameters (vmapped)",
         description="Evaluate the PSD-matching data misfit and its gradient on a grid of one or "
         "two of the fit parameters (others at their start values), write CSV and a plot.",
     )
-    p.add_argument("--theta", type=finite, required=True, metavar="DEG", help="array angle [deg]")
     p.add_argument(
         "--param",
         action="append",

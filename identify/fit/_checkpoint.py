@@ -76,6 +76,8 @@ class Checkpoint:
     """The best valid point so far."""
     best_objective: float | None
     """Objective at ``best_u`` (``None`` while no point was valid)."""
+    best_parameters: dict[str, Any]
+    """The 13 values at ``best_u``, nested as in ``fit.json``."""
     initial_misfit: float
     """Data misfit at the start of the fit."""
     history: list[dict[str, Any]]

@@ -223,10 +223,11 @@ class _Fit:
             u, it, optimiser = jnp.asarray(resume.u), resume.iteration, resume.optimiser
         state = stepper.init(u, optimiser)
         info = stepper.info(state, None)
+        self._track_best(info)
         if not any(h.get("stage") == stage for h in self.history):
             self._record(it, info, f"start {tag}", stage, obj.model)
+            self._checkpoint(info.u, it, info.optimiser or optimiser)
             self.progress(it, info.data_misfit, self.misfit0, f"start {tag}")
-        self._track_best(info)
         reason = "iteration limit"
         if resume is not None and resume.stop_reason:
             return state, info, resume.stop_reason
@@ -266,13 +267,15 @@ class _Fit:
             self.best_misfit = info.data_misfit
 
     def _checkpoint(self, u, it, optimiser, stop_reason=None):
+        best = np.asarray(self.best_u if self.best_u is not None else u)
         Checkpoint(
             identity=self.ident,
             stage=self.stage_name,
             iteration=it,
             u=np.asarray(u).tolist(),
-            best_u=np.asarray(self.best_u if self.best_u is not None else u).tolist(),
+            best_u=best.tolist(),
             best_objective=self.best_objective,
+            best_parameters=values_to_nested(self.problem.space.as_dict(jnp.asarray(best))),
             initial_misfit=self.misfit0,
             history=self.history,
             optimiser=dict(optimiser),

@@ -1,0 +1,168 @@
+"""``identify fit`` end to end through the installed command: its defaults on a record it
+did not make, Ctrl-C, multi-start options, and ``synth``'s solver."""
+
+import json
+import math
+import os
+import signal
+import subprocess
+import time
+
+import pytest
+from helpers import ROOT
+from test_cli import EXE, _run
+
+from identify.parameters import NAMES
+from identify.records import read_record
+
+
+def _strict(text: str):
+    """JSON as other tools read it: NaN and Infinity are refused."""
+
+    def refuse(c):
+        raise ValueError(f"non-standard JSON constant {c}")
+
+    return json.loads(text, parse_constant=refuse)
+
+
+def _flat(nested: dict) -> dict:
+    out = {
+        f"{g}.{a}": nested[g][i]
+        for g in ("alpha_IP1", "alpha_T1", "h_IP1", "h_T1")
+        for i, a in enumerate("xyz")
+    }
+    out["f_T1_hz"] = nested["f_T1_hz"]
+    return out
+
+
+def test_default_fit_on_the_independent_record(tmp_path):
+    """The README's main job, with every default, on the record made by the independent
+    NumPy/SciPy implementation (80 Hz, its own truth): the misfit falls by more than
+    1,000 and every parameter reported identifiable lies within 3 standard errors of the
+    truth in the record's header."""
+    rec_path = ROOT / "data" / "records" / "independent_theta0_80hz.csv"
+    out = tmp_path / "fit"
+    _run(
+        "fit", "--theta", "0", "--record", str(rec_path), "--out", str(out), "--no-plots", "--quiet"
+    )
+    fit = _strict((out / "fit.json").read_text())
+    meta = read_record(rec_path).meta
+    truth = {}
+    for g in ("alpha_IP1", "alpha_T1", "h_IP1", "h_T1"):
+        for a, v in zip("xyz", meta[f"truth_{g}"].split(",")):
+            truth[f"{g}.{a}"] = float(v)
+    truth["f_T1_hz"] = float(meta["truth_f_T1_hz"])
+    assert fit["converged"], fit["stop_reason"]
+    assert fit["loss_reduction"] > 1e3
+    p, se = _flat(fit["parameters"]), _flat(fit["standard_errors"])
+    assert len(fit["identifiable"]) >= 5
+    for n in fit["identifiable"]:
+        assert abs(p[n] - truth[n]) <= 3 * se[n], (n, p[n], truth[n], se[n])
+    assert p["f_T1_hz"] == pytest.approx(truth["f_T1_hz"], rel=1e-3)
+
+
+def test_ctrl_c_keeps_the_best_parameters(tmp_path):
+    """SIGINT after the third iteration: exit 130, the checkpoint at the last completed
+    iteration, fit.json with the best parameters so far (not the start), strict JSON."""
+    out = tmp_path / "fit"
+    cmd = [EXE] + [
+        "fit",
+        "--theta",
+        "0",
+        "--free",
+        "f_T1_hz,h_T1.y",
+        "--max-iter",
+        "10",
+        "--warm-start",
+        "none",
+        "--sim-duration",
+        "20.48",
+        "--out",
+        str(out),
+        "--no-plots",
+    ]
+    with subprocess.Popen(
+        cmd,
+        cwd=ROOT,
+        stderr=subprocess.PIPE,
+        text=True,
+        env={**os.environ, "PYTHONUNBUFFERED": "1"},
+    ) as p:
+        lines, deadline = [], time.time() + 600
+        for line in p.stderr:
+            lines.append(line)
+            if " iter   3/" in line:
+                p.send_signal(signal.SIGINT)
+                break
+            assert time.time() < deadline, "".join(lines)
+        rest = p.stderr.read()
+        rc = p.wait(timeout=300)
+    assert rc == 130, "".join(lines) + rest
+    assert "Traceback" not in rest, rest
+    ck = _strict((out / "checkpoint.json").read_text())
+    fit = _strict((out / "fit.json").read_text())
+    assert ck["iteration"] >= 3 and ck["stage"] == "main"
+    assert fit["interrupted"]["signal"] == "SIGINT"
+    assert _flat(fit["parameters"]) == pytest.approx(_flat(ck["best_parameters"]), rel=1e-12)
+    assert any(abs(v) > 0 for v in ck["best_u"])
+    assert fit["parameters"]["f_T1_hz"] != fit["initial_parameters"]["f_T1_hz"]
+    assert (
+        fit["standard_errors"]["f_T1_hz"] is None
+        and "interrupted" in fit["identifiability"]["error"]
+    )
+    assert "--resume" in rest
+
+
+def test_starts_and_seed_reach_the_fit(tmp_path):
+    """``--starts N --seed S`` are used: fit.json's multi-start report has N starts drawn
+    with seed S, and the best of them started the fit."""
+    out = tmp_path / "fit"
+    _run(
+        "fit",
+        "--theta",
+        "0",
+        "--model",
+        "linear",
+        "--free",
+        "f_T1_hz,h_T1.y,h_IP1.x",
+        "--starts",
+        "3",
+        "--seed",
+        "5",
+        "--warm-max-iter",
+        "4",
+        "--max-iter",
+        "3",
+        "--out",
+        str(out),
+        "--no-plots",
+        "--quiet",
+    )
+    fit = _strict((out / "fit.json").read_text())
+    ms = fit["multistart"]
+    assert ms["starts"] == 3 and ms["seed"] == 5 and len(ms["objective"]) == 3
+    assert ms["objective"][ms["best"]] == min(o for o in ms["objective"] if o is not None)
+    assert set(fit["fixed"]) == set(NAMES) - {"f_T1_hz", "h_T1.y", "h_IP1.x"}
+
+
+def test_synth_takes_a_solver_and_records_it(tmp_path):
+    out = tmp_path / "s.csv"
+    p = _run(
+        "synth",
+        "--theta",
+        "0",
+        "--duration",
+        "6",
+        "--fs",
+        "50",
+        "--solver",
+        "kvaerno5chord",
+        "--out",
+        str(out),
+    )
+    rec = read_record(out)
+    assert rec.meta["solver"] == "kvaerno5chord"
+    assert math.isclose(float(rec.meta["noise_urad"]), 0.02)
+    assert "kvaerno5chord" in p.stderr
+    help_text = " ".join(_run("synth", "-h").stdout.split())
+    assert "kvaerno5" in help_text and "does not share" in help_text
