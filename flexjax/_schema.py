@@ -4,14 +4,17 @@
 field by field and raises [`SchemaError`][] (a ``ValueError``) naming the file and the
 field (``appendages[0].modes[3].h``) and saying what was expected. Every table is checked
 for keys it does not know (``did you mean 'mass_kg'?``), so a misspelt key is an error
-rather than silently ignored. [`is_positive_definite`][] is the one definiteness test
-used for inertias and mass matrices.
+rather than silently ignored. [`load_toml`][] reads such a document from a file, with the
+same errors for a missing file or invalid TOML. [`is_positive_definite`][] is the one
+definiteness test used for inertias and mass matrices.
 """
 
 from __future__ import annotations
 
 import difflib
 import math
+import os
+import tomllib
 from collections.abc import Iterable, Mapping
 from typing import Any, NoReturn
 
@@ -19,7 +22,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-__all__ = ["METADATA_KEYS", "SchemaError", "SchemaReader", "is_positive_definite"]
+__all__ = ["METADATA_KEYS", "SchemaError", "SchemaReader", "is_positive_definite", "load_toml"]
 
 #: Free-form documentation keys accepted in every table (their values are not read).
 METADATA_KEYS = frozenset({"description", "notes", "source"})
@@ -45,6 +48,31 @@ class SchemaError(ValueError):
 
     def __reduce__(self):
         return (type(self), (self.source, self.field, self.message))
+
+
+def load_toml(
+    path: str | os.PathLike, error: type[SchemaError] = SchemaError, *, what: str = "file"
+) -> Any:
+    """Read the TOML file `path`: nested dicts and lists, not yet checked against a schema.
+
+    **Arguments:**
+
+    - `path`: the file.
+    - `error`: the [`SchemaError`][] (sub)class raised, naming the file and no field:
+      ``no such {what}`` for a missing file, ``not valid TOML: ...`` otherwise.
+    - `what`: what the file is, for that message (``"spacecraft file"``).
+
+    **Returns:**
+
+    The parsed document, as ``tomllib.load`` returns it.
+    """
+    try:
+        with open(path, "rb") as f:
+            return tomllib.load(f)
+    except FileNotFoundError:
+        raise error(str(path), None, f"no such {what}") from None
+    except tomllib.TOMLDecodeError as e:
+        raise error(str(path), None, f"not valid TOML: {e}") from None
 
 
 def is_positive_definite(M, rtol: float = 1e-9):
@@ -137,16 +165,13 @@ class SchemaReader:
                 self.unknown(f"{where}{k}", k, allowed)
 
     def table(
-        self,
-        parent: Mapping,
-        key: str,
-        where: str,
-        allowed: Iterable[str] | None = None,
-        *,
-        default: Any = _REQUIRED,
-        refused: Mapping[str, str] | None = None,
+        self, parent, key, where, allowed=None, *, default: Any = _REQUIRED, refused=None
     ) -> Mapping:
-        """The table ``parent[key]``, its keys checked against `allowed` (if given)."""
+        """The table ``parent[key]``, its keys checked against `allowed` (if given).
+
+        `allowed` (key names; None: not checked) and `refused` (key name -> message) are
+        as in [`SchemaReader.keys`][].
+        """
         t = self.get(parent, key, where, default)
         if not isinstance(t, Mapping):
             self.fail(f"{where}{key}", f"expected a table [{where}{key}]")
@@ -155,16 +180,13 @@ class SchemaReader:
         return t
 
     def tables(
-        self,
-        parent: Mapping,
-        key: str,
-        where: str,
-        allowed: Iterable[str] | None = None,
-        *,
-        default: Any = _REQUIRED,
-        nonempty: bool = False,
+        self, parent, key, where, allowed=None, *, default: Any = _REQUIRED, nonempty=False
     ) -> list[Mapping]:
-        """The array of tables ``parent[key]`` (``[[key]]``), each one's keys checked."""
+        """The array of tables ``parent[key]`` (``[[key]]``), each one's keys checked.
+
+        `allowed` (key names; None: not checked) as in [`SchemaReader.keys`][];
+        `nonempty=True` refuses an empty array.
+        """
         v = self.get(parent, key, where, default)
         field = f"{where}{key}"
         if not isinstance(v, list | tuple) or not all(isinstance(x, Mapping) for x in v):

@@ -10,7 +10,6 @@ from __future__ import annotations
 import math
 import os
 import tempfile
-import tomllib
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -18,7 +17,7 @@ from typing import Any
 import jax.numpy as jnp
 import numpy as np
 
-from ._schema import SchemaError, SchemaReader
+from ._schema import SchemaError, SchemaReader, load_toml
 from ._spacecraft import Appendage, Bus, Motor, Spacecraft
 from ._toml import dumps
 
@@ -244,13 +243,7 @@ def _variant_overrides(
 def load_spacecraft(path: str | os.PathLike, **kwargs) -> Spacecraft:
     """Read and validate a spacecraft TOML file. Keyword arguments as [`spacecraft_from_dict`][]."""
     path = Path(path)
-    try:
-        with open(path, "rb") as f:
-            data = tomllib.load(f)
-    except FileNotFoundError:
-        raise SpacecraftFileError(str(path), None, "no such spacecraft file") from None
-    except tomllib.TOMLDecodeError as e:
-        raise SpacecraftFileError(str(path), None, f"not valid TOML: {e}") from None
+    data = load_toml(path, SpacecraftFileError, what="spacecraft file")
     return spacecraft_from_dict(data, source=str(path), **kwargs)
 
 

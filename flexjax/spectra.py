@@ -196,8 +196,15 @@ def _check_segments(n: int, nperseg: int, noverlap: int | None) -> tuple[int, in
     return nperseg, noverlap
 
 
-def _segment_fft(x, fs_hz, nperseg, noverlap, window, detrend, scaling):
-    """rFFT of windowed, detrended segments; x (..., n) -> (..., nseg, nf), and scale."""
+def _segment_fft(
+    x, fs_hz, nperseg, noverlap, *, window="hann", detrend="constant", scaling="density"
+):
+    """rFFT of windowed, detrended segments; x (..., n) -> (..., nseg, nf), and scale.
+
+    The keyword options are [`welch`][]'s, with its defaults: [`csd`][] and
+    [`cross_spectral_matrix`][] pass their ``**options`` on unchanged, so these defaults
+    are theirs too.
+    """
     n = x.shape[-1]
     nperseg, noverlap = _check_segments(n, nperseg, noverlap)
     step = nperseg - noverlap
@@ -263,7 +270,9 @@ def welch(
     `axis` replaced by frequency (as SciPy).
     """
     x = jnp.moveaxis(jnp.asarray(x), axis, -1)
-    f, xf, scale = _segment_fft(x, fs_hz, nperseg, noverlap, window, detrend, scaling)
+    f, xf, scale = _segment_fft(
+        x, fs_hz, nperseg, noverlap, window=window, detrend=detrend, scaling=scaling
+    )
     p = jnp.mean(jnp.real(xf) ** 2 + jnp.imag(xf) ** 2, axis=-2)
     return f, jnp.moveaxis(p * jnp.asarray(scale, dtype=p.dtype), -1, axis)
 
@@ -275,16 +284,15 @@ def csd(
     nperseg: int = 256,
     noverlap: int | None = None,
     *,
-    window="hann",
-    detrend="constant",
-    scaling: str = "density",
     axis: int = -1,
+    **options,
 ):
     """Welch cross-spectral density ``S_xy = E[conj(X) Y]``, equal to ``scipy.signal.csd``.
 
     **Arguments:**
 
-    As [`welch`][]; `x` and `y` must have the same shape.
+    As [`welch`][], `options` being its keyword options `window`, `detrend` and `scaling`
+    (same defaults); `x` and `y` must have the same shape.
 
     **Returns:**
 
@@ -294,28 +302,22 @@ def csd(
     y = jnp.moveaxis(jnp.asarray(y), axis, -1)
     if x.shape != y.shape:
         raise ValueError(f"csd: x and y must have the same shape, got {x.shape} and {y.shape}")
-    f, xf, scale = _segment_fft(x, fs_hz, nperseg, noverlap, window, detrend, scaling)
-    _, yf, _ = _segment_fft(y, fs_hz, nperseg, noverlap, window, detrend, scaling)
+    f, xf, scale = _segment_fft(x, fs_hz, nperseg, noverlap, **options)
+    _, yf, _ = _segment_fft(y, fs_hz, nperseg, noverlap, **options)
     p = jnp.mean(jnp.conj(xf) * yf, axis=-2)
     return f, jnp.moveaxis(p * jnp.asarray(scale, dtype=p.real.dtype), -1, axis)
 
 
 def cross_spectral_matrix(
-    x,
-    fs_hz: float,
-    nperseg: int = 256,
-    noverlap: int | None = None,
-    *,
-    window="hann",
-    detrend="constant",
-    scaling: str = "density",
+    x, fs_hz: float, nperseg: int = 256, noverlap: int | None = None, **options
 ):
     """Matrix of Welch cross-spectral densities of the columns of ``x``.
 
     **Arguments:**
 
     - `x`: (n, m) real signals, time along axis 0 (e.g. roll/pitch/yaw attitude).
-    - the others: as [`welch`][].
+    - the others: as [`welch`][], `options` being its keyword options `window`, `detrend`
+      and `scaling` (same defaults); there is no `axis`.
 
     **Returns:**
 
@@ -325,7 +327,7 @@ def cross_spectral_matrix(
     x = jnp.asarray(x)
     if x.ndim != 2:
         raise ValueError(f"cross_spectral_matrix: x must be (n, m), got shape {x.shape}")
-    f, xf, scale = _segment_fft(x.T, fs_hz, nperseg, noverlap, window, detrend, scaling)
+    f, xf, scale = _segment_fft(x.T, fs_hz, nperseg, noverlap, **options)
     # xf: (m, nseg, nf) -> s[k, i, j] = mean_seg conj(X_i) X_j
     s = jnp.einsum("isk,jsk->kij", jnp.conj(xf), xf) / xf.shape[1]
     return f, s * jnp.asarray(scale, dtype=s.real.dtype)[:, None, None]

@@ -166,3 +166,55 @@ def test_synth_takes_a_solver_and_records_it(tmp_path):
     assert "kvaerno5chord" in p.stderr
     help_text = " ".join(_run("synth", "-h").stdout.split())
     assert "kvaerno5" in help_text and "does not share" in help_text
+
+
+def _interrupt_after(cmd, iteration: int, stage: str = "main"):
+    """Run ``cmd``; SIGINT once the progress line of ``iteration`` in ``stage`` appears."""
+    with subprocess.Popen(
+        cmd,
+        cwd=ROOT,
+        stderr=subprocess.PIPE,
+        text=True,
+        env={**os.environ, "PYTHONUNBUFFERED": "1"},
+    ) as p:
+        lines = []
+        for line in p.stderr:
+            lines.append(line)
+            if f" iter {iteration:3d}/" in line and f"  {stage} (" in line:
+                p.send_signal(signal.SIGINT)
+                break
+        rest = p.stderr.read()
+        return p.wait(timeout=300), "".join(lines) + rest
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("stage", ["warm", "main"])
+def test_sigint_then_resume_matches_the_uninterrupted_cli_fit(tmp_path, stage):
+    """The acceptance of the interruption issue, through the installed command and a real
+    SIGINT after the third iteration of the warm (linear) or the main (nonlinear) stage:
+    the resumed fit ends at the uninterrupted fit's parameters to 1e-8."""
+    args = [
+        "fit",
+        "--theta",
+        "0",
+        "--free",
+        "f_T1_hz,h_T1",
+        "--max-iter",
+        "6",
+        "--sim-duration",
+        "30",
+        "--no-plots",
+    ]
+    _run(*args, "--out", str(tmp_path / "full"))
+    full = _strict((tmp_path / "full" / "fit.json").read_text())
+    rc, err = _interrupt_after([EXE, *args, "--out", str(tmp_path / "cut")], 3, stage)
+    assert rc == 130, err
+    cut = _strict((tmp_path / "cut" / "fit.json").read_text())
+    assert cut["interrupted"]["stage"] == stage
+    _run(*args, "--out", str(tmp_path / "cut"), "--resume")
+    resumed = _strict((tmp_path / "cut" / "fit.json").read_text())
+    assert resumed["resumed"]
+    a, b = _flat(full["parameters"]), _flat(resumed["parameters"])
+    for n in a:
+        assert b[n] == pytest.approx(a[n], rel=1e-8, abs=0), n
+    assert [h["iteration"] for h in resumed["history"]] == [h["iteration"] for h in full["history"]]

@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import dataclasses
 import os
-import tomllib
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -21,7 +20,7 @@ from typing import Any
 import jax.numpy as jnp
 import numpy as np
 
-from .._schema import SchemaError, SchemaReader
+from .._schema import SchemaError, SchemaReader, load_toml
 from ._cts import CTSArray, cts_constraint, cts_mesh, cts_rigid_properties, cts_structure
 from ._export import appendage_from_record, appendage_record, mode_names
 from ._modes import component_modes
@@ -120,13 +119,7 @@ def load_cts_input(path: str | os.PathLike) -> CTSInput:
     does not follow the schema (including unknown keys).
     """
     path = Path(path)
-    try:
-        with open(path, "rb") as f:
-            data = tomllib.load(f)
-    except FileNotFoundError:
-        raise SchemaError(str(path), None, "no such file") from None
-    except tomllib.TOMLDecodeError as e:
-        raise SchemaError(str(path), None, f"not valid TOML: {e}") from None
+    data = load_toml(path)
     return cts_input_from_dict(data, source=str(path))
 
 
