@@ -101,6 +101,16 @@ REFUSED = [
     pytest.param(
         ["fit", "--theta", "0", "--fs-model", "1e7", "--out", "{T}/f"], "GB", id="fit-fs-model-1e7"
     ),
+    pytest.param(
+        ["fit", "--theta", "0", "--starts", "10000000", "--out", "{T}/f"],
+        "--starts",
+        id="fit-starts-1e7",
+    ),
+    pytest.param(
+        ["sweep", "--theta", "0", "--param", "f_T1_hz", "--values", "1:2:1000000000"],
+        "GB",
+        id="sweep-grid-1e9",
+    ),
     # 3: non-finite angles
     pytest.param(["fit", "--theta", "nan", "--out", "{T}/f"], "--theta", id="fit-theta-nan"),
     pytest.param(["frequencies", "--theta", "nan"], "--theta", id="frequencies-theta-nan"),

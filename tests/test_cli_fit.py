@@ -61,9 +61,15 @@ def test_default_fit_on_the_independent_record(tmp_path):
     assert p["f_T1_hz"] == pytest.approx(truth["f_T1_hz"], rel=1e-3)
 
 
-def test_ctrl_c_keeps_the_best_parameters(tmp_path):
-    """SIGINT after the third iteration: exit 130, the checkpoint at the last completed
-    iteration, fit.json with the best parameters so far (not the start), strict JSON."""
+@pytest.mark.parametrize(
+    "sig, code",
+    [(signal.SIGINT, 130), pytest.param(signal.SIGTERM, 143, marks=pytest.mark.slow)],
+    ids=["SIGINT", "SIGTERM"],
+)
+def test_ctrl_c_keeps_the_best_parameters(tmp_path, sig, code):
+    """SIGINT (Ctrl-C) or SIGTERM after the third iteration: exit 130 or 143, the
+    checkpoint at the last completed iteration, fit.json with the best parameters so far
+    (not the start), strict JSON."""
     out = tmp_path / "fit"
     cmd = [EXE] + [
         "fit",
@@ -92,17 +98,17 @@ def test_ctrl_c_keeps_the_best_parameters(tmp_path):
         for line in p.stderr:
             lines.append(line)
             if " iter   3/" in line:
-                p.send_signal(signal.SIGINT)
+                p.send_signal(sig)
                 break
             assert time.time() < deadline, "".join(lines)
         rest = p.stderr.read()
         rc = p.wait(timeout=300)
-    assert rc == 130, "".join(lines) + rest
+    assert rc == code, "".join(lines) + rest
     assert "Traceback" not in rest, rest
     ck = _strict((out / "checkpoint.json").read_text())
     fit = _strict((out / "fit.json").read_text())
     assert ck["iteration"] >= 3 and ck["stage"] == "main"
-    assert fit["interrupted"]["signal"] == "SIGINT"
+    assert fit["interrupted"]["signal"] == signal.Signals(sig).name
     assert _flat(fit["parameters"]) == pytest.approx(_flat(ck["best_parameters"]), rel=1e-12)
     assert any(abs(v) > 0 for v in ck["best_u"])
     assert fit["parameters"]["f_T1_hz"] != fit["initial_parameters"]["f_T1_hz"]
@@ -218,3 +224,37 @@ def test_sigint_then_resume_matches_the_uninterrupted_cli_fit(tmp_path, stage):
     for n in a:
         assert b[n] == pytest.approx(a[n], rel=1e-8, abs=0), n
     assert [h["iteration"] for h in resumed["history"]] == [h["iteration"] for h in full["history"]]
+
+
+@pytest.mark.parametrize(
+    "free, adequate", [("f_T1_hz", False), ("all", True)], ids=["f_T1-only", "all-13"]
+)
+def test_fit_says_when_it_does_not_explain_the_record(tmp_path, free, adequate):
+    """The bundled Table 5 record fitted with every parameter but f_T1 held at its nominal
+    value cannot be explained: ``adequate: false`` and a warning naming the likely causes.
+    With all 13 free it is explained (linear fast path for speed; it agrees with the
+    nonlinear model to 1e-4, far below the misfit the held parameters leave)."""
+    out = tmp_path / "fit"
+    p = _run(
+        "fit",
+        "--theta",
+        "0",
+        "--model",
+        "linear",
+        "--free",
+        free,
+        "--out",
+        str(out),
+        "--no-plots",
+        "--quiet",
+    )
+    fit = _strict((out / "fit.json").read_text())
+    q = fit["fit_quality"]
+    assert fit["adequate"] is adequate
+    if adequate:
+        assert q["ratio"] < 2 and q["tail_probability"] >= 0.01
+        assert "does not explain" not in p.stderr
+    else:
+        assert q["ratio"] > 100 and q["tail_probability"] < 0.01
+        assert "warning: the fit does not explain the record" in p.stderr
+        assert "another basin" in p.stderr

@@ -177,9 +177,10 @@ def add_memory_argument(p: argparse.ArgumentParser) -> None:
 def add_simulation_arguments(
     p: argparse.ArgumentParser, solver: str, solver_help: str, out_default: str | None
 ) -> None:
-    """``--duration``, ``--fs``, ``--phase``, ``--solver``, ``--rtol``, ``--atol``,
-    ``--max-memory-gb``, ``--out`` (required when `out_default` is None) and ``--plot`` of
-    the commands that simulate."""
+    """The model options (:func:`add_model_arguments`), ``--duration``, ``--fs``,
+    ``--phase``, ``--solver``, ``--rtol``, ``--atol``, ``--max-memory-gb``, ``--out``
+    (required when `out_default` is None) and ``--plot`` of the commands that simulate."""
+    add_model_arguments(p)
     for flag, kind, default, metavar, text in (
         ("--duration", positive, 80.0, "S", "record length [s]"),
         ("--fs", positive, 100.0, "HZ", "sample rate [Hz]"),

@@ -165,12 +165,17 @@ def run(args) -> int:
     base = load_default_spacecraft()
     duration = args.sim_duration or span
     n_state = 2 * (6 + sum(a.n_modes for a in base.appendages) + base.n_joints) + 4
+    n_samples = int(duration * args.fs_model) + 1
     check_memory(
-        simulation_bytes(int(duration * args.fs_model) + 1, n_state, n_tangents=len(opts.free)),
-        f"fitting {duration:g} s at {args.fs_model:g} Hz with {len(opts.free)} free parameters",
+        max(
+            simulation_bytes(n_samples, n_state, n_tangents=len(opts.free)),
+            args.starts * simulation_bytes(n_samples, 12, n_tangents=len(opts.free)),
+        ),
+        f"fitting {duration:g} s at {args.fs_model:g} Hz with {len(opts.free)} free parameters"
+        + (f" from {args.starts} starts" if args.starts > 1 else ""),
         limit_gb=args.max_memory_gb,
-        hint="fit a part of the record (--window START:END or --sim-duration S), or run the "
-        "model at a lower rate (--fs-model)",
+        hint="fit a part of the record (--window START:END or --sim-duration S), run the "
+        "model at a lower rate (--fs-model), or use fewer --starts",
     )
     record = record_for_fit(raw, window_text=args.window, fs_model_hz=args.fs_model)
     out = (
@@ -242,3 +247,15 @@ def summary(result, out: Path) -> None:
             file=sys.stderr,
         )
     print(f"results: {out / 'fit.json'}, {out / 'fitted_spacecraft.toml'}", file=sys.stderr)
+    q = unc.fit_quality
+    if q is not None and unc.adequate is False:
+        print(
+            f"warning: the fit does not explain the record: its misfit is {q['ratio']:.3g} times "
+            f"what noise alone gives at the fitted model (tail probability "
+            f"{q['tail_probability']:.2g}). Likely causes: another basin (try --starts 20), "
+            "content the model does not have (disturbances, lines not at the step harmonics, "
+            "other modes: see the PSD figure), too few free parameters (--free), or a wrong "
+            "setting (--theta, the record's sensor, --fs-model). The standard errors assume a "
+            "model that explains the record.",
+            file=sys.stderr,
+        )

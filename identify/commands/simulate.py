@@ -5,13 +5,6 @@ from __future__ import annotations
 import sys
 
 from identify.commands import _args
-from identify.commands._args import (
-    add_model_arguments,
-    add_simulation_arguments,
-    model_from_args,
-    simulation_settings,
-    write_record_and_plot,
-)
 
 
 def register(subparsers) -> None:
@@ -28,8 +21,7 @@ def register(subparsers) -> None:
         default="steady",
         help="initial state: the periodic steady state of the stepping (default) or rest",
     )
-    add_model_arguments(p)
-    add_simulation_arguments(
+    _args.add_simulation_arguments(
         p,
         "kvaerno5chord",
         "kvaerno5chord (default, implicit: Kvaerno's 5(4) ESDIRK keeping its Jacobian "
@@ -44,8 +36,8 @@ def register(subparsers) -> None:
 def run(args) -> int:
     from identify.synthesis import simulate_record
 
-    settings = simulation_settings(args)
-    sc = model_from_args(args, args.theta)
+    settings = _args.simulation_settings(args)
+    sc = _args.model_from_args(args, args.theta)
     print(
         f"simulating {args.duration:g} s at theta = {args.theta:g} deg ({args.params}, "
         f"{', '.join(f'{a.name} {a.n_modes} modes' for a in sc.appendages)}, {args.solver}, "
@@ -53,7 +45,7 @@ def run(args) -> int:
         file=sys.stderr,
     )
     rec, sim, wall = simulate_record(sc, args.theta, start=args.start, **settings)
-    path, *plots = write_record_and_plot(args, rec)
+    path, *plots = _args.write_record_and_plot(args, rec)
     att = rec.attitude_urad
     pp = att.max(axis=0) - att.min(axis=0)
     print(

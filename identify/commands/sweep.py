@@ -62,6 +62,7 @@ def register(subparsers) -> None:
         default=256,
         help="grid points per vmapped batch (default 256)",
     )
+    _args.add_memory_argument(p)
     p.set_defaults(func=run)
 
 
@@ -110,7 +111,7 @@ def run(args) -> int:
     check_memory(
         npts * 8 * (6 * len(names) + 8),
         f"a grid of {npts} points",
-        limit_gb=None,
+        limit_gb=args.max_memory_gb,
         hint="use fewer points in --values",
     )
     rec_path = Path(args.record) if args.record else default_record(args.theta)

@@ -5,15 +5,6 @@ from __future__ import annotations
 import sys
 
 from identify.commands import _args
-from identify.commands._args import (
-    add_model_arguments,
-    add_simulation_arguments,
-    count,
-    model_from_args,
-    non_negative,
-    simulation_settings,
-    write_record_and_plot,
-)
 
 
 def register(subparsers) -> None:
@@ -24,8 +15,7 @@ def register(subparsers) -> None:
         description="Simulate on the periodic steady state of the stepping, pass the attitude "
         "through the ADS sensor model when --sensor raw-ads, add white noise, write a record.",
     )
-    add_model_arguments(p)
-    add_simulation_arguments(
+    _args.add_simulation_arguments(
         p,
         "kvaerno5",
         "integrator (default kvaerno5, diffrax's Kvaerno5: records are made by another "
@@ -35,7 +25,7 @@ def register(subparsers) -> None:
     )
     p.add_argument(
         "--noise-urad",
-        type=non_negative,
+        type=_args.non_negative,
         default=0.02,
         metavar="X",
         help="white noise RMS [microrad] (default 0.02)",
@@ -46,24 +36,26 @@ def register(subparsers) -> None:
         default="corrected",
         help="corrected (ADS inverse applied, as the paper's flight data) or raw-ads",
     )
-    p.add_argument("--seed", type=count, default=0, metavar="N", help="noise seed (default 0)")
+    p.add_argument(
+        "--seed", type=_args.count, default=0, metavar="N", help="noise seed (default 0)"
+    )
     p.set_defaults(func=run)
 
 
 def run(args) -> int:
     from identify.synthesis import synthesize
 
-    settings = simulation_settings(args)
+    settings = _args.simulation_settings(args)
     print(
         f"synthesizing {args.duration:g} s at theta = {args.theta:g} deg ({args.params}, "
         f"{args.sensor}, noise {args.noise_urad:g} microrad, seed {args.seed}, {args.solver}) ...",
         file=sys.stderr,
     )
-    sc = model_from_args(args, args.theta)
+    sc = _args.model_from_args(args, args.theta)
     rec, wall = synthesize(
         sc, args.theta, noise_urad=args.noise_urad, sensor=args.sensor, seed=args.seed, **settings
     )
-    path, *plots = write_record_and_plot(args, rec)
+    path, *plots = _args.write_record_and_plot(args, rec)
     print(
         f"wrote {path} ({rec.n_samples} samples at {rec.fs_hz:g} Hz, {wall:.1f} s)", file=sys.stderr
     )

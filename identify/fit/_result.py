@@ -128,6 +128,8 @@ class FitResult:
             "wall_s": self.wall_s,
             "converged": self.converged,
             "stop_reason": self.stop_reason,
+            "fit_quality": unc.fit_quality,
+            "adequate": unc.adequate,
             "interrupted": self.interrupted,
             "resumed": self.resumed,
             "prior_width": self.prior_width,

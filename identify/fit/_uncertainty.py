@@ -15,6 +15,8 @@ from ._problem import FitProblem
 
 RELATIVE_SE_IDENTIFIABLE = 0.1
 """A parameter is reported identifiable when its standard error is below 10 % of its value."""
+ADEQUATE_TAIL_PROBABILITY = 0.01
+"""A fit is adequate when at least 1 % of the noise draws give a misfit as large as its own."""
 
 
 @dataclasses.dataclass
@@ -45,8 +47,21 @@ class Uncertainty:
     """How the covariance was estimated (method, white-noise level per axis, draws, inflation)."""
     combinations: list[dict[str, Any]]
     """The singular directions of the scaled Jacobian: what the record determines."""
+    fit_quality: dict[str, Any] | None = None
+    """The misfit against what noise alone gives at the fitted model: ``misfit``,
+    ``expected_misfit_from_noise`` (mean over the noise draws), their ``ratio``,
+    ``tail_probability`` (the share of draws at least as large, ``(k + 1) / (n + 1)``)
+    and ``draws``; ``None`` where there were no draws."""
     error: str | None = None
     """Why some of the above could not be computed (``None`` when all was)."""
+
+    @property
+    def adequate(self) -> bool | None:
+        """The record is explained: its misfit is not above what noise gives in more than
+        99 % of the draws (``None`` when that could not be computed)."""
+        if not self.fit_quality:
+            return None
+        return bool(self.fit_quality["tail_probability"] >= ADEQUATE_TAIL_PROBABILITY)
 
     @classmethod
     def unavailable(cls, free, reason: str) -> Uncertainty:
@@ -137,7 +152,16 @@ def _uncertainty(problem: FitProblem, u, J_stacked, n_draws: int) -> Uncertainty
     noise = white_noise_rms(rec.attitude_urad, obj.fs_hz, model)
     draws = noise_residuals(model, noise, obj.fs_hz, obj.settings, rec.sensor, n_draws)
     rss_noise = float(np.mean(np.sum(draws**2, axis=1)))
+    quality = None
     if rss_noise > 1e-30:
+        rss = np.sum(draws**2, axis=1)
+        quality = {
+            "misfit": 0.5 * float(r @ r),
+            "expected_misfit_from_noise": 0.5 * rss_noise,
+            "ratio": float(r @ r) / rss_noise,
+            "tail_probability": float((np.sum(rss >= float(r @ r)) + 1) / (n_draws + 1)),
+            "draws": n_draws,
+        }
         inflation = max(1.0, float(r @ r) / rss_noise)
         g = (draws - draws.mean(axis=0)) @ Jd / s0**2  # gradient noise, (n_draws, n)
         cov_g = inflation * (g.T @ g) / (n_draws - 1)
@@ -186,4 +210,5 @@ def _uncertainty(problem: FitProblem, u, J_stacked, n_draws: int) -> Uncertainty
             "inflation": inflation,
         },
         combinations=combos,
+        fit_quality=quality,
     )

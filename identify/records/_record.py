@@ -1,0 +1,91 @@
+"""The record: an attitude time history with its angle, rate and sensor."""
+
+from __future__ import annotations
+
+import math
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+COLUMNS = ("t_s", "roll_urad", "pitch_urad", "yaw_urad")
+"""CSV header / .npz array names, in order."""
+SENSORS = ("corrected", "raw-ads")
+"""Allowed values of the ``sensor`` metadata key."""
+_REQUIRED = ("theta_deg", "fs_hz", "sensor")
+_KEY = re.compile(r"^[A-Za-z_][A-Za-z0-9_.\-]*$")
+_UNIFORM_REL = 1e-6
+_UNIFORM_ABS_S = 1e-9
+_FS_REL = 1e-6
+
+
+@dataclass(frozen=True, eq=False)
+class Record:
+    """One attitude record (arrays are NumPy float64)."""
+
+    t_s: np.ndarray
+    """(n,) sample times [s], strictly increasing, uniform."""
+    attitude_urad: np.ndarray
+    """(n, 3) roll, pitch, yaw [microrad]."""
+    fs_hz: float
+    """Sample rate [Hz]."""
+    theta_deg: float
+    """Solar-array angle the record was taken at [deg]."""
+    sensor: str
+    """``"corrected"`` or ``"raw-ads"`` (see the module docstring)."""
+    meta: dict = field(default_factory=dict)
+    """Further metadata, ``str -> str`` (e.g. params, start, phase_s, noise_urad, seed)."""
+    path: Path | None = None
+    """File it was read from, if any."""
+
+    def __post_init__(self):
+        t = np.asarray(self.t_s, dtype=float)
+        a = np.asarray(self.attitude_urad, dtype=float)
+        if t.ndim != 1:
+            raise ValueError(f"Record.t_s must be 1-D, got shape {t.shape}")
+        if a.shape != (t.size, 3):
+            raise ValueError(f"Record.attitude_urad must be ({t.size}, 3), got {a.shape}")
+        if self.sensor not in SENSORS:
+            raise ValueError(f"Record.sensor must be one of {SENSORS}, got {self.sensor!r}")
+        fs = float(self.fs_hz)
+        if not (math.isfinite(fs) and fs > 0):
+            raise ValueError(f"Record.fs_hz must be a positive number [Hz], got {self.fs_hz!r}")
+        theta = float(self.theta_deg)
+        if not math.isfinite(theta):
+            raise ValueError(f"Record.theta_deg must be finite [deg], got {self.theta_deg!r}")
+        meta = {}
+        for k, v in dict(self.meta).items():
+            k = str(k)
+            v = str(v)
+            if not _KEY.match(k) or k in _REQUIRED or k in COLUMNS:
+                raise ValueError(f"Record.meta: invalid or reserved key {k!r}")
+            if "\n" in v or "\r" in v:
+                raise ValueError(f"Record.meta[{k!r}] must be a single line")
+            meta[k] = v.strip()
+        object.__setattr__(self, "t_s", t)
+        object.__setattr__(self, "attitude_urad", a)
+        object.__setattr__(self, "fs_hz", fs)
+        object.__setattr__(self, "theta_deg", theta)
+        object.__setattr__(self, "meta", meta)
+        if self.path is not None:
+            object.__setattr__(self, "path", Path(self.path))
+
+    @property
+    def n_samples(self) -> int:
+        return int(self.t_s.size)
+
+    @property
+    def duration_s(self) -> float:
+        """n / fs [s]."""
+        return self.n_samples / self.fs_hz
+
+    @property
+    def name(self) -> str:
+        """The file's path as given, or ``"<record>"`` for one built in memory."""
+        return str(self.path) if self.path is not None else "<record>"
+
+    @property
+    def label(self) -> str:
+        """A short label for figures: the file's name, or ``"<record>"``."""
+        return self.path.name if self.path is not None else "<record>"
