@@ -35,6 +35,12 @@ def _flat(nested: dict) -> dict:
     return out
 
 
+def _fit(out, *args):
+    """``identify fit ARGS --out OUT --no-plots --quiet``: the process and its fit.json."""
+    p = _run("fit", *args, "--out", str(out), "--no-plots", "--quiet")
+    return p, _strict((out / "fit.json").read_text())
+
+
 def test_default_fit_on_the_independent_record(tmp_path):
     """The README's main job, with every default, on the record made by the independent
     NumPy/SciPy implementation (80 Hz, its own truth): the misfit falls by more than
@@ -42,10 +48,7 @@ def test_default_fit_on_the_independent_record(tmp_path):
     truth in the record's header."""
     rec_path = ROOT / "data" / "records" / "independent_theta0_80hz.csv"
     out = tmp_path / "fit"
-    _run(
-        "fit", "--theta", "0", "--record", str(rec_path), "--out", str(out), "--no-plots", "--quiet"
-    )
-    fit = _strict((out / "fit.json").read_text())
+    _, fit = _fit(out, "--theta", "0", "--record", str(rec_path))
     meta = read_record(rec_path).meta
     truth = {}
     for g in ("alpha_IP1", "alpha_T1", "h_IP1", "h_T1"):
@@ -123,8 +126,8 @@ def test_starts_and_seed_reach_the_fit(tmp_path):
     """``--starts N --seed S`` are used: fit.json's multi-start report has N starts drawn
     with seed S, and the best of them started the fit."""
     out = tmp_path / "fit"
-    _run(
-        "fit",
+    _, fit = _fit(
+        out,
         "--theta",
         "0",
         "--model",
@@ -139,12 +142,7 @@ def test_starts_and_seed_reach_the_fit(tmp_path):
         "4",
         "--max-iter",
         "3",
-        "--out",
-        str(out),
-        "--no-plots",
-        "--quiet",
     )
-    fit = _strict((out / "fit.json").read_text())
     ms = fit["multistart"]
     assert ms["starts"] == 3 and ms["seed"] == 5 and len(ms["objective"]) == 3
     assert ms["objective"][ms["best"]] == min(o for o in ms["objective"] if o is not None)
@@ -235,20 +233,15 @@ def test_fit_says_when_it_does_not_explain_the_record(tmp_path, free, adequate):
     With all 13 free it is explained (linear fast path for speed; it agrees with the
     nonlinear model to 1e-4, far below the misfit the held parameters leave)."""
     out = tmp_path / "fit"
-    p = _run(
-        "fit",
+    p, fit = _fit(
+        out,
         "--theta",
         "0",
         "--model",
         "linear",
         "--free",
         free,
-        "--out",
-        str(out),
-        "--no-plots",
-        "--quiet",
     )
-    fit = _strict((out / "fit.json").read_text())
     q = fit["fit_quality"]
     assert fit["adequate"] is adequate
     if adequate:
