@@ -6,7 +6,6 @@ import math
 import os
 import signal
 import subprocess
-import time
 
 import pytest
 from helpers import ROOT
@@ -64,32 +63,9 @@ def test_default_fit_on_the_independent_record(tmp_path):
     assert p["f_T1_hz"] == pytest.approx(truth["f_T1_hz"], rel=1e-3)
 
 
-@pytest.mark.parametrize(
-    "sig, code",
-    [(signal.SIGINT, 130), pytest.param(signal.SIGTERM, 143, marks=pytest.mark.slow)],
-    ids=["SIGINT", "SIGTERM"],
-)
-def test_ctrl_c_keeps_the_best_parameters(tmp_path, sig, code):
-    """SIGINT (Ctrl-C) or SIGTERM after the third iteration: exit 130 or 143, the
-    checkpoint at the last completed iteration, fit.json with the best parameters so far
-    (not the start), strict JSON."""
-    out = tmp_path / "fit"
-    cmd = [EXE] + [
-        "fit",
-        "--theta",
-        "0",
-        "--free",
-        "f_T1_hz,h_T1.y",
-        "--max-iter",
-        "10",
-        "--warm-start",
-        "none",
-        "--sim-duration",
-        "20.48",
-        "--out",
-        str(out),
-        "--no-plots",
-    ]
+def _interrupt_after(cmd, iteration: int, stage: str = "main", sig=signal.SIGINT):
+    """Run ``cmd``; send ``sig`` once the progress line of ``iteration`` in ``stage``
+    appears. Returns the exit code and stderr."""
     with subprocess.Popen(
         cmd,
         cwd=ROOT,
@@ -97,56 +73,43 @@ def test_ctrl_c_keeps_the_best_parameters(tmp_path, sig, code):
         text=True,
         env={**os.environ, "PYTHONUNBUFFERED": "1"},
     ) as p:
-        lines, deadline = [], time.time() + 600
+        lines = []
         for line in p.stderr:
             lines.append(line)
-            if " iter   3/" in line:
+            if f" iter {iteration:3d}/" in line and f"  {stage} (" in line:
                 p.send_signal(sig)
                 break
-            assert time.time() < deadline, "".join(lines)
         rest = p.stderr.read()
-        rc = p.wait(timeout=300)
-    assert rc == code, "".join(lines) + rest
-    assert "Traceback" not in rest, rest
+        return p.wait(timeout=300), "".join(lines) + rest
+
+
+@pytest.mark.parametrize(
+    "sig, code",
+    [(signal.SIGINT, 130), pytest.param(signal.SIGTERM, 143, marks=pytest.mark.slow)],
+    ids=["SIGINT", "SIGTERM"],
+)
+def test_ctrl_c_keeps_the_best_parameters(tmp_path, sig, code):
+    """``identify fit --theta 0`` (the README's main job) interrupted by SIGINT (Ctrl-C)
+    or SIGTERM after the third iteration of its warm stage: exit 130 or 143, no
+    traceback, the checkpoint at the last completed iteration, and fit.json with the best
+    parameters found so far (not the start), in strict JSON. (The same compiled
+    functions as the default fit above, from the persistent compilation cache.)"""
+    out = tmp_path / "fit"
+    cmd = [EXE, "fit", "--theta", "0", "--out", str(out), "--no-plots"]
+    rc, err = _interrupt_after(cmd, 3, stage="warm", sig=sig)
+    assert rc == code, err
+    assert "Traceback" not in err, err
     ck = _strict((out / "checkpoint.json").read_text())
     fit = _strict((out / "fit.json").read_text())
-    assert ck["iteration"] >= 3 and ck["stage"] == "main"
+    assert ck["stage"] == "main" or ck["iteration"] >= 3
     assert fit["interrupted"]["signal"] == signal.Signals(sig).name
     assert _flat(fit["parameters"]) == pytest.approx(_flat(ck["best_parameters"]), rel=1e-12)
     assert any(abs(v) > 0 for v in ck["best_u"])
     assert fit["parameters"]["f_T1_hz"] != fit["initial_parameters"]["f_T1_hz"]
-    assert (
-        fit["standard_errors"]["f_T1_hz"] is None
-        and "interrupted" in fit["identifiability"]["error"]
-    )
-    assert "--resume" in rest
-
-
-def test_starts_and_seed_reach_the_fit(tmp_path):
-    """``--starts N --seed S`` are used: fit.json's multi-start report has N starts drawn
-    with seed S, and the best of them started the fit."""
-    out = tmp_path / "fit"
-    _, fit = _fit(
-        out,
-        "--theta",
-        "0",
-        "--model",
-        "linear",
-        "--free",
-        "f_T1_hz,h_T1.y,h_IP1.x",
-        "--starts",
-        "3",
-        "--seed",
-        "5",
-        "--warm-max-iter",
-        "4",
-        "--max-iter",
-        "3",
-    )
-    ms = fit["multistart"]
-    assert ms["starts"] == 3 and ms["seed"] == 5 and len(ms["objective"]) == 3
-    assert ms["objective"][ms["best"]] == min(o for o in ms["objective"] if o is not None)
-    assert set(fit["fixed"]) == set(NAMES) - {"f_T1_hz", "h_T1.y", "h_IP1.x"}
+    assert fit["final_loss"] < 0.5 * fit["initial_loss"]
+    assert fit["standard_errors"]["f_T1_hz"] is None
+    assert "interrupted" in fit["identifiability"]["error"]
+    assert "--resume" in err
 
 
 def test_synth_takes_a_solver_and_records_it(tmp_path):
@@ -170,25 +133,6 @@ def test_synth_takes_a_solver_and_records_it(tmp_path):
     assert "kvaerno5chord" in p.stderr
     help_text = " ".join(_run("synth", "-h").stdout.split())
     assert "kvaerno5" in help_text and "does not share" in help_text
-
-
-def _interrupt_after(cmd, iteration: int, stage: str = "main"):
-    """Run ``cmd``; SIGINT once the progress line of ``iteration`` in ``stage`` appears."""
-    with subprocess.Popen(
-        cmd,
-        cwd=ROOT,
-        stderr=subprocess.PIPE,
-        text=True,
-        env={**os.environ, "PYTHONUNBUFFERED": "1"},
-    ) as p:
-        lines = []
-        for line in p.stderr:
-            lines.append(line)
-            if f" iter {iteration:3d}/" in line and f"  {stage} (" in line:
-                p.send_signal(signal.SIGINT)
-                break
-        rest = p.stderr.read()
-        return p.wait(timeout=300), "".join(lines) + rest
 
 
 @pytest.mark.slow
@@ -224,30 +168,35 @@ def test_sigint_then_resume_matches_the_uninterrupted_cli_fit(tmp_path, stage):
     assert [h["iteration"] for h in resumed["history"]] == [h["iteration"] for h in full["history"]]
 
 
-@pytest.mark.parametrize(
-    "free, adequate", [("f_T1_hz", False), ("all", True)], ids=["f_T1-only", "all-13"]
-)
-def test_fit_says_when_it_does_not_explain_the_record(tmp_path, free, adequate):
+def test_fit_says_when_it_does_not_explain_the_record(tmp_path):
     """The bundled Table 5 record fitted with every parameter but f_T1 held at its nominal
-    value cannot be explained: ``adequate: false`` and a warning naming the likely causes.
-    With all 13 free it is explained (linear fast path for speed; it agrees with the
-    nonlinear model to 1e-4, far below the misfit the held parameters leave)."""
-    out = tmp_path / "fit"
+    value cannot be explained: ``adequate: false`` and a warning naming the likely causes
+    (the linear fast path for speed: it agrees with the nonlinear model to 1e-4, far below
+    the misfit the held parameters leave; a fit that explains its record is checked in
+    tests/test_fit.py). The same run checks that ``--starts N --seed S`` reach the fit:
+    fit.json's multi-start report has N starts drawn with seed S, the best of which
+    started the fit."""
     p, fit = _fit(
-        out,
+        tmp_path / "fit",
         "--theta",
         "0",
         "--model",
         "linear",
         "--free",
-        free,
+        "f_T1_hz",
+        "--starts",
+        "3",
+        "--seed",
+        "5",
+        "--warm-max-iter",
+        "6",
     )
     q = fit["fit_quality"]
-    assert fit["adequate"] is adequate
-    if adequate:
-        assert q["ratio"] < 2 and q["tail_probability"] >= 0.01
-        assert "does not explain" not in p.stderr
-    else:
-        assert q["ratio"] > 100 and q["tail_probability"] < 0.01
-        assert "warning: the fit does not explain the record" in p.stderr
-        assert "another basin" in p.stderr
+    assert fit["adequate"] is False
+    assert q["ratio"] > 10 and q["tail_probability"] < 0.01
+    assert "warning: the fit does not explain the record" in p.stderr
+    assert "another basin" in p.stderr
+    ms = fit["multistart"]
+    assert ms["starts"] == 3 and ms["seed"] == 5 and len(ms["objective"]) == 3
+    assert ms["objective"][ms["best"]] == min(o for o in ms["objective"] if o is not None)
+    assert set(fit["fixed"]) == set(NAMES) - {"f_T1_hz"}

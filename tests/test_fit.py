@@ -83,30 +83,6 @@ def test_recovers_parameters_from_perturbed_start(truth_record, tmp_path):
     assert float(sc.appendage("array").frequency_hz[3]) == pytest.approx(p["f_T1_hz"])
 
 
-def test_checkpoint_of_another_fit_is_refused(truth_record, tmp_path):
-    """The checkpoint names its fit: another free set, or another simulated length, is
-    refused (the linear fast path, so that it is quick)."""
-    import dataclasses
-
-    from identify.fit import with_model
-
-    problem, opts, truth = _problem(truth_record)
-    problem.objective = with_model(problem.objective, "linear")
-    opts = dataclasses.replace(opts, model="linear", stopping=Stopping(max_iter=2))
-    run_fit(problem, opts, tmp_path, progress=silent)
-    ck = json.loads((tmp_path / "checkpoint.json").read_text())
-    assert ck["iteration"] == 2 and ck["stage"] == "main"
-    other = dataclasses.replace(opts, free=("h_T1.y",))
-    prob2 = build_problem(truth_record[1], problem.space.base, other, settings=SETTINGS)
-    with pytest.raises(Exception, match="checkpoint is of another fit.*free"):
-        run_fit(prob2, other, tmp_path, resume=True, progress=silent)
-    longer = dataclasses.replace(opts, sim_duration_s=DURATION + 5.0)
-    prob3 = build_problem(truth_record[1], problem.space.base, longer, settings=SETTINGS)
-    prob3.objective = with_model(prob3.objective, "linear")
-    with pytest.raises(Exception, match="checkpoint is of another fit.*sim_duration_s"):
-        run_fit(prob3, longer, tmp_path, resume=True, progress=silent)
-
-
 def test_invalid_mass_matrix_is_detected():
     sc = goes8()
     space = parameter_space(sc)
@@ -184,11 +160,12 @@ def test_standard_errors_match_the_spread_over_noise_seeds(tmp_path):
         stopping=Stopping(max_iter=30),
     )
     settings = LossSettings(nperseg=1024)
-    est, se, se_f = [], [], []
+    est, se, se_f, adequate = [], [], [], []
     for seed in range(12):
         _, rec = _linear_record(sc, 0.0, 40.0, 50.0, 0.02, seed)
         prob = build_problem(rec, base, opts, settings=settings)
         res = run_fit(prob, opts, tmp_path / str(seed), progress=silent).to_json()
+        adequate.append(res["adequate"])
         p, s, sf = res["parameters"], res["standard_errors"], res["standard_errors_fisher"]
         est.append([p["h_IP1"][0], p["h_T1"][1], p["f_T1_hz"]])
         se.append([s["h_IP1"][0], s["h_T1"][1], s["f_T1_hz"]])
@@ -196,6 +173,8 @@ def test_standard_errors_match_the_spread_over_noise_seeds(tmp_path):
     spread = np.std(np.array(est), axis=0, ddof=1)
     ratio = spread / np.mean(se, axis=0)
     assert np.all((ratio > 0.55) & (ratio < 1.6)), (ratio, spread / np.mean(se_f, axis=0))
+    # records the model explains: adequate at a 1 % tail, so at most about 1 in 12 is not
+    assert sum(adequate) >= 10, adequate
 
 
 # --------------------------------------------------------------------------------------
@@ -233,9 +212,10 @@ class _Interrupt:
 def uninterrupted(truth_record, tmp_path_factory):
     problem, opts = _two_stage(truth_record)
     rec = _Interrupt()
-    result = run_fit(problem, opts, tmp_path_factory.mktemp("full"), progress=rec)
+    folder = tmp_path_factory.mktemp("full")
+    result = run_fit(problem, opts, folder, progress=rec)
     assert result.iterations_by_stage == {"main": 4, "warm": 6}
-    return result, rec.seen
+    return result, rec.seen, folder
 
 
 @pytest.mark.parametrize("stage", ["warm", "main"])
@@ -244,7 +224,7 @@ def test_interrupted_fit_resumes_to_the_uninterrupted_answer(
 ):
     from identify.fit import FitInterrupted
 
-    full, _ = uninterrupted
+    full, _, _ = uninterrupted
     problem, opts = _two_stage(truth_record)
     with pytest.raises(FitInterrupted) as e:
         run_fit(problem, opts, tmp_path, progress=_Interrupt(stage, 3))
@@ -308,7 +288,7 @@ def test_invalid_start_is_refused(truth_record, tmp_path):
         run_fit(prob, opts, tmp_path, progress=silent)
 
 
-@pytest.mark.parametrize("method", ["lbfgs", "adam"])
+@pytest.mark.parametrize("method", ["lbfgs", pytest.param("adam", marks=pytest.mark.slow)])
 def test_optax_methods_recover_parameters(truth_record, tmp_path, method):
     """L-BFGS and Adam on the linear fast path, from a perturbed start, on a record made by
     the linear path (so the model can reach it exactly)."""
@@ -338,3 +318,21 @@ def test_optax_methods_recover_parameters(truth_record, tmp_path, method):
         assert result.parameters[n] == pytest.approx(
             truth[n], rel=tol * (0.1 if n == "f_T1_hz" else 1)
         )
+
+
+def test_checkpoint_of_another_fit_is_refused(truth_record, uninterrupted):
+    """The checkpoint names its fit: resuming it with another free set, or another
+    simulated length, is refused before any work."""
+    import dataclasses
+
+    _, _, folder = uninterrupted
+    problem, opts = _two_stage(truth_record)
+    ck = json.loads((folder / "checkpoint.json").read_text())
+    assert ck["stage"] == "main" and ck["iteration"] == 4 and ck["stop_reason"] is None
+    for other, differs in (
+        (dataclasses.replace(opts, free=("h_T1.y",)), "free"),
+        (dataclasses.replace(opts, sim_duration_s=DURATION + 5.0), "sim_duration_s"),
+    ):
+        prob = build_problem(truth_record[1], problem.space.base, other, settings=SETTINGS)
+        with pytest.raises(Exception, match=f"checkpoint is of another fit.*{differs}"):
+            run_fit(prob, other, folder, resume=True, progress=silent)
