@@ -302,20 +302,25 @@ def residuals(sim_urad, rec, fs_hz: float, settings: LossSettings | None = None,
     return spectra_residuals(auto, coh, rs, s)
 
 
-def spectra_residuals(auto, coherency, rs: RecordSpectra, settings: LossSettings):
+def spectra_residuals(auto, coherency, rs: RecordSpectra, settings: LossSettings, *, xp=jnp):
     """The residual vector of :func:`residuals` from the other side's band spectra: its
     auto-PSDs ``auto`` (3, nb) [microrad^2/Hz] and coherencies ``coherency`` (3, nb),
-    against the record spectra ``rs``. The one place the residual is defined."""
+    against the record spectra ``rs``. The one place the residual is defined.
+
+    ``xp=numpy`` weighs and stacks the differences on the host (for a quantity computed
+    once, such as the record's noise scale) instead of in the traced graph."""
     s = settings
     nb = rs.f_hz.shape[0]
-    w = jnp.asarray(s.axis_weights, dtype=jnp.result_type(auto))[:, None]
-    reg = auto + rs.floor[:, None]
-    r_auto = w * (jnp.log(reg) - jnp.log(rs.psd + rs.floor[:, None])) / np.sqrt(nb)
-    parts = [r_auto.ravel()]
+    d_auto = jnp.log(auto + rs.floor[:, None]) - jnp.log(rs.psd + rs.floor[:, None])
+    d_coh = coherency - rs.coherency
+    if xp is np:
+        d_auto, d_coh = np.asarray(d_auto), np.asarray(d_coh)
+    w = xp.asarray(s.axis_weights, dtype=d_auto.dtype)[:, None]
+    parts = [(w * d_auto / np.sqrt(nb)).ravel()]
     if s.cross_terms:
-        d = (coherency - rs.coherency) * (s.cross_weight / np.sqrt(nb))
-        parts += [jnp.real(d).ravel(), jnp.imag(d).ravel()]
-    return jnp.concatenate(parts)
+        d = d_coh * (s.cross_weight / np.sqrt(nb))
+        parts += [xp.real(d).ravel(), xp.imag(d).ravel()]
+    return xp.concatenate(parts)
 
 
 def loss(sim_urad, rec, fs_hz: float, settings: LossSettings | None = None, *, sensor=None):

@@ -148,7 +148,7 @@ def record_noise_scale(
     a, b = rec_urad[:n], rec_urad[n : 2 * n]
     sb = precompute(b, fs_hz, settings, sensor=sensor)
     sa = precompute(a, fs_hz, settings, sensor=sensor)
-    r = np.asarray(spectra_residuals(sa.psd, sa.coherency, sb, settings))
+    r = spectra_residuals(sa.psd, sa.coherency, sb, settings, xp=np)
     return max(float(np.sqrt(np.mean(r**2))) / 2.0, 1e-6)
 
 

@@ -38,8 +38,9 @@ class StepInfo:
     """``u`` is a physically valid model that the simulation solved."""
     note: str
     grad_norm: float
-    optimiser: dict[str, float] = dataclasses.field(default_factory=dict)
-    """Scalars to checkpoint (LM: ``mu``, ``nu``)."""
+    optimiser: dict[str, Any] = dataclasses.field(default_factory=dict)
+    """What the checkpoint needs to continue exactly (LM: ``mu``, ``nu`` and, after a
+    step, the whole state: residual, Jacobian, cost)."""
 
 
 def data_misfit_of(obj: Objective, r) -> float:
@@ -56,7 +57,25 @@ class LMStepper:
     def __init__(self, obj: Objective, opts: FitOptions):
         self.obj, self.max_step = obj, opts.lm.max_step
 
-    def init(self, u, optimiser: dict[str, float]) -> LMState:
+    def init(self, u, optimiser: dict[str, Any]) -> LMState:
+        saved = optimiser.get("state")
+        if saved is not None:
+            # The state as the last completed step left it, not recomputed: a Jacobian
+            # evaluated by another compiled function can differ in its last bits, and the
+            # weak directions of this problem would carry that into the result.
+            f64 = jnp.float64
+            return LMState(
+                u=jnp.asarray(u, dtype=f64),
+                r=jnp.asarray(saved["r"], dtype=f64),
+                cost=jnp.asarray(saved["cost"], dtype=f64),
+                J=jnp.asarray(saved["J"], dtype=f64),
+                mu=jnp.asarray(optimiser["mu"], dtype=f64),
+                nu=jnp.asarray(optimiser["nu"], dtype=f64),
+                ok=jnp.asarray(saved["ok"]),
+                accepted=jnp.asarray(True),
+                invalid_proposal=jnp.asarray(False),
+                grad_norm=jnp.asarray(saved["grad_norm"], dtype=f64),
+            )
         # mu and nu as float64 arrays: Python floats would be static under filter_jit and
         # recompile for every value.
         mu0 = jnp.asarray(optimiser["mu"], dtype=jnp.float64)
@@ -85,7 +104,23 @@ class LMStepper:
             valid=bool(s.ok),
             note=note,
             grad_norm=float(s.grad_norm),
-            optimiser={"mu": float(s.mu), "nu": float(s.nu)},
+            optimiser={
+                "mu": float(s.mu),
+                "nu": float(s.nu),
+                **(
+                    {}
+                    if previous is None
+                    else {
+                        "state": {
+                            "r": np.asarray(s.r).tolist(),
+                            "J": np.asarray(s.J).tolist(),
+                            "cost": float(s.cost),
+                            "ok": bool(s.ok),
+                            "grad_norm": float(s.grad_norm),
+                        }
+                    }
+                ),
+            },
         )
 
     def progress_note(self, info: StepInfo) -> str:
