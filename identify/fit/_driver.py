@@ -192,8 +192,9 @@ class _Fit:
                 ck = None
             else:
                 mu0 = 10 * self.warm["final_mu"] if self.warm else opts.lm.mu0
+                main = stepper_for(obj, opts, opts.method)
                 state, info, reason = self._stage(
-                    stepper_for(obj, opts, opts.method),
+                    main,
                     obj,
                     "main",
                     u,
@@ -203,7 +204,7 @@ class _Fit:
                 )
                 if opts.method == "lm":
                     self.J = np.asarray(state.J)
-        converged = reason.startswith(stepper_for_name(opts.method)) and info.valid
+        converged = reason.startswith(main.converging) and info.valid
         accepted = any(h["accepted"] for h in self.history if h["iteration"] > 0)
         if converged and not accepted and not reason.startswith("gradient"):
             converged = False
@@ -336,10 +337,3 @@ def result_u(fit: _Fit) -> np.ndarray:
     if fit.best_u is not None:
         return fit.best_u
     return np.zeros(fit.problem.space.n_free)
-
-
-def stepper_for_name(method: str) -> tuple[str, ...]:
-    """The stop reasons that mean convergence for ``method``."""
-    from ._steppers import LMStepper, OptaxStepper
-
-    return LMStepper.converging if method == "lm" else OptaxStepper.converging
