@@ -8,15 +8,9 @@ from pathlib import Path
 
 from identify._errors import UserError
 from identify.commands import _args
-from identify.fit import FitOptions, LMSettings, MultiStart, OptaxSettings, Stopping, WarmStart
+from identify.fit import FitOptions, MultiStart, OptaxSettings, Stopping, WarmStart
 
-_STOP, _WARM, _LM, _OPTAX, _MULTI = (
-    Stopping(),
-    WarmStart(),
-    LMSettings(),
-    OptaxSettings(),
-    MultiStart(),
-)
+_STOP, _WARM, _OPTAX, _MULTI = Stopping(), WarmStart(), OptaxSettings(), MultiStart()
 
 
 def register(subparsers) -> None:
@@ -151,6 +145,7 @@ def run(args) -> int:
     from identify.records import read_record, record_for_fit
     from identify.resources import check_memory, simulation_bytes
     from identify.spacecraft import load_default_spacecraft, read_start_values
+    from identify.synthesis import state_size
 
     opts = options_from_args(args)
     rec_path = Path(args.record) if args.record else default_record(args.theta)
@@ -164,7 +159,7 @@ def run(args) -> int:
         span = raw.duration_s
     base = load_default_spacecraft()
     duration = args.sim_duration or span
-    n_state = 2 * (6 + sum(a.n_modes for a in base.appendages) + base.n_joints) + 4
+    n_state = state_size(base)
     n_samples = int(duration * args.fs_model) + 1
     check_memory(
         max(
