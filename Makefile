@@ -3,7 +3,7 @@ PY ?= python3
 VENV ?= .venv
 BIN := $(VENV)/bin
 
-.PHONY: setup run test test-slow bench records clean
+.PHONY: setup run test test-slow bench records records-flight clean
 
 setup: $(VENV)/.installed
 
@@ -30,6 +30,10 @@ bench: setup
 
 records: setup
 	PATH=$(abspath $(BIN)):$$PATH bash data/records/make_records.sh
+
+# Flight-like records from the independent NumPy/SciPy model (data/README.md).
+records-flight: setup
+	PATH=$(abspath $(BIN)):$$PATH bash data/records/make_flight_like.sh
 
 clean:
 	rm -rf $(VENV) runs .pytest_cache
