@@ -46,4 +46,5 @@ from ._spacecraft_file import spacecraft_to_dict as spacecraft_to_dict
 from ._spacecraft_file import write_bytes_atomic as write_bytes_atomic
 from ._spacecraft_file import write_text_atomic as write_text_atomic
 from ._steady import periodic_state as periodic_state
+from ._steady import step_period as step_period
 from ._toml import dumps_toml as dumps_toml

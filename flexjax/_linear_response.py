@@ -155,7 +155,9 @@ def frequency_response(
     b = jnp.sum(B, axis=1) if joint is None else B[:, joint]
     s = 2j * jnp.pi * jnp.atleast_1d(jnp.asarray(f_hz, dtype=float))
     eye = jnp.eye(A.shape[0], dtype=complex)
-    X = jax.vmap(lambda sk: jnp.linalg.solve(sk * eye - A, b.astype(complex)))(s)
+    # One solve per frequency (few): a vmapped, batched LAPACK solve parallelises over the
+    # batch on XLA's intra-op pool, which can deadlock under an outer vmap or lax.map.
+    X = jnp.stack([jnp.linalg.solve(s[k] * eye - A, b.astype(complex)) for k in range(s.shape[0])])
     return X @ C.T.astype(complex)
 
 

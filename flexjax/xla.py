@@ -9,13 +9,22 @@ backend starts).
   ``expm`` and products inside ``lax.map``) deadlocks at run time: every thread idle,
   ``block_until_ready`` never returns (reproducible in a bare script, 2 cores). With the
   concurrency-optimised scheduler off it runs; no measurable cost elsewhere.
+- ``--xla_cpu_multi_thread_eigen=false``: the vmapped Levenberg-Marquardt steps of the
+  global stage (``identify.fit._global``: batched complex solves, under ``vmap``)
+  intermittently wedge XLA's Eigen thread pool the same way (one record in eight hung in
+  a 16-record run here); single-threaded Eigen avoids it, as PyAutoFit found for their
+  vmap graphs (github.com/PyAutoLabs/PyAutoFit issue 1530). The project's arrays are
+  small (14 x 14, 43 x 13), so Eigen's threads bought nothing measurable.
 """
 
 from __future__ import annotations
 
 import os
 
-XLA_CPU_FLAGS = ("--xla_cpu_enable_concurrency_optimized_scheduler=false",)
+XLA_CPU_FLAGS = (
+    "--xla_cpu_enable_concurrency_optimized_scheduler=false",
+    "--xla_cpu_multi_thread_eigen=false",
+)
 
 
 def apply_xla_workarounds() -> None:

@@ -1,12 +1,14 @@
-"""The fit objective: PSD-matching residuals of a model against a record, plus a prior.
+"""The fit objective: spectral residuals of a model against a record, plus a prior.
 
 Stacked residual (what Levenberg-Marquardt minimises as ``0.5 |r|^2``):
 
     r(u) = [ r_data(u) / noise_scale ;  (u - u0) / prior_width ]
 
-``r_data`` are the residuals of :func:`identify.loss.residuals` (log-PSD and coherency
-differences over the band); ``noise_scale`` is their noise level estimated from the record
-before the fit (:func:`record_noise_scale`), so the data term counts as a chi-square and the
+``r_data`` are the residuals of the line-spectrum loss (:func:`identify.lines.line_residuals`:
+the lines at the step harmonics, already in units of their noise, ``noise_scale = 1``) or
+of the Welch loss (:func:`identify.loss.residuals`: log-PSD and coherency differences over
+the band, ``noise_scale`` their noise level estimated from the record before the fit,
+:func:`record_noise_scale`). Either way the data term counts as a chi-square and the
 prior (Gaussian, centred on the start, i.e. the finite-element values) only decides the
 directions the record does not determine. The *data misfit* reported everywhere is
 ``0.5 |r_data|^2`` (the loss of the records issue), without the prior.
@@ -23,6 +25,14 @@ import numpy as np
 import flexjax as fj
 from flexjax.spectra import remove_polynomial, welch
 
+from .lines import (
+    LineSettings,
+    RecordLines,
+    linear_lines,
+    lines_residuals_from_amplitudes,
+    model_lines,
+    step_rate_of,
+)
 from .loss import (
     LossSettings,
     RecordSpectra,
@@ -33,7 +43,11 @@ from .loss import (
 )
 from .parameters import ParameterSpace
 
-MODELS = ("nonlinear", "linear")
+MODELS = ("nonlinear", "linear", "frozen")
+"""``nonlinear``: the stiff simulation; ``linear``: the exact linear fast path, following
+the array's turn; ``frozen``: the linear model held at the record's mean array angle,
+whose lines come straight from its transfer function (the global stage's model; for
+studies of the fit itself, microseconds a model)."""
 
 
 class Objective(eqx.Module):
@@ -51,19 +65,30 @@ class Objective(eqx.Module):
     """Noise level of one data residual (record estimate) [-]."""
     settings: LossSettings
     duration_s: float = eqx.field(static=True)
+    """Simulated duration [s]."""
     fs_hz: float = eqx.field(static=True)
     model: str = eqx.field(static=True, default="nonlinear")
     config: fj.SolverConfig = eqx.field(static=True, default_factory=fj.SolverConfig)
+    lines: RecordLines | None = None
+    """The record's lines at the step harmonics (:mod:`identify.lines`): the data of the
+    line-spectrum loss, and of the global search whichever loss is fitted."""
+    line_settings: LineSettings = eqx.field(default_factory=LineSettings)
+    loss: str = eqx.field(static=True, default="welch")
+    """``lines`` (residuals of :func:`identify.lines.line_residuals`) or ``welch``
+    (:func:`identify.loss.residuals` against ``spectra``)."""
 
     def attitude_urad(self, u, *, forward_mode: bool = False):
         """Model attitude [microrad] (n, 3) and whether the model was valid and solved."""
         sc = self.space.spacecraft(u)
         valid = mass_matrix_ok(sc, self.theta0)
-        if self.model == "linear":
-            from flexjax import linear_steady_response
-
-            att = linear_steady_response(
-                sc, self.theta0, duration_s=self.duration_s, fs_hz=self.fs_hz
+        if self.model in ("linear", "frozen"):
+            frozen = self.model == "frozen"
+            att = fj.linear_steady_response(
+                sc,
+                self.theta_mean if frozen else self.theta0,
+                duration_s=self.duration_s,
+                fs_hz=self.fs_hz,
+                track_angle=not frozen,
             ).attitude_urad
             ok = valid
         else:
@@ -87,14 +112,35 @@ class Objective(eqx.Module):
     def reverse_mode(self) -> bool:
         """Whether the model can be differentiated in reverse mode (the linear path and
         diffrax's solvers; the default nonlinear solver, kvaerno5chord, is forward only)."""
-        return self.model == "linear" or not isinstance(
+        return self.model != "nonlinear" or not isinstance(
             fj.default_adjoint(self.config), diffrax.ForwardMode
         )
 
-    def data_residuals(self, u, *, forward_mode: bool = False):
+    @property
+    def theta_mean(self) -> jnp.ndarray:
+        """The commanded array angle at the middle of the simulated record [rad], (1,)."""
+        sc = self.space.base
+        step = sum(a.motor.step for a in sc.articulated) / max(sc.n_joints, 1)
+        return self.theta0 + 0.5 * self.duration_s * step_rate_of(sc) * step
+
+    def model_lines(self, u, *, forward_mode: bool = False):
+        """(K, 3) complex amplitudes [microrad] of the model at the record's harmonics
+        (:mod:`identify.lines`) and whether the model was valid and solved."""
+        if self.model == "frozen":
+            sc = self.space.spacecraft(u)
+            m = linear_lines(sc, self.theta_mean, self.lines, self.line_settings)
+            ok = mass_matrix_ok(sc, self.theta0) & jnp.all(jnp.isfinite(m))
+            return jnp.where(ok, m, 0.0), ok
         att, ok = self.attitude_urad(u, forward_mode=forward_mode)
-        r = residuals(att, self.spectra, self.fs_hz, self.settings)
-        return r, ok
+        m = model_lines(att, self.lines, step_rate_of(self.space.base), self.line_settings)
+        return m, ok
+
+    def data_residuals(self, u, *, forward_mode: bool = False):
+        if self.loss == "lines":
+            m, ok = self.model_lines(u, forward_mode=forward_mode)
+            return lines_residuals_from_amplitudes(m, self.lines), ok
+        att, ok = self.attitude_urad(u, forward_mode=forward_mode)
+        return residuals(att, self.spectra, self.fs_hz, self.settings), ok
 
     def stacked(self, u, *, forward_mode: bool = False):
         r, ok = self.data_residuals(u, forward_mode=forward_mode)

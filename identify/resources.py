@@ -51,3 +51,11 @@ def check_memory(estimate_bytes: int, what: str, *, limit_gb: float | None, hint
             f"{hint}; or raise the limit with --max-memory-gb if you know better",
             field="memory",
         )
+
+
+def global_search_bytes(fits: int, n_free: int, n_residuals: int = 64) -> int:
+    """Bytes the global stage holds for ``fits`` simultaneous LM fits (state, residual and
+    Jacobian, each about four times over in the compiled step) and its start draws (50 per
+    start)."""
+    per_fit = 8 * 4 * (n_residuals * (n_free + 2) + 4 * n_free)
+    return int(fits * per_fit + 50 * fits * n_free * 8)

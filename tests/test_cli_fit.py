@@ -168,8 +168,7 @@ def test_fit_says_when_it_does_not_explain_the_record(tmp_path):
     (the linear fast path for speed: it agrees with the nonlinear model to 1e-4, far below
     the misfit the held parameters leave; a fit that explains its record is checked in
     tests/test_fit.py). The same run checks that ``--starts N --seed S`` reach the fit:
-    fit.json's multi-start report has N starts drawn with seed S, the best of which
-    started the fit."""
+    fit.json's global-stage report has N starts per f_T1 value, drawn with seed S."""
     p, fit = _fit(
         tmp_path / "fit",
         "--theta",
@@ -190,7 +189,7 @@ def test_fit_says_when_it_does_not_explain_the_record(tmp_path):
     assert q["ratio"] > 10 and q["tail_probability"] < 0.01
     assert "warning: the fit does not explain the record" in p.stderr
     assert "another basin" in p.stderr
-    ms = fit["multistart"]
-    assert ms["starts"] == 3 and ms["seed"] == 5 and len(ms["objective"]) == 3
-    assert ms["objective"][ms["best"]] == min(o for o in ms["objective"] if o is not None)
+    g = fit["global_search"]
+    assert g["starts_per_point"] == 3 and g["seed"] == 5 and g["fits"] == 3
+    assert g["basins"][0]["objective"] == g["best_objective"]
     assert set(fit["fixed"]) == set(NAMES) - {"f_T1_hz"}

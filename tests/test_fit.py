@@ -9,7 +9,15 @@ import pytest
 from helpers import goes8
 
 import flexjax as fj
-from identify.fit import FitOptions, Stopping, WarmStart, build_problem, run_fit, silent
+from identify.fit import (
+    FitOptions,
+    GlobalSearch,
+    Stopping,
+    WarmStart,
+    build_problem,
+    run_fit,
+    silent,
+)
 from identify.loss import LossSettings
 from identify.objective import mass_matrix_ok
 from identify.parameters import parameter_space, read_values, with_values
@@ -44,12 +52,16 @@ def _problem(truth_record, perturb=(0.9, 1.1, 0.98)):
     for n, f in zip(FREE, perturb):
         start[n] = truth[n] * f
     base = with_values(truth_sc, jnp.asarray([start[n] for n in read_values(truth_sc)]))
-    # Near the truth already: the nonlinear LM alone (no linear warm start) is the test.
+    # Near the truth already: the nonlinear LM alone (no global stage, no linear warm
+    # start) is the test, on the Welch loss (12 s is too short to read the noise between
+    # the step harmonics that the line loss needs).
     opts = FitOptions(
         theta_deg=0.0,
         free=FREE,
+        loss="welch",
         stopping=Stopping(max_iter=8, ftol=1e-6),
         warm_start=WarmStart(enabled=False),
+        global_search=GlobalSearch(enabled=False),
     )
     return build_problem(rec, base, opts, settings=SETTINGS), opts, truth
 
@@ -103,20 +115,50 @@ def test_parameter_space_round_trip():
     assert math.isfinite(float(jnp.sum(u)))
 
 
-def test_multistart_is_vmapped_and_picks_the_best(truth_record):
+def test_global_stage_finds_the_basin_the_local_fit_misses(tmp_path):
+    """The record made by the independent NumPy/SciPy implementation with a truth far from
+    the finite-element values (theta = 90 deg, every IP1/T1 coefficient 1.5 times as far
+    from nominal as Table 5, f_T1 = 1.76 Hz, just below the third step harmonic; its
+    header has the truth). From the finite-element start the local fit alone ends in
+    another basin and says so (``adequate`` false); with the global stage (the default)
+    f_T1 lands within 0.1 % of the truth, the fit is adequate, and every parameter it
+    reports identifiable lies within 3 standard errors of the truth. The frozen model keeps
+    the test quick."""
     import dataclasses
 
-    from identify.fit import MultiStart, multistart
+    from identify.records import read_record, record_for_fit
+    from identify.spacecraft import load_default_spacecraft
 
-    problem, opts, truth = _problem(truth_record)
-    opts = dataclasses.replace(
-        opts, multistart=MultiStart(starts=3), warm_start=WarmStart(max_iter=6)
-    )
-    u, report = multistart(problem.objective, opts)
-    assert len(report["objective"]) == 3 and all(report["valid"])
-    assert report["objective"][report["best"]] == min(report["objective"])
-    # the perturbed start converges toward the truth under the linear path
-    assert problem.space.as_dict(u)["f_T1_hz"] == pytest.approx(truth["f_T1_hz"], rel=5e-3)
+    raw = read_record("data/records/far_theta90_100hz.csv")
+    rec = record_for_fit(raw, fs_model_hz=100.0)
+    truth = _header_truth(raw.meta)
+    opts = FitOptions(theta_deg=90.0, model="frozen", stopping=Stopping(max_iter=60))
+    base = load_default_spacecraft()
+    with_global = run_fit(build_problem(rec, base, opts), opts, tmp_path / "g", progress=silent)
+    local = dataclasses.replace(opts, global_search=GlobalSearch(enabled=False))
+    without = run_fit(build_problem(rec, base, local), local, tmp_path / "l", progress=silent)
+    g = with_global.global_search
+    assert g["fits"] == 41 * 4 and g["reached_best"] >= 1
+    assert with_global.parameters["f_T1_hz"] == pytest.approx(truth["f_T1_hz"], rel=1e-3)
+    assert with_global.uncertainty.adequate
+    unc = with_global.uncertainty
+    assert len(unc.identifiable) >= 5
+    for n in unc.identifiable:
+        err = abs(with_global.parameters[n] - truth[n])
+        assert err <= 3 * unc.standard_errors[n], (n, err, unc.standard_errors[n])
+    assert without.uncertainty.adequate is False
+    assert without.final_misfit > 100 * with_global.final_misfit
+    assert without.parameters["f_T1_hz"] != pytest.approx(truth["f_T1_hz"], rel=2e-3)
+
+
+def _header_truth(meta) -> dict:
+    """The 13 truth values of a record made by tests/reference (its truth_* header)."""
+    out = {}
+    for g in ("alpha_IP1", "alpha_T1", "h_IP1", "h_T1"):
+        for a, v in zip("xyz", meta[f"truth_{g}"].split(",")):
+            out[f"{g}.{a}"] = float(v)
+    out["f_T1_hz"] = float(meta["truth_f_T1_hz"])
+    return out
 
 
 def _linear_record(sc, theta_deg, duration, fs, noise, seed):
@@ -145,10 +187,12 @@ def test_white_noise_level_from_the_record():
     assert np.all(white_noise_rms(rec.attitude_urad, 100.0) > 1.5 * 0.03)
 
 
-def test_standard_errors_match_the_spread_over_noise_seeds(tmp_path):
+@pytest.mark.parametrize("loss", ["lines", "welch"])
+def test_standard_errors_match_the_spread_over_noise_seeds(tmp_path, loss):
     """Fits of 12 records that differ only in their noise (linear path, 3 free
     parameters, the others and the prior centre at the truth, so that only noise moves the
-    estimates): the spread of the estimates against the reported standard errors."""
+    estimates): the spread of the estimates against the reported standard errors, for
+    both losses."""
     sc = goes8(variant="table5", theta_deg=0.0)
     base = sc
     free = ("h_IP1.x", "h_T1.y", "f_T1_hz")
@@ -156,7 +200,9 @@ def test_standard_errors_match_the_spread_over_noise_seeds(tmp_path):
         theta_deg=0.0,
         free=free,
         model="linear",
+        loss=loss,
         warm_start=WarmStart(enabled=False),
+        global_search=GlobalSearch(enabled=False),
         stopping=Stopping(max_iter=30),
     )
     settings = LossSettings(nperseg=1024)
@@ -306,7 +352,9 @@ def test_optax_methods_recover_parameters(truth_record, tmp_path, method):
         free=FREE,
         model="linear",
         method=method,
+        loss="welch",
         warm_start=WarmStart(enabled=False),
+        global_search=GlobalSearch(enabled=False),
         stopping=Stopping(max_iter=150 if method == "adam" else 60, ftol=1e-10, gtol=1e-9),
         optax=OptaxSettings(learning_rate=0.02),
     )

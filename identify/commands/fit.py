@@ -8,9 +8,9 @@ from pathlib import Path
 
 from identify._errors import UserError
 from identify.commands import _args
-from identify.fit import FitOptions, MultiStart, OptaxSettings, Stopping, WarmStart
+from identify.fit import FitOptions, GlobalSearch, OptaxSettings, Stopping, WarmStart
 
-_STOP, _WARM, _OPTAX, _MULTI = Stopping(), WarmStart(), OptaxSettings(), MultiStart()
+_STOP, _WARM, _OPTAX, _GLOBAL = Stopping(), WarmStart(), OptaxSettings(), GlobalSearch()
 
 
 def register(subparsers) -> None:
@@ -18,8 +18,10 @@ def register(subparsers) -> None:
         subparsers,
         "fit",
         help="fit the Table 5 parameters (IP1/T1 momentum coefficients, T1 frequency) to a record",
-        description="Gradient-based identification through the stiff simulation and the PSD "
-        "loss. Without --record, fits the bundled Table 5 record of the angle given.",
+        description="Gradient-based identification: a global stage finds the basin of the "
+        "global minimum, then Levenberg-Marquardt fits the linear fast path and the stiff "
+        "simulation to the record's lines at the step harmonics (or its Welch spectra, "
+        "--loss welch). Without --record, fits the bundled Table 5 record of the angle given.",
     )
     p.add_argument(
         "--record",
@@ -48,9 +50,27 @@ def register(subparsers) -> None:
     )
     p.add_argument(
         "--model",
-        choices=("nonlinear", "linear"),
+        choices=("nonlinear", "linear", "frozen"),
         default="nonlinear",
-        help="simulation used in the loss (default nonlinear; linear: the exact linear fast path)",
+        help="model used in the loss (default nonlinear; linear: the exact linear fast path; "
+        "frozen: the linear model held at the record's mean array angle, its lines from the "
+        "transfer function, for quick looks)",
+    )
+    p.add_argument(
+        "--loss",
+        choices=("lines", "welch"),
+        default=FitOptions.__dataclass_fields__["loss"].default,
+        help="data loss (default lines: auto and cross powers at the step harmonics, from a "
+        "tapered harmonic regression; welch: every bin of the 0.3-3 Hz Welch spectra)",
+    )
+    p.add_argument(
+        "--global",
+        dest="global_search",
+        choices=("profile", "none"),
+        default="profile",
+        help="global stage before the local fit (default profile: f_T1 profile x --starts "
+        "start points, every fit released, the best basin kept; none: start at the "
+        "finite-element values)",
     )
     p.add_argument(
         "--warm-start",
@@ -94,16 +114,16 @@ def register(subparsers) -> None:
     )
     for flag, kind, default, text in (
         ("--learning-rate", _args.positive, _OPTAX.learning_rate, "Adam step size in scaled units"),
-        ("--seed", _args.count, _MULTI.seed, "seed of the multi-start draws"),
+        ("--seed", _args.count, _GLOBAL.seed, "seed of the global stage's prior draws"),
     ):
         p.add_argument(flag, type=kind, default=default, help=f"{text} (default {default:g})")
     p.add_argument(
         "--starts",
         type=_args.positive_count,
-        default=_MULTI.starts,
+        default=_GLOBAL.starts,
         metavar="N",
-        help="multi-start: N linear-path LM fits vmapped over the FE start and N-1 draws "
-        "from the prior; the best seeds the fit (default 1)",
+        help="start points of the global stage per f_T1 value: the finite-element values "
+        f"and N-1 draws from the prior (default {_GLOBAL.starts})",
     )
     _args.add_memory_argument(p)
     p.add_argument("--resume", action="store_true", help="continue from the checkpoint in --out")
@@ -135,7 +155,10 @@ def options_from_args(args) -> FitOptions:
         sim_duration_s=args.sim_duration,
         stopping=Stopping(max_iter=args.max_iter, ftol=args.ftol, gtol=args.gtol),
         warm_start=WarmStart(enabled=args.warm_start == "linear", max_iter=args.warm_max_iter),
-        multistart=MultiStart(starts=args.starts, seed=args.seed),
+        loss=args.loss,
+        global_search=GlobalSearch(
+            enabled=args.global_search == "profile", starts=args.starts, seed=args.seed
+        ),
         optax=OptaxSettings(learning_rate=args.learning_rate),
     )
 
@@ -143,7 +166,7 @@ def options_from_args(args) -> FitOptions:
 def run(args) -> int:
     from identify.fit import FitInterrupted, Progress, build_problem, prepare_output_dir, run_fit
     from identify.records import read_record, record_for_fit
-    from identify.resources import check_memory, simulation_bytes
+    from identify.resources import check_memory, global_search_bytes, simulation_bytes
     from identify.spacecraft import load_default_spacecraft, read_start_values
     from identify.synthesis import state_size
 
@@ -162,16 +185,21 @@ def run(args) -> int:
     n_state = state_size(base)
     n_samples = int(duration * args.fs_model) + 1
     check_memory(
-        max(
-            simulation_bytes(n_samples, n_state, n_tangents=len(opts.free)),
-            args.starts * simulation_bytes(n_samples, 12, n_tangents=len(opts.free)),
-        ),
-        f"fitting {duration:g} s at {args.fs_model:g} Hz with {len(opts.free)} free parameters"
-        + (f" from {args.starts} starts" if args.starts > 1 else ""),
+        simulation_bytes(n_samples, n_state, n_tangents=len(opts.free)),
+        f"fitting {duration:g} s at {args.fs_model:g} Hz with {len(opts.free)} free parameters",
         limit_gb=args.max_memory_gb,
-        hint="fit a part of the record (--window START:END or --sim-duration S), run the "
-        "model at a lower rate (--fs-model), or use fewer --starts",
+        hint="fit a part of the record (--window START:END or --sim-duration S) or run the "
+        "model at a lower rate (--fs-model)",
     )
+    g = opts.global_search
+    if g.enabled:
+        fits = g.starts * (g.grid if "f_T1_hz" in opts.free else 1)
+        check_memory(
+            global_search_bytes(fits, len(opts.free)),
+            f"the global stage's {fits} fits ({g.grid} f_T1 values x --starts {g.starts})",
+            limit_gb=args.max_memory_gb,
+            hint="use fewer --starts",
+        )
     record = record_for_fit(raw, window_text=args.window, fs_model_hz=args.fs_model)
     out = (
         Path(args.out)
@@ -225,6 +253,25 @@ def summary(result, out: Path) -> None:
         f"{result.wall_s:.1f} s; converged: {result.converged} ({result.stop_reason})",
         file=sys.stderr,
     )
+    g = result.global_search
+    if g and "basins" in g:
+        runner = g.get("runner_up_objective")
+        print(
+            f"global stage: best basin reached by {g['reached_best']} of {g['fits']} fits "
+            f"({g['grid_points']} f_T1 values x {g['starts_per_point']} starts)"
+            + (
+                f"; the runner-up basin's objective is {runner / g['best_objective']:.3g}x the best"
+                if runner
+                else "; no other basin found"
+            ),
+            file=sys.stderr,
+        )
+    if result.step_rate_hz is not None:
+        print(
+            f"step rate from the record's lines: {result.step_rate_hz:.6f} Hz (model stepped at "
+            f"{result.model_step_rate_hz:.6f} Hz); loss: {result.loss}",
+            file=sys.stderr,
+        )
     unc = result.uncertainty
     if unc.error:
         print(unc.error, file=sys.stderr)
@@ -247,7 +294,7 @@ def summary(result, out: Path) -> None:
         print(
             f"warning: the fit does not explain the record: its misfit is {q['ratio']:.3g} times "
             f"what noise alone gives at the fitted model (tail probability "
-            f"{q['tail_probability']:.2g}). Likely causes: another basin (try --starts 20), "
+            f"{q['tail_probability']:.2g}). Likely causes: another basin (try --starts 16 or a wider --seed search), "
             "content the model does not have (disturbances, lines not at the step harmonics, "
             "other modes: see the PSD figure), too few free parameters (--free), or a wrong "
             "setting (--theta, the record's sensor, --fs-model). The standard errors assume a "

@@ -7,15 +7,17 @@ noise level, plus the prior toward the finite-element values) with
 - ``lbfgs``: optax L-BFGS with a zoom line search on ``0.5 |r|^2``;
 - ``adam``: optax Adam (clipped).
 
-By default a Levenberg-Marquardt stage on the exact linear fast path comes first (the
-warm start), then the main stage with the chosen method and model. The modules:
+By default the global stage comes first (:mod:`._global`: the basin of the global minimum,
+found with the frozen linear model's line spectrum), then a Levenberg-Marquardt stage on
+the exact linear fast path (the warm start), then the main stage with the chosen method
+and model. The modules:
 
 - ``_options``: :class:`FitOptions` and its parts;
 - ``_problem``: :func:`build_problem`, :class:`FitProblem`;
 - ``_lm``: the Levenberg-Marquardt step;
 - ``_steppers``: the optimisers behind one ``init``/``step``/``terminate`` protocol;
 - ``_driver``: :func:`run_fit`, the one loop (history, progress, checkpoints, interruption);
-- ``_multistart``: vmapped linear-path fits from many starts;
+- ``_global``: the global stage (a profile along f_T1 and many starts, vmapped);
 - ``_checkpoint``: :class:`Checkpoint` and the identity of a fit;
 - ``_uncertainty``: standard errors and identifiability;
 - ``_result``: :class:`FitResult` and its files;
@@ -27,15 +29,16 @@ from ._checkpoint import identity as identity
 from ._driver import FitInterrupted as FitInterrupted
 from ._driver import prepare_output_dir as prepare_output_dir
 from ._driver import run_fit as run_fit
+from ._global import global_search as global_search
 from ._lm import LMState as LMState
 from ._lm import jacobian as jacobian
 from ._lm import lm_init as lm_init
 from ._lm import lm_step as lm_step
-from ._multistart import multistart as multistart
+from ._options import LOSSES as LOSSES
 from ._options import METHODS as METHODS
 from ._options import FitOptions as FitOptions
+from ._options import GlobalSearch as GlobalSearch
 from ._options import LMSettings as LMSettings
-from ._options import MultiStart as MultiStart
 from ._options import OptaxSettings as OptaxSettings
 from ._options import Stopping as Stopping
 from ._options import WarmStart as WarmStart

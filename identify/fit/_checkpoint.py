@@ -25,7 +25,7 @@ from ._options import FitOptions
 from ._problem import FitProblem
 
 FILENAME = "checkpoint.json"
-SCHEMA = "identify.checkpoint/2"
+SCHEMA = "identify.checkpoint/3"
 
 
 def record_digest(problem: FitProblem) -> str:
@@ -51,8 +51,15 @@ def identity(problem: FitProblem, opts: FitOptions) -> dict[str, Any]:
         "prior_width": float(opts.prior_width),
         "warm_start": bool(opts.uses_warm_start),
         "warm_max_iter": int(opts.warm_start.max_iter),
-        "starts": int(opts.multistart.starts),
-        "seed": int(opts.multistart.seed),
+        "loss": opts.loss,
+        "global_search": [
+            bool(opts.global_search.enabled),
+            int(opts.global_search.starts),
+            int(opts.global_search.seed),
+            int(opts.global_search.grid),
+            float(opts.global_search.span),
+            int(opts.global_search.iterations),
+        ],
         "sim_duration_s": float(obj.duration_s),
         "fs_hz": float(obj.fs_hz),
         "nperseg": int(obj.settings.nperseg),
@@ -86,8 +93,8 @@ class Checkpoint:
     """Scalars of the optimiser's state (LM: ``mu``, ``nu``)."""
     warm_start: dict[str, Any] | None = None
     """The warm stage's report, once it has ended."""
-    multistart: dict[str, Any] | None = None
-    """The multi-start report, once it has run."""
+    global_search: dict[str, Any] | None = None
+    """The global stage's report, once it has run."""
     stop_reason: str | None = None
     """Why the stage stopped at this iteration (``None`` while it goes on)."""
 

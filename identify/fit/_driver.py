@@ -1,4 +1,4 @@
-"""The fit: optional multi-start, the linear warm stage, the main stage, the results.
+"""The fit: the global stage, the linear warm stage, the main stage, the results.
 
 One loop (:func:`_Fit._stage`) drives every optimiser through the protocol of
 :mod:`._steppers` and, after every iteration, records the history, prints progress and
@@ -21,9 +21,10 @@ import jax.numpy as jnp
 import numpy as np
 
 from .._errors import FitFailed, Terminated, UserError
+from ..lines import step_rate_of
 from ..parameters import values_to_nested
 from ._checkpoint import Checkpoint, identity
-from ._multistart import multistart
+from ._global import global_search
 from ._options import FitOptions
 from ._problem import FitProblem, with_model
 from ._progress import Progress
@@ -101,7 +102,7 @@ class _Fit:
         self.ident, self.progress, self.ckpt = ident, progress, ckpt
         self.history: list[dict] = list(ckpt.history) if ckpt else []
         self.warm = ckpt.warm_start if ckpt else None
-        self.multi = ckpt.multistart if ckpt else None
+        self.glob = ckpt.global_search if ckpt else None
         self.misfit0 = ckpt.initial_misfit if ckpt else math.nan
         self.best_u = np.asarray(ckpt.best_u) if ckpt else None
         self.best_misfit = math.nan
@@ -149,13 +150,28 @@ class _Fit:
                     "simulation failed; check --start/--params and --theta"
                 )
             self.misfit0 = float(m0)
-            if opts.multistart.starts > 1:
-                u, self.multi = multistart(obj, opts)
+            if opts.global_search.enabled:
+                say = getattr(self.progress, "message", None)
+                if say is not None:
+                    g = opts.global_search
+                    say(
+                        f"global stage: {g.grid} f_T1 values x {g.starts} starts "
+                        "(frozen linear model, line spectrum)"
+                    )
+                u, self.glob = global_search(obj, opts)
+                b = self.glob
+                runner = b.get("runner_up_objective")
                 self.progress(
                     0,
                     float(obj.data_misfit(u)[0]),
                     self.misfit0,
-                    f"best of {opts.multistart.starts} starts: start {self.multi['best']}",
+                    f"global stage: best basin f_T1 = {b['best_values'].get('f_T1_hz', math.nan):.4f} Hz, "
+                    f"reached by {b['reached_best']} of {b['fits']} fits"
+                    + (
+                        f"; runner-up objective {runner / b['best_objective']:.3g}x the best"
+                        if runner
+                        else ""
+                    ),
                 )
         stages = (["warm"] if opts.uses_warm_start else []) + ["main"]
         if ck and ck.stage == "main":
@@ -281,7 +297,7 @@ class _Fit:
             history=self.history,
             optimiser=dict(optimiser),
             warm_start=self.warm,
-            multistart=self.multi,
+            global_search=self.glob,
             stop_reason=stop_reason,
         ).write(self.out_dir)
 
@@ -309,7 +325,10 @@ class _Fit:
             sim_duration_s=float(p.objective.duration_s),
             history=list(self.history),
             warm_start=self.warm,
-            multistart=self.multi,
+            global_search=self.glob,
+            loss=opts.loss,
+            step_rate_hz=float(p.objective.lines.step_rate_hz) if p.objective.lines else None,
+            model_step_rate_hz=step_rate_of(p.space.base),
             resumed=self.ckpt is not None,
         )
 

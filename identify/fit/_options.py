@@ -71,16 +71,35 @@ class WarmStart(eqx.Module):
         )
 
 
-class MultiStart(eqx.Module):
-    """``starts`` linear-path LM fits vmapped over the finite-element start and
-    ``starts - 1`` draws from the prior; the best end point starts the fit."""
+class GlobalSearch(eqx.Module):
+    """The global stage (:mod:`identify.fit._global`): a profile along ``f_T1`` from
+    ``starts`` points per grid value, every profile fit then released, the best basin
+    kept. Disabled, the fit starts from the finite-element values."""
 
-    starts: int = 1
+    enabled: bool = True
+    starts: int = 4
+    """Start points per ``f_T1`` grid value: the finite-element values and ``starts - 1``
+    draws from the prior."""
     seed: int = 0
+    """Seed of the prior draws."""
+    grid: int = 41
+    """``f_T1`` grid values."""
+    span: float = 3.0
+    """Half-width of the ``f_T1`` grid [prior widths]."""
+    iterations: int = 30
+    """LM iterations of each profile fit, and again of each released fit."""
 
     def __check_init__(self):
         _check(_whole(self.starts) and self.starts >= 1, "starts", "an integer >= 1", self.starts)
         _check(_whole(self.seed) and self.seed >= 0, "seed", "an integer >= 0", self.seed)
+        _check(_whole(self.grid) and self.grid >= 1, "grid", "an integer >= 1", self.grid)
+        _check(_finite(self.span) and self.span > 0, "span", "a positive number", self.span)
+        _check(
+            _whole(self.iterations) and self.iterations >= 1,
+            "iterations",
+            "an integer >= 1",
+            self.iterations,
+        )
 
 
 class LMSettings(eqx.Module):
@@ -99,6 +118,10 @@ class LMSettings(eqx.Module):
             self.max_step,
         )
         _check(_finite(self.mu0) and self.mu0 > 0, "mu0", "a positive number", self.mu0)
+
+
+LOSSES = ("lines", "welch")
+"""The data losses: the line spectrum at the step harmonics, or the Welch spectra."""
 
 
 class OptaxSettings(eqx.Module):
@@ -125,9 +148,11 @@ class FitOptions(eqx.Module):
     - `free`: the free parameters (names of :data:`identify.parameters.NAMES`).
     - `method`: one of :data:`METHODS`.
     - `model`: ``nonlinear`` (the stiff simulation) or ``linear`` (the exact linear fast path).
+    - `loss`: ``lines`` (the step harmonics, :mod:`identify.lines`) or ``welch`` (every
+      bin of the band, :mod:`identify.loss`).
     - `prior_width`: prior standard deviation, in units of each parameter's scale.
     - `sim_duration_s`: simulated length [s] (default: the record's).
-    - `stopping`, `warm_start`, `multistart`, `lm`, `optax`: see those Modules.
+    - `stopping`, `warm_start`, `global_search`, `lm`, `optax`: see those Modules.
     - `solver`: the integrator of the nonlinear model.
     """
 
@@ -135,11 +160,12 @@ class FitOptions(eqx.Module):
     free: tuple[str, ...] = NAMES
     method: str = "lm"
     model: str = "nonlinear"
+    loss: str = "lines"
     prior_width: float = 1.0
     sim_duration_s: float | None = None
     stopping: Stopping = eqx.field(default_factory=Stopping)
     warm_start: WarmStart = eqx.field(default_factory=WarmStart)
-    multistart: MultiStart = eqx.field(default_factory=MultiStart)
+    global_search: GlobalSearch = eqx.field(default_factory=GlobalSearch)
     lm: LMSettings = eqx.field(default_factory=LMSettings)
     optax: OptaxSettings = eqx.field(default_factory=OptaxSettings)
     solver: fj.SolverConfig = eqx.field(default_factory=fj.SolverConfig)
@@ -151,6 +177,7 @@ class FitOptions(eqx.Module):
         _check(not unknown, "free", f"names from {', '.join(NAMES)}", unknown)
         _check(self.method in METHODS, "method", f"one of {METHODS}", self.method)
         _check(self.model in MODELS, "model", f"one of {MODELS}", self.model)
+        _check(self.loss in LOSSES, "loss", f"one of {LOSSES}", self.loss)
         _check(
             _finite(self.prior_width) and self.prior_width > 0,
             "prior_width",
@@ -167,5 +194,5 @@ class FitOptions(eqx.Module):
 
     @property
     def uses_warm_start(self) -> bool:
-        """The warm stage runs: enabled, and the main model is not already the linear one."""
-        return self.warm_start.enabled and self.model != "linear"
+        """The warm stage runs: enabled, and the main model is the nonlinear one."""
+        return self.warm_start.enabled and self.model == "nonlinear"

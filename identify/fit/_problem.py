@@ -10,6 +10,7 @@ import jax.numpy as jnp
 import flexjax as fj
 
 from .._errors import UserError
+from ..lines import LineSettings, precompute_lines, step_rate_of
 from ..loss import LossSettings, precompute
 from ..objective import Objective, record_noise_scale
 from ..parameters import ParameterSpace, parameter_space, read_values
@@ -31,6 +32,13 @@ class FitProblem:
     """The 13 values at the start point (``u = 0``)."""
     prior_values: dict[str, float]
     """The 13 values of the prior centre (the finite-element model)."""
+
+
+STEP_RATE_TOLERANCE = 2e-5
+"""Relative difference between the record's estimated step rate and the model's above which
+the model is made to step at the record's rate. The estimate scatters by about 1e-6 over
+noise seeds on an 80-s record; a rate 2e-5 off moves the fifth harmonic's phase by 0.04 rad
+over 80 s."""
 
 
 def default_loss_settings(fs_hz: float) -> LossSettings:
@@ -73,10 +81,28 @@ def build_problem(
             f"of {settings.nperseg} samples ({settings.nperseg / fs:g} s)",
             source=record.name,
         )
+    spectra = precompute(record.attitude_urad, fs, settings, sensor=record.sensor)
+    line_settings = LineSettings()
+    lines = None
+    if opts.loss == "lines" or opts.global_search.enabled:
+        lines = precompute_lines(
+            record.attitude_urad,
+            fs,
+            step_rate_of(base_nominal),
+            line_settings,
+            sensor=record.sensor,
+        )
+        # The model steps at the record's rate where it differs measurably from the
+        # model's (a flight motor's need not be the nominal).
+        rate = float(lines.step_rate_hz)
+        if abs(rate / step_rate_of(base_nominal) - 1.0) > STEP_RATE_TOLERANCE:
+            base_nominal = with_step_rate(base_nominal, rate)
+    if opts.loss == "lines":
+        s0 = 1.0  # the line residuals are in units of their noise already
+    else:
+        s0 = record_noise_scale(record.attitude_urad, fs, settings, record.sensor)
     prior_values = read_values(base_nominal)
     space = parameter_space(base_nominal, opts.free, start=start_values)
-    spectra = precompute(record.attitude_urad, fs, settings, sensor=record.sensor)
-    s0 = record_noise_scale(record.attitude_urad, fs, settings, record.sensor)
     duration = opts.sim_duration_s or record.duration_s
     duration = max(duration, settings.nperseg / fs)
     n = space.n_free
@@ -92,6 +118,9 @@ def build_problem(
         fs_hz=float(fs),
         model=opts.model,
         config=opts.solver,
+        lines=lines,
+        line_settings=line_settings,
+        loss=opts.loss,
     )
     return FitProblem(
         objective=obj,
@@ -102,7 +131,29 @@ def build_problem(
     )
 
 
-def with_model(obj: Objective, model: str) -> Objective:
-    """The same objective evaluated with another model (``linear`` or ``nonlinear``)."""
+def with_step_rate(sc: fj.Spacecraft, rate_hz: float) -> fj.Spacecraft:
+    """``sc`` with every motor stepping at ``rate_hz`` [Hz]."""
+    apps = tuple(
+        dataclasses.replace(a, motor=dataclasses.replace(a.motor, period=1.0 / rate_hz))
+        if a.articulated
+        else a
+        for a in sc.appendages
+    )
+    return dataclasses.replace(sc, appendages=apps)
+
+
+def with_model(obj: Objective, model: str, *, loss: str | None = None) -> Objective:
+    """The same objective evaluated with another model (one of
+    :data:`identify.objective.MODELS`) and, if given, another loss. The line residuals
+    are in units of their noise: the noise scale of a ``lines`` objective is 1."""
     fields = {f.name: getattr(obj, f.name) for f in dataclasses.fields(obj)}
-    return Objective(**{**fields, "model": model})
+    fields["model"] = model
+    if loss is not None and loss != obj.loss:
+        fields["loss"] = loss
+        if loss == "lines":
+            fields["noise_scale"] = jnp.asarray(1.0)
+        else:
+            raise ValueError(
+                "with_model: a Welch objective needs its noise scale from build_problem"
+            )
+    return Objective(**fields)

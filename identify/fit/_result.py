@@ -12,7 +12,7 @@ from .._io import write_json_atomic
 from ..parameters import values_to_nested
 from ._uncertainty import Uncertainty
 
-SCHEMA = "identify.fit/2"
+SCHEMA = "identify.fit/3"
 
 NULLS = (
     "fit.json is strict JSON (RFC 8259): a number that does not exist is null, never NaN or "
@@ -66,8 +66,14 @@ class FitResult:
     """One entry per iteration of both stages."""
     warm_start: dict[str, Any] | None = None
     """The linear warm stage's report."""
-    multistart: dict[str, Any] | None = None
-    """The multi-start report."""
+    global_search: dict[str, Any] | None = None
+    """The global stage's report (:func:`identify.fit.global_search`)."""
+    loss: str = "lines"
+    """The data loss fitted: ``lines`` or ``welch``."""
+    step_rate_hz: float | None = None
+    """The record's step rate estimated from its lines [Hz]."""
+    model_step_rate_hz: float | None = None
+    """The rate the model stepped at [Hz] (the record's where they differ measurably)."""
     resumed: bool = False
     """This run continued from a checkpoint."""
 
@@ -134,7 +140,10 @@ class FitResult:
             "resumed": self.resumed,
             "prior_width": self.prior_width,
             "warm_start": self.warm_start,
-            "multistart": self.multistart,
+            "global_search": self.global_search,
+            "loss": self.loss,
+            "step_rate_hz": self.step_rate_hz,
+            "model_step_rate_hz": self.model_step_rate_hz,
             "models": models,
             "sim_duration_s": self.sim_duration_s,
             "nulls": NULLS,

@@ -8,6 +8,7 @@ from typing import Any
 
 import numpy as np
 
+from ..lines import line_noise_residuals
 from ..objective import noise_residuals, white_noise_rms
 from ..parameters import NAMES
 from ._lm import jacobian
@@ -148,9 +149,15 @@ def _uncertainty(problem: FitProblem, u, J_stacked, n_draws: int) -> Uncertainty
     cov_fisher = np.linalg.inv(Jd.T @ Jd / sigma2 + np.diag(1.0 / w2))
 
     rec = problem.record
-    model = np.asarray(obj.attitude_urad(u)[0])
-    noise = white_noise_rms(rec.attitude_urad, obj.fs_hz, model)
-    draws = noise_residuals(model, noise, obj.fs_hz, obj.settings, rec.sensor, n_draws)
+    if obj.loss == "lines":
+        # The record's own noise beside each harmonic (not the model's high band).
+        noise = np.sqrt(np.mean(np.asarray(obj.lines.noise_psd), axis=0) * obj.fs_hz / 2.0)
+        m = obj.model_lines(u)[0]
+        draws = line_noise_residuals(m, obj.lines, n_draws)
+    else:
+        model = np.asarray(obj.attitude_urad(u)[0])
+        noise = white_noise_rms(rec.attitude_urad, obj.fs_hz, model)
+        draws = noise_residuals(model, noise, obj.fs_hz, obj.settings, rec.sensor, n_draws)
     rss_noise = float(np.mean(np.sum(draws**2, axis=1)))
     quality = None
     if rss_noise > 1e-30:

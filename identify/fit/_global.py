@@ -1,0 +1,200 @@
+"""The global stage: find the basin of the global minimum before any local refinement.
+
+The landscape of a fit is multimodal mostly along ``f_T1``, whose resonance sits next to
+the third step harmonic (1.775 Hz): a T1 frequency on the wrong side of it, or a coupling
+term of the wrong sign, is a local minimum that Levenberg-Marquardt from the
+finite-element start does not leave. So the stage
+
+1. **profiles** the objective along ``f_T1``: on a grid of ``grid`` values over
+   ``+-span`` prior widths, the other free parameters are fitted with ``f_T1`` held, from
+   ``starts`` points each (the fit's start, the finite-element values where the start is
+   elsewhere, and physically valid draws from the prior at half its width);
+2. **releases** every profile fit: all parameters free, from its end point;
+3. groups the end points into **basins** (the same misfit within 0.1 % and the same
+   ``f_T1`` within a tenth of the grid spacing) and returns the best.
+
+Every fit is ``iterations`` Levenberg-Marquardt steps, all vmapped at once, on the line-
+spectrum residuals of :mod:`identify.lines` evaluated from the *frozen* linear model's
+transfer function at the record's mean array angle (:func:`identify.lines.linear_lines`):
+no time series, microseconds a model. What that model leaves out (the array's turn over
+the record, the nonlinear terms) is of order 1e-4 of the response, far below what
+separates basins; the later stages fit with the full model. Where ``f_T1`` is not free
+the profile has one point.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ..objective import Objective, mass_matrix_ok
+from ._lm import lm_init, lm_step
+from ._options import FitOptions
+from ._problem import with_model
+
+BASIN_REL_TOL = 1e-3
+"""End points whose objectives agree within this relative tolerance (and whose f_T1 agree)
+are one basin."""
+
+
+class HeldResiduals(eqx.Module):
+    """The stacked residual of ``obj`` as a function of the free vector ``u``, with the
+    entries where ``free_mask`` is False taken from ``held`` instead."""
+
+    obj: Objective
+    held: jnp.ndarray
+    """(n_free,) values of ``u`` for the held entries (ignored for the others)."""
+    free_mask: jnp.ndarray
+    """(n_free,) True where ``u`` is the optimiser's."""
+
+    def __call__(self, u, *, forward_mode: bool = False):
+        return self.obj.stacked(jnp.where(self.free_mask, u, self.held), forward_mode=forward_mode)
+
+
+def start_points(obj: Objective, count: int, seed: int) -> jnp.ndarray:
+    """(count, n_free): the fit's start (``u = 0``), the prior centre where the start is
+    elsewhere, then physically valid draws from the prior at half its width (at the full
+    width most draws of the large IP1 coefficients make the mass matrix indefinite)."""
+    n = obj.space.n_free
+    fixed = [jnp.zeros(n)]
+    if float(jnp.max(jnp.abs(obj.u_prior))) > 1e-12:
+        fixed.append(obj.u_prior)
+    fixed = jnp.stack(fixed)[:count]
+    k = count - fixed.shape[0]
+    if k <= 0:
+        return fixed
+    key = jax.random.PRNGKey(seed)
+    cand = obj.u_prior + 0.5 * obj.prior_width * jax.random.normal(key, (50 * k, n))
+    valid = jax.lax.map(lambda u: mass_matrix_ok(obj.space.spacecraft(u), obj.theta0), cand)
+    draws = cand[np.flatnonzero(np.asarray(valid))[:k]]
+    return jnp.concatenate([fixed, draws])
+
+
+def _run_lm(model: HeldResiduals, U0, held, mask, iterations: int, max_step: float):
+    """``iterations`` LM steps from every row of ``U0``, vmapped; returns (u, cost, ok)."""
+    S = _init(model, U0, held, mask)
+    for _ in range(iterations):
+        S = _step(model, S, held, mask, max_step)
+    return S.u, S.cost, S.ok
+
+
+def _with(model, h, mask):
+    return eqx.tree_at(lambda m: (m.held, m.free_mask), model, (h, mask))
+
+
+# The fits run one after another inside one executable (``lax.map``), not ``vmap``ped:
+# batched LAPACK calls (the solves and eigenvalues of the model, the LM step) parallelise
+# over the batch on XLA's intra-op thread pool, and two of them running at once can wait
+# on each other's workers for ever (seen on 2 cores: every thread idle inside
+# ``jax::ParallelBatchMap`` of two triangular solves). One fit is microseconds.
+@eqx.filter_jit
+def _init(model, U0, held, mask):
+    return jax.lax.map(lambda a: lm_init(_with(model, a[1], mask), a[0]), (U0, held))
+
+
+@eqx.filter_jit
+def _step(model, S, held, mask, max_step):
+    return jax.lax.map(lambda a: lm_step(_with(model, a[1], mask), a[0], max_step), (S, held))
+
+
+def global_search(obj: Objective, opts: FitOptions) -> tuple[jnp.ndarray, dict[str, Any]]:
+    """The global stage (module docstring). Returns the best end point and a report: the
+    profile along ``f_T1``, the basins (objective and values), how many of the fits
+    reached the best, and the objective of the runner-up basin."""
+    g = opts.global_search
+    space = obj.space
+    n = space.n_free
+    free = list(space.free)
+    frozen = with_model(obj, "frozen", loss="lines")
+    model = HeldResiduals(frozen, jnp.zeros(n), jnp.ones(n, dtype=bool))
+    starts = start_points(obj, g.starts, g.seed)
+    if "f_T1_hz" in free:
+        jf = free.index("f_T1_hz")
+        width = float(obj.prior_width[jf])
+        grid = float(obj.u_prior[jf]) + width * np.linspace(-g.span, g.span, g.grid)
+    else:
+        jf, grid = None, np.zeros(1)
+    n_grid, n_starts = grid.size, starts.shape[0]
+    U0 = jnp.tile(starts, (n_grid, 1))
+    held = jnp.zeros((n_grid * n_starts, n))
+    mask = jnp.ones(n, dtype=bool)
+    if jf is not None:
+        fcol = jnp.repeat(jnp.asarray(grid), n_starts)
+        U0 = U0.at[:, jf].set(fcol)
+        held = held.at[:, jf].set(fcol)
+        mask = mask.at[jf].set(False)
+    u1, c1, ok1 = _run_lm(model, U0, held, mask, g.iterations, opts.lm.max_step)
+    profile_cost = np.where(np.asarray(ok1), np.asarray(c1), np.inf).reshape(n_grid, n_starts)
+    # Release: every profile end point, all parameters free.
+    mask_all = jnp.ones(n, dtype=bool)
+    u2, c2, ok2 = _run_lm(model, u1, held, mask_all, g.iterations, opts.lm.max_step)
+    u2 = np.asarray(u2)
+    cost = np.where(np.asarray(ok2), np.asarray(c2), np.inf)
+    if not np.any(np.isfinite(cost)):
+        return jnp.zeros(n), {"error": "no start point gave a valid model", "model": _MODEL}
+    basins = _basins(u2, cost, jf, (grid[1] - grid[0]) / 10 if n_grid > 1 else 1e-3)
+    best = basins[0]
+    x_best = space.free_values(jnp.asarray(u2[best["index"]]))
+
+    def f_hz(u):
+        return float(space.as_dict(jnp.asarray(u))["f_T1_hz"])
+
+    report = {
+        "model": _MODEL,
+        "theta_mean_deg": float(np.degrees(np.asarray(frozen.theta_mean)[0])),
+        "grid_points": int(n_grid),
+        "starts_per_point": int(n_starts),
+        "seed": int(g.seed),
+        "fits": int(cost.size),
+        "iterations": int(g.iterations),
+        "profile": {
+            "f_T1_hz": [f_hz(np.where(np.arange(n) == jf, x, 0.0)) for x in grid]
+            if jf is not None
+            else [f_hz(np.zeros(n))],
+            "objective": [_finite_or_none(c) for c in profile_cost.min(axis=1)],
+        },
+        "basins": [
+            {
+                "objective": float(b["objective"]),
+                "fits": int(b["count"]),
+                "f_T1_hz": f_hz(u2[b["index"]]),
+            }
+            for b in basins[:10]
+        ],
+        "best_objective": float(best["objective"]),
+        "runner_up_objective": float(basins[1]["objective"]) if len(basins) > 1 else None,
+        "reached_best": int(best["count"]),
+        "best_values": {nm: float(x) for nm, x in zip(free, x_best)},
+    }
+    return jnp.asarray(u2[best["index"]]), report
+
+
+_MODEL = "frozen linear model at the mean array angle, line-spectrum residuals"
+
+
+def _finite_or_none(x) -> float | None:
+    return float(x) if math.isfinite(float(x)) else None
+
+
+def _basins(u: np.ndarray, cost: np.ndarray, jf: int | None, f_tol: float) -> list[dict]:
+    """End points grouped into basins, best first: each basin's lowest objective, the
+    index of its best end point and how many end points fell into it."""
+    order = np.argsort(cost)
+    basins: list[dict] = []
+    for i in order:
+        if not math.isfinite(cost[i]):
+            break
+        for b in basins:
+            same_cost = abs(cost[i] - b["objective"]) <= BASIN_REL_TOL * b["objective"] + 1e-9
+            same_f = jf is None or abs(u[i, jf] - u[b["index"], jf]) <= f_tol
+            if same_cost and same_f:
+                b["count"] += 1
+                break
+        else:
+            basins.append({"objective": float(cost[i]), "index": int(i), "count": 1})
+    return basins

@@ -1,0 +1,383 @@
+"""The line-spectrum loss: the record's lines at the step harmonics against the model's.
+
+Why lines: in steady state the array steps every ``T`` seconds and the response is
+periodic in ``T`` (up to the slow turn of the array), so everything the model explains
+sits in the lines at the harmonics ``k / T``. Between them lie only noise, window leakage
+and whatever the model does not contain (a wheel line, a thruster firing, a sloshing
+mode). The Welch loss (:mod:`identify.loss`) compares every bin of the band; this one
+compares only the harmonics.
+
+Processing, the same for the record (once) and the model (every evaluation):
+
+1. sensor: a ``raw-ads`` record is compared with the model put through the forward ADS
+   model (:func:`identify.loss.prepare_model_output`);
+2. harmonic regression: the least-squares fit of ``x(t) = p(t) + sum_k Re(c_k e^{2 pi i k
+   f t})`` per axis, with ``p`` a polynomial of degree ``settings.degree`` (the drift) and
+   ``k`` every harmonic inside ``settings.band_hz``, weighted by a Hann taper over the
+   whole record. The taper makes the estimate blind to a line that is not at a harmonic:
+   its leakage into a harmonic ``d`` Hz away falls as ``(d * duration)^-3``, where an
+   untapered fit lets up to 1 / (pi d duration) of it through (1.7 % for a line 0.24 Hz
+   from the first harmonic of an 80-s record: 0.7 of the noise of a 0.3-microrad record
+   in ``tests/test_lines.py``, against 0.02 with the taper). The taper costs a third of the record's information.
+3. the step rate: the record's is estimated (:func:`estimate_step_rate`: the rate that
+   maximises the tapered power at its harmonics, within ``settings.search_rel`` of the
+   model's); the model's is its motor's.
+
+Residuals: for each harmonic ``k``, the record's complex amplitudes ``d_k`` (3 axes) and
+the model's ``m_k``, in units of their noise ``sigma_k`` (per axis, real and imaginary
+parts each):
+
+    r_k = (d_k - m_k e^{i psi_k}) / sigma_k,   psi_k = arg sum_i conj(m_ki) d_ki / sigma_ki^2
+
+``psi_k`` removes the unknown phase of the stepping in the record (a time shift ``tau``
+turns ``c_k`` into ``c_k e^{-2 pi i k f tau}``) harmonic by harmonic, so what is compared
+is each harmonic's auto powers and cross powers (the amplitudes of roll, pitch and yaw and
+their relative phases). The phases of different harmonics relative to each other are not
+used. ``sigma_k`` comes from the record alone: the median periodogram level of the
+regression residual within ``settings.noise_halfwidth_hz`` of the harmonic (a median, so
+an unmodelled line nearby does not raise it), times the regression's variance factor. With
+the noise right, each residual is a standard normal: the misfit ``0.5 |r|^2`` of a right
+model is about ``0.5 * 5 * K`` (6 numbers a harmonic, one phase removed).
+"""
+
+from __future__ import annotations
+
+import math
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+import flexjax as fj
+from flexjax.sensors import ADSModel
+
+from ._errors import UserError
+from .loss import prepare_model_output
+
+__all__ = [
+    "LineSettings",
+    "RecordLines",
+    "harmonics_in_band",
+    "harmonic_regression",
+    "estimate_step_rate",
+    "precompute_lines",
+    "line_residuals",
+]
+
+
+class LineSettings(eqx.Module):
+    """Settings of the line-spectrum loss (module docstring).
+
+    Defaults and why:
+
+    - ``band_hz = (0.3, 3.0)``: the band of the Welch loss, holding the first five
+      harmonics of the 0.5917 Hz step rate and the IP1 (0.69 Hz) and T1 (1.83 Hz) modes.
+    - ``degree = 2``: offset, rate and acceleration of the rigid-body drift, fitted with the
+      lines (as :class:`flexjax.spectra.DriftSettings` removes them before the Welch loss).
+    - ``search_rel = 0.01``: the record's step rate is looked for within 1 % of the
+      model's (a motor clock is good to far better; a wrong sample rate is not).
+    - ``noise_halfwidth_hz = 0.15``: the noise beside a harmonic is read from 0.15 Hz
+      either side of it, less than half the harmonic spacing.
+    """
+
+    band_hz: tuple[float, float] = eqx.field(static=True, default=(0.3, 3.0))
+    """Harmonics compared lie in this band [Hz], inclusive."""
+    degree: int = eqx.field(static=True, default=2)
+    """Degree of the drift polynomial fitted with the lines."""
+    search_rel: float = eqx.field(static=True, default=0.01)
+    """Relative half-width of the step-rate search [-]."""
+    step_rate_hz: float | None = eqx.field(static=True, default=None)
+    """The record's step rate [Hz]; None: estimated from the record."""
+    noise_halfwidth_hz: float = eqx.field(static=True, default=0.15)
+    """Half-width of the noise window beside each harmonic [Hz]."""
+    ads: ADSModel = eqx.field(default_factory=ADSModel)
+    """ADS model applied to the simulation when the record is ``raw-ads``."""
+
+    def __check_init__(self):
+        lo, hi = self.band_hz
+        if not 0 < lo < hi:
+            raise ValueError(f"LineSettings.band_hz must satisfy 0 < lo < hi, got {self.band_hz}")
+        if not (isinstance(self.degree, int) and self.degree >= 0):
+            raise ValueError(f"LineSettings.degree must be an integer >= 0, got {self.degree}")
+        if not 0 < self.search_rel < 0.2:
+            raise ValueError(f"LineSettings.search_rel must lie in (0, 0.2), got {self.search_rel}")
+        if self.step_rate_hz is not None and not self.step_rate_hz > 0:
+            raise ValueError(f"LineSettings.step_rate_hz must be > 0, got {self.step_rate_hz}")
+        if not self.noise_halfwidth_hz > 0:
+            raise ValueError("LineSettings.noise_halfwidth_hz must be > 0")
+
+
+class RecordLines(eqx.Module):
+    """The record side of the line-spectrum loss, computed once by :func:`precompute_lines`."""
+
+    amplitudes: jnp.ndarray
+    """(K, 3) complex amplitudes ``c_k`` of the harmonics [microrad]."""
+    sigma: jnp.ndarray
+    """(K, 3) noise standard deviation of the real and of the imaginary part of each
+    amplitude [microrad]."""
+    noise_psd: jnp.ndarray
+    """(K, 3) one-sided noise PSD beside each harmonic [microrad^2/Hz]."""
+    step_rate_hz: jnp.ndarray
+    """The record's step rate [Hz] (estimated unless given); a leaf, not static, so that
+    records with slightly different rates share one compilation."""
+    harmonics: tuple[int, ...] = eqx.field(static=True)
+    """The harmonic numbers ``k`` compared."""
+    fs_hz: float = eqx.field(static=True)
+    sensor: str = eqx.field(static=True, default="corrected")
+
+
+def harmonics_in_band(step_rate_hz: float, band_hz: tuple[float, float]) -> tuple[int, ...]:
+    """The harmonic numbers ``k >= 1`` with ``k * step_rate_hz`` inside ``band_hz``."""
+    lo, hi = band_hz
+    k = np.arange(1, int(hi / step_rate_hz) + 2)
+    f = k * step_rate_hz
+    return tuple(int(x) for x in k[(f >= lo - 1e-9) & (f <= hi + 1e-9)])
+
+
+def _taper(n: int, xp=jnp):
+    """The Hann taper over the whole record, unit mean."""
+    j = xp.arange(n, dtype=float)
+    return 1.0 - xp.cos(2.0 * math.pi * (j + 0.5) / n)
+
+
+def _design(n: int, fs_hz, step_rate_hz, harmonics, degree: int, xp=jnp):
+    """(n, degree + 1 + 2K) regressors: Legendre polynomials on [-1, 1], then cos and sin
+    of every harmonic."""
+    t = xp.arange(n, dtype=float) / fs_hz
+    s = 2.0 * xp.arange(n, dtype=float) / max(n - 1, 1) - 1.0
+    cols = [xp.ones(n)]
+    if degree >= 1:
+        cols.append(s)
+    for d in range(2, degree + 1):
+        cols.append(((2 * d - 1) * s * cols[-1] - (d - 1) * cols[-2]) / d)
+    ph = 2.0 * math.pi * step_rate_hz * t
+    for k in harmonics:
+        cols += [xp.cos(k * ph), xp.sin(k * ph)]
+    return xp.stack(cols, axis=1)
+
+
+def harmonic_regression(x, fs_hz: float, step_rate_hz, harmonics, degree: int = 2, xp=jnp):
+    """Tapered least-squares harmonic regression of ``x`` (n, 3) [microrad].
+
+    **Returns:** ``(c, var, resid)``: the (K, 3) complex amplitudes ``c_k = a_k - i b_k``
+    of ``a_k cos + b_k sin`` [microrad]; the (K,) factor ``v_k`` such that white noise of
+    variance ``s^2`` gives each of ``a_k``, ``b_k`` the variance ``v_k s^2``; and the
+    residual ``x`` minus the fit (n, 3). Differentiable in ``x`` (and ``step_rate_hz``)
+    with ``xp=jnp``.
+    """
+    n = x.shape[0]
+    X = _design(n, fs_hz, step_rate_hz, harmonics, degree, xp)
+    w = _taper(n, xp)
+    Xw = X * w[:, None]
+    A = Xw.T @ X
+    beta = xp.linalg.solve(A, Xw.T @ x)
+    resid = x - X @ beta
+    # Sandwich: Cov(beta) = A^-1 X^T W^2 X A^-1 * s^2.
+    Ainv = xp.linalg.inv(A)
+    B = Xw.T @ Xw
+    cov = Ainv @ B @ Ainv
+    p = degree + 1
+    K = len(harmonics)
+    ab = beta[p:].reshape(K, 2, 3)
+    c = ab[:, 0, :] - 1j * ab[:, 1, :]
+    d = xp.diagonal(cov)[p:].reshape(K, 2)
+    return c, 0.5 * (d[:, 0] + d[:, 1]), resid
+
+
+def _harmonic_power(x: np.ndarray, fs_hz: float, f: np.ndarray, harmonics) -> np.ndarray:
+    """Tapered power at the harmonics of every candidate step rate ``f`` (summed over
+    harmonics and axes)."""
+    n = x.shape[0]
+    t = np.arange(n) / fs_hz
+    xw = (x - x.mean(axis=0)) * _taper(n, np)[:, None]
+    out = np.zeros(f.size)
+    for k in harmonics:
+        e = np.exp(-2j * math.pi * k * np.outer(f, t))  # (nf, n)
+        out += np.sum(np.abs(e @ xw) ** 2, axis=1)
+    return out
+
+
+def estimate_step_rate(
+    x_urad, fs_hz: float, nominal_hz: float, settings: LineSettings | None = None
+) -> float:
+    """The record's step rate [Hz]: the rate within ``settings.search_rel`` of
+    `nominal_hz` whose harmonics (in ``settings.band_hz``) carry the most tapered power.
+
+    A grid of 1/8 of the record's harmonic resolution, then a parabola through the best
+    point and its neighbours. The phase of the stepping and the drift do not matter.
+    """
+    s = LineSettings() if settings is None else settings
+    x = np.asarray(x_urad, dtype=float)
+    n = x.shape[0]
+    s_axis = np.linspace(-1.0, 1.0, n)
+    V = np.polynomial.legendre.legvander(s_axis, s.degree)
+    x = x - V @ np.linalg.lstsq(V, x, rcond=None)[0]
+    harmonics = harmonics_in_band(nominal_hz, s.band_hz)
+    kmax = max(harmonics)
+    duration = n / fs_hz
+    df = 1.0 / (8.0 * kmax * duration)
+    half = s.search_rel * nominal_hz
+    m = int(math.ceil(half / df))
+    f = nominal_hz + df * np.arange(-m, m + 1)
+    # Chunks keep the (nf, n) phasor matrix small for long records.
+    p = np.concatenate(
+        [_harmonic_power(x, fs_hz, f[i : i + 64], harmonics) for i in range(0, f.size, 64)]
+    )
+    j = int(np.argmax(p))
+    if 0 < j < f.size - 1:
+        a, b, c = p[j - 1], p[j], p[j + 1]
+        den = a - 2 * b + c
+        shift = 0.5 * (a - c) / den if den < 0 else 0.0
+        return float(f[j] + np.clip(shift, -1.0, 1.0) * df)
+    return float(f[j])
+
+
+def _local_noise_psd(resid: np.ndarray, fs_hz: float, freqs, halfwidth_hz: float, band_hz):
+    """(K, 3) one-sided PSD [microrad^2/Hz] of ``resid`` beside each frequency: the median
+    of the tapered periodogram over ``halfwidth_hz`` either side, outside the main lobes
+    of every harmonic, divided by ln 2 (the median of a chi-square with 2 degrees of
+    freedom). Where a record is too short to leave 5 bins beside a harmonic, the median
+    over the whole band (outside the harmonics' lobes) is used for it instead."""
+    n = resid.shape[0]
+    w = _taper(n, np)
+    X = np.fft.rfft(resid * w[:, None], axis=0)
+    per = 2.0 * np.abs(X) ** 2 / (fs_hz * np.sum(w**2))
+    fgrid = np.fft.rfftfreq(n, 1.0 / fs_hz)
+    df = fgrid[1]
+    clear = np.ones(fgrid.size, dtype=bool)
+    for fk in freqs:
+        clear &= np.abs(fgrid - fk) > 3 * df
+    lo, hi = band_hz
+    pooled = clear & (fgrid >= lo - halfwidth_hz) & (fgrid <= hi + halfwidth_hz)
+    if np.count_nonzero(pooled) < 5:
+        raise UserError(
+            f"the record ({n / fs_hz:g} s) is too short to read its noise between the step "
+            f"harmonics (resolution {df:.3g} Hz); a record of at least 20 s is needed"
+        )
+    out = np.empty((len(freqs), 3))
+    for i, fk in enumerate(freqs):
+        sel = clear & (np.abs(fgrid - fk) <= halfwidth_hz)
+        if np.count_nonzero(sel) < 5:
+            sel = pooled
+        out[i] = np.median(per[sel], axis=0) / math.log(2.0)
+    return out
+
+
+def precompute_lines(
+    rec_urad,
+    fs_hz: float,
+    model_step_rate_hz: float,
+    settings: LineSettings | None = None,
+    *,
+    sensor: str = "corrected",
+) -> RecordLines:
+    """The record side of the line-spectrum loss (module docstring).
+
+    **Arguments:**
+
+    - `rec_urad`: (n, 3) record attitude [microrad], as stored (raw or corrected).
+    - `fs_hz`: its sample rate [Hz].
+    - `model_step_rate_hz`: the model's step rate [Hz], the centre of the search.
+    - `settings`: :class:`LineSettings`.
+    - `sensor`: the record's sensor.
+    """
+    s = LineSettings() if settings is None else settings
+    x = np.asarray(rec_urad, dtype=float)
+    rate = s.step_rate_hz or estimate_step_rate(x, fs_hz, model_step_rate_hz, s)
+    harmonics = harmonics_in_band(rate, s.band_hz)
+    if not harmonics:
+        raise UserError(f"no step harmonic of {rate:.4f} Hz lies in the band {s.band_hz} Hz")
+    c, v, resid = harmonic_regression(x, fs_hz, rate, harmonics, s.degree, xp=np)
+    psd = _local_noise_psd(
+        resid, fs_hz, [k * rate for k in harmonics], s.noise_halfwidth_hz, s.band_hz
+    )
+    # White noise of one-sided PSD P has the variance P fs / 2 per sample. The floor, a
+    # billionth of the largest line on the axis, keeps a noise-free record finite.
+    sigma = np.sqrt(v[:, None] * psd * fs_hz / 2.0)
+    sigma = np.maximum(sigma, 1e-9 * np.max(np.abs(c), axis=0, initial=1e-12)[None, :])
+    return RecordLines(
+        amplitudes=jnp.asarray(c),
+        sigma=jnp.asarray(np.maximum(sigma, 1e-15)),
+        noise_psd=jnp.asarray(psd),
+        step_rate_hz=jnp.asarray(float(rate)),
+        harmonics=harmonics,
+        fs_hz=float(fs_hz),
+        sensor=sensor,
+    )
+
+
+def model_lines(sim_urad, lines: RecordLines, model_step_rate_hz, settings: LineSettings):
+    """(K, 3) complex amplitudes of the model's attitude ``sim_urad`` (n, 3) [microrad] at
+    the record's harmonic numbers, through the record's sensor."""
+    x = prepare_model_output(sim_urad, lines.sensor, lines.fs_hz, settings.ads, detrend_degree=2)
+    c, _, _ = harmonic_regression(
+        x, lines.fs_hz, model_step_rate_hz, lines.harmonics, settings.degree
+    )
+    return c
+
+
+def linear_lines(sc, theta_rad, lines: RecordLines, settings: LineSettings):
+    """(K, 3) complex amplitudes [microrad] of the frozen linear model's periodic response
+    at the record's harmonics, straight from its transfer function (no time series):
+    ``c_k = 2 H(i 2 pi f_k) delta / (i 2 pi k)`` (:func:`flexjax.frequency_response`),
+    through the ADS model for a ``raw-ads`` record. The model is linearised at
+    `theta_rad`, held there: the array's turn over the record is left out (pick the
+    record's mean angle). Microseconds an evaluation, for the global search."""
+    rate = step_rate_of(sc)
+    k = jnp.asarray(lines.harmonics, dtype=float)
+    f = k * rate
+    H = fj.frequency_response(sc, theta_rad, f)  # (K, 3) [rad/rad]
+    delta = jnp.sum(jnp.stack([a.motor.step for a in sc.articulated]))
+    c = 2e6 * H * (delta / (2j * jnp.pi * k))[:, None]
+    if lines.sensor == "raw-ads":
+        c = c * settings.ads.transfer(f)[:, None]
+    return c
+
+
+def align(d, m, sigma):
+    """``m`` rotated, harmonic by harmonic, to the phase that best matches ``d`` (weights
+    ``1 / sigma^2``); ``d``, ``m`` (K, 3) complex, ``sigma`` (K, 3)."""
+    z = jnp.sum(jnp.conj(m) * d / sigma**2, axis=1)
+    az = jnp.abs(z)
+    rot = jnp.where(az > 0, z / jnp.where(az > 0, az, 1.0), 1.0)
+    return m * rot[:, None]
+
+
+def line_noise_residuals(m, lines: RecordLines, n_draws: int, seed: int = 0) -> np.ndarray:
+    """(n_draws, 6K) residuals of the model amplitudes ``m`` (K, 3) against themselves plus
+    the record's noise: each amplitude's real and imaginary parts perturbed by independent
+    normal noise of standard deviation ``lines.sigma``, then aligned and compared exactly
+    as the record's are. Draws of the residual vector's noise at the optimum, for the
+    standard errors and the fit-quality test."""
+    rng = np.random.default_rng(seed)
+    sig = np.asarray(lines.sigma)
+    m = np.asarray(m)
+    z = rng.standard_normal((n_draws, 2) + sig.shape)
+    d = m[None] + sig[None] * (z[:, 0] + 1j * z[:, 1])
+
+    def one(dk):
+        e = (dk - align(dk, jnp.asarray(m), lines.sigma)) / lines.sigma
+        return jnp.concatenate([jnp.real(e).ravel(), jnp.imag(e).ravel()])
+
+    return np.asarray(jax.vmap(one)(jnp.asarray(d)))
+
+
+def line_residuals(sim_urad, lines: RecordLines, model_step_rate_hz, settings: LineSettings):
+    """The residual vector of the line-spectrum loss (module docstring): real parts, then
+    imaginary parts, of ``(d_k - m_k e^{i psi_k}) / sigma_k``, harmonic-major."""
+    m = model_lines(sim_urad, lines, model_step_rate_hz, settings)
+    return lines_residuals_from_amplitudes(m, lines)
+
+
+def lines_residuals_from_amplitudes(m, lines: RecordLines):
+    """:func:`line_residuals` from the model's amplitudes ``m`` (K, 3): the one place the
+    residual is defined."""
+    d, sig = lines.amplitudes, lines.sigma
+    e = (d - align(d, m, sig)) / sig
+    return jnp.concatenate([jnp.real(e).ravel(), jnp.imag(e).ravel()])
+
+
+def step_rate_of(sc) -> float:
+    """The step rate of a spacecraft's motors [Hz] (1 / step period)."""
+    return 1.0 / fj.step_period(sc)
