@@ -64,7 +64,7 @@ import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
 import flexjax as fj  # noqa: E402
-from identify.fit import FitOptions, build_problem, run_fit, silent  # noqa: E402
+from identify.fit import FitOptions, GlobalSearch, build_problem, run_fit, silent  # noqa: E402
 from identify.objective import mass_matrix_ok  # noqa: E402
 from identify.parameters import GROUPS, NAMES, read_values, with_values  # noqa: E402
 from identify.records import Record  # noqa: E402
@@ -212,6 +212,9 @@ def run(args) -> dict:
             "reference": args.reference,
             "loss": args.loss,
             "seed": args.seed,
+            "global_stage": not args.no_global,
+            "linear_tier_model": args.model,
+            "prior_width": args.prior_width,
         },
         "angles": {},
     }
@@ -219,7 +222,11 @@ def run(args) -> dict:
     for theta in args.angles:
         nom, X = draw_truths(theta, max(args.truths, args.reference), args.seed + int(theta) + 1000)
         res = {"linear": [], "reference": []}
-        lin = FitOptions(theta_deg=theta, model="frozen", loss=args.loss)
+        glob = GlobalSearch(enabled=not args.no_global)
+        pw = {} if args.prior_width is None else {"prior_width": args.prior_width}
+        lin = FitOptions(
+            theta_deg=theta, model=args.model, loss=args.loss, global_search=glob, **pw
+        )
         for i in range(args.truths):
             rec = linear_record(nom, X[i], theta, i)
             r = fit_one(rec, nom, X[i], lin, tmp / f"lin_{theta:g}_{i}")
@@ -232,7 +239,7 @@ def run(args) -> dict:
                 f"{max(map(abs, r['z'].values()), default=0):.2f}, {r['wall_s']:.1f} s",
                 flush=True,
             )
-        full = FitOptions(theta_deg=theta, loss=args.loss)
+        full = FitOptions(theta_deg=theta, loss=args.loss, global_search=glob, **pw)
         for i in range(args.reference):
             t0 = time.perf_counter()
             rec = reference_record(X[i], theta, i)
@@ -284,6 +291,16 @@ def main(argv=None) -> None:
     ap.add_argument("--reference", type=int, default=2, help="reference-tier truths per angle")
     ap.add_argument("--loss", choices=("lines", "welch"), default="lines")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--prior-width", type=float, default=None, help="default: the fit's")
+    ap.add_argument(
+        "--model",
+        choices=("linear", "frozen"),
+        default="linear",
+        help="local model of the linear tier (frozen: the global stage's, faster, approximate)",
+    )
+    ap.add_argument(
+        "--no-global", action="store_true", help="the local fit alone (for comparison)"
+    )
     ap.add_argument("--json", metavar="FILE")
     ap.add_argument("--quick", action="store_true", help="2 linear truths at theta = 0")
     ap.add_argument("--report", nargs="+", metavar="JSON", help="print the tables of saved runs")

@@ -6,12 +6,12 @@ term of the wrong sign, is a local minimum that Levenberg-Marquardt from the
 finite-element start does not leave. So the stage
 
 1. **profiles** the objective along ``f_T1``: on a grid of ``grid`` values over
-   ``+-span`` prior widths, the other free parameters are fitted with ``f_T1`` held, from
+   ``+-span`` (15 %) of the prior's value, the other free parameters are fitted with ``f_T1`` held, from
    ``starts`` points each (the fit's start, the finite-element values where the start is
    elsewhere, and physically valid draws from the prior at half its width);
 2. **releases** every profile fit: all parameters free, from its end point;
-3. groups the end points into **basins** (the same misfit within 0.1 % and the same
-   ``f_T1`` within a tenth of the grid spacing) and returns the best.
+3. groups the end points into **basins** (objectives within one unit of chi-square,
+   ``f_T1`` within a grid spacing) and returns the best.
 
 Every fit is ``iterations`` Levenberg-Marquardt steps, all vmapped at once, on the line-
 spectrum residuals of :mod:`identify.lines` evaluated from the *frozen* linear model's
@@ -33,13 +33,15 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..objective import Objective, mass_matrix_ok
+from ..parameters import F_SCALE
 from ._lm import lm_init, lm_step
 from ._options import FitOptions
 from ._problem import with_model
 
-BASIN_REL_TOL = 1e-3
-"""End points whose objectives agree within this relative tolerance (and whose f_T1 agree)
-are one basin."""
+BASIN_ABS_TOL = 0.5
+"""End points whose objectives agree within this (the objective is half a chi-square: 0.5
+is one unit of chi-square, a difference noise makes) or 0.1 % and whose f_T1 lie within
+one grid spacing of each other are one basin."""
 
 
 class HeldResiduals(eqx.Module):
@@ -115,8 +117,8 @@ def global_search(obj: Objective, opts: FitOptions) -> tuple[jnp.ndarray, dict[s
     starts = start_points(obj, g.starts, g.seed)
     if "f_T1_hz" in free:
         jf = free.index("f_T1_hz")
-        width = float(obj.prior_width[jf])
-        grid = float(obj.u_prior[jf]) + width * np.linspace(-g.span, g.span, g.grid)
+        half = math.log1p(g.span) / F_SCALE  # u units: f_T1 = start * exp(F_SCALE u)
+        grid = float(obj.u_prior[jf]) + np.linspace(-half, half, g.grid)
     else:
         jf, grid = None, np.zeros(1)
     n_grid, n_starts = grid.size, starts.shape[0]
@@ -137,7 +139,7 @@ def global_search(obj: Objective, opts: FitOptions) -> tuple[jnp.ndarray, dict[s
     cost = np.where(np.asarray(ok2), np.asarray(c2), np.inf)
     if not np.any(np.isfinite(cost)):
         return jnp.zeros(n), {"error": "no start point gave a valid model", "model": _MODEL}
-    basins = _basins(u2, cost, jf, (grid[1] - grid[0]) / 10 if n_grid > 1 else 1e-3)
+    basins = _basins(u2, cost, jf, (grid[1] - grid[0]) if n_grid > 1 else 1e-3)
     best = basins[0]
     x_best = space.free_values(jnp.asarray(u2[best["index"]]))
 
@@ -190,7 +192,8 @@ def _basins(u: np.ndarray, cost: np.ndarray, jf: int | None, f_tol: float) -> li
         if not math.isfinite(cost[i]):
             break
         for b in basins:
-            same_cost = abs(cost[i] - b["objective"]) <= BASIN_REL_TOL * b["objective"] + 1e-9
+            tol = max(BASIN_ABS_TOL, 1e-3 * b["objective"])
+            same_cost = abs(cost[i] - b["objective"]) <= tol
             same_f = jf is None or abs(u[i, jf] - u[b["index"], jf]) <= f_tol
             if same_cost and same_f:
                 b["count"] += 1

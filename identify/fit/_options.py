@@ -84,8 +84,8 @@ class GlobalSearch(eqx.Module):
     """Seed of the prior draws."""
     grid: int = 41
     """``f_T1`` grid values."""
-    span: float = 3.0
-    """Half-width of the ``f_T1`` grid [prior widths]."""
+    span: float = 0.15
+    """Half-width of the ``f_T1`` grid, relative to the prior's ``f_T1`` [-]."""
     iterations: int = 30
     """LM iterations of each profile fit, and again of each released fit."""
 
@@ -93,7 +93,7 @@ class GlobalSearch(eqx.Module):
         _check(_whole(self.starts) and self.starts >= 1, "starts", "an integer >= 1", self.starts)
         _check(_whole(self.seed) and self.seed >= 0, "seed", "an integer >= 0", self.seed)
         _check(_whole(self.grid) and self.grid >= 1, "grid", "an integer >= 1", self.grid)
-        _check(_finite(self.span) and self.span > 0, "span", "a positive number", self.span)
+        _check(_finite(self.span) and 0 < self.span < 1, "span", "a number in (0, 1)", self.span)
         _check(
             _whole(self.iterations) and self.iterations >= 1,
             "iterations",
