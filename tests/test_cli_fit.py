@@ -190,6 +190,6 @@ def test_fit_says_when_it_does_not_explain_the_record(tmp_path):
     assert "warning: the fit does not explain the record" in p.stderr
     assert "another basin" in p.stderr
     g = fit["global_search"]
-    assert g["starts_per_point"] == 3 and g["seed"] == 5 and g["fits"] == 3
+    assert g["starts_per_point"] == 3 and g["seed"] == 5 and g["fits"] == 41 * 3
     assert g["basins"][0]["objective"] == g["best_objective"]
     assert set(fit["fixed"]) == set(NAMES) - {"f_T1_hz"}
