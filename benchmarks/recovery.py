@@ -162,9 +162,7 @@ def fit_one(record: Record, nom, x_true, opts: FitOptions, out_dir: Path) -> dic
         "fitted_f_T1_hz": res.parameters["f_T1_hz"],
         "global_reached_best": g.get("reached_best"),
         "global_runner_up_ratio": (
-            g["runner_up_objective"] / g["best_objective"]
-            if g.get("runner_up_objective")
-            else None
+            g["runner_up_objective"] / g["best_objective"] if g.get("runner_up_objective") else None
         ),
         "uncertainty_error": unc.error,
     }
@@ -271,7 +269,9 @@ def report(paths: list[str]) -> None:
         for theta, a in d["angles"].items():
             for tier, s in a["summary"].items():
                 rows.append((float(theta), tier, s, d["machine"]))
-    print("| angle | tier | fits | global min. | misses adequate | 2-SE cov. | 3-SE cov. | estimates | wall s/fit (median, max) |")
+    print(
+        "| angle | tier | fits | global min. | misses adequate | 2-SE cov. | 3-SE cov. | estimates | wall s/fit (median, max) |"
+    )
     print("|---:|---|---:|---:|---:|---:|---:|---:|---:|")
     for theta, tier, s, _ in sorted(rows, key=lambda r: (r[1], r[0])):
         print(
@@ -298,9 +298,7 @@ def main(argv=None) -> None:
         default="linear",
         help="local model of the linear tier (frozen: the global stage's, faster, approximate)",
     )
-    ap.add_argument(
-        "--no-global", action="store_true", help="the local fit alone (for comparison)"
-    )
+    ap.add_argument("--no-global", action="store_true", help="the local fit alone (for comparison)")
     ap.add_argument("--json", metavar="FILE")
     ap.add_argument("--quick", action="store_true", help="2 linear truths at theta = 0")
     ap.add_argument("--report", nargs="+", metavar="JSON", help="print the tables of saved runs")
