@@ -25,3 +25,14 @@ TABLE4_PRESENT = [
 
 def goes8(**kwargs) -> fj.Spacecraft:
     return fj.load_spacecraft(GOES8, **kwargs)
+
+
+def header_truth(meta) -> dict:
+    """The 13 truth values of a record made by tests/reference (its ``truth_*`` header
+    lines), named as in identify.parameters.NAMES."""
+    out = {}
+    for g in ("alpha_IP1", "alpha_T1", "h_IP1", "h_T1"):
+        for a, v in zip("xyz", meta[f"truth_{g}"].split(",")):
+            out[f"{g}.{a}"] = float(v)
+    out["f_T1_hz"] = float(meta["truth_f_T1_hz"])
+    return out

@@ -6,7 +6,7 @@ import math
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from helpers import goes8
+from helpers import goes8, header_truth
 
 import flexjax as fj
 from identify.fit import (
@@ -131,7 +131,7 @@ def test_global_stage_finds_the_basin_the_local_fit_misses(tmp_path):
 
     raw = read_record("data/records/far_theta90_100hz.csv")
     rec = record_for_fit(raw, fs_model_hz=100.0)
-    truth = _header_truth(raw.meta)
+    truth = header_truth(raw.meta)
     opts = FitOptions(theta_deg=90.0, model="frozen", stopping=Stopping(max_iter=60))
     base = load_default_spacecraft()
     with_global = run_fit(build_problem(rec, base, opts), opts, tmp_path / "g", progress=silent)
@@ -149,16 +149,6 @@ def test_global_stage_finds_the_basin_the_local_fit_misses(tmp_path):
     assert without.uncertainty.adequate is False
     assert without.final_misfit > 100 * with_global.final_misfit
     assert without.parameters["f_T1_hz"] != pytest.approx(truth["f_T1_hz"], rel=2e-3)
-
-
-def _header_truth(meta) -> dict:
-    """The 13 truth values of a record made by tests/reference (its truth_* header)."""
-    out = {}
-    for g in ("alpha_IP1", "alpha_T1", "h_IP1", "h_T1"):
-        for a, v in zip("xyz", meta[f"truth_{g}"].split(",")):
-            out[f"{g}.{a}"] = float(v)
-    out["f_T1_hz"] = float(meta["truth_f_T1_hz"])
-    return out
 
 
 def _linear_record(sc, theta_deg, duration, fs, noise, seed):

@@ -6,6 +6,7 @@ import math
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from helpers import header_truth
 
 import flexjax as fj
 from identify.lines import (
@@ -18,7 +19,7 @@ from identify.lines import (
     precompute_lines,
     step_rate_of,
 )
-from identify.parameters import NAMES, read_values, with_values
+from identify.parameters import NAMES, with_values
 from identify.records import read_record, record_for_fit
 from identify.spacecraft import load_default_spacecraft
 
@@ -176,16 +177,7 @@ def test_independent_record_is_explained_by_its_truth():
     rec = read_record("data/records/independent_theta0_80hz.csv")
     rec = record_for_fit(rec, fs_model_hz=rec.fs_hz)
     base = load_default_spacecraft()
-    truth = dict(read_values(base))
-    for key, v in rec.meta.items():
-        if key.startswith("truth_"):
-            name = key[len("truth_") :]
-            vals = [float(s) for s in v.split(",")]
-            if name == "f_T1_hz":
-                truth[name] = vals[0]
-            else:
-                for ax, val in zip("xyz", vals):
-                    truth[f"{name}.{ax}"] = val
+    truth = header_truth(rec.meta)
     sc_true = with_values(base, jnp.asarray([truth[n] for n in NAMES]))
     lines = precompute_lines(rec.attitude_urad, rec.fs_hz, step_rate_of(base))
     assert abs(float(lines.step_rate_hz) / RATE - 1) < 2e-6
