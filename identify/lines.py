@@ -27,17 +27,17 @@ Residuals: for each harmonic ``k``, the record's complex amplitudes ``d_k`` (3 a
 the model's ``m_k``, in units of their noise ``sigma_k`` (per axis, real and imaginary
 parts each):
 
-    r_k = (d_k - m_k e^{i psi_k}) / sigma_k,   psi_k = arg sum_i conj(m_ki) d_ki / sigma_ki^2
+    r_k = (d_k - m_k e^{i k phi}) / sigma_k
 
-``psi_k`` removes the unknown phase of the stepping in the record (a time shift ``tau``
-turns ``c_k`` into ``c_k e^{-2 pi i k f tau}``) harmonic by harmonic, so what is compared
-is each harmonic's auto powers and cross powers (the amplitudes of roll, pitch and yaw and
-their relative phases). The phases of different harmonics relative to each other are not
-used. ``sigma_k`` comes from the record alone: the median periodogram level of the
+``phi = 2 pi f tau`` removes the unknown stepping phase of the record (a time shift
+``tau`` turns ``c_k`` into ``c_k e^{-2 pi i k f tau}``), one shift for all harmonics
+(:func:`align_shift`); ``LineSettings(phase="harmonic")`` turns each harmonic by its own
+phase instead (:func:`align`), which compares only each harmonic's auto and cross powers.
+``sigma_k`` comes from the record alone: the median periodogram level of the
 regression residual within ``settings.noise_halfwidth_hz`` of the harmonic (a median, so
 an unmodelled line nearby does not raise it), times the regression's variance factor. With
 the noise right, each residual is a standard normal: the misfit ``0.5 |r|^2`` of a right
-model is about ``0.5 * 5 * K`` (6 numbers a harmonic, one phase removed).
+model is about ``0.5 * (6 K - 1)``.
 """
 
 from __future__ import annotations
@@ -66,6 +66,9 @@ __all__ = [
 ]
 
 
+PHASES = ("shift", "harmonic")
+
+
 class LineSettings(eqx.Module):
     """Settings of the line-spectrum loss (module docstring).
 
@@ -91,6 +94,10 @@ class LineSettings(eqx.Module):
     """The record's step rate [Hz]; None: estimated from the record."""
     noise_halfwidth_hz: float = eqx.field(static=True, default=0.15)
     """Half-width of the noise window beside each harmonic [Hz]."""
+    phase: str = eqx.field(static=True, default="shift")
+    """How the record's unknown stepping phase is removed: ``shift``, one time shift for
+    all harmonics (:func:`align_shift`), or ``harmonic``, a phase for each harmonic
+    (:func:`align`: only each harmonic's auto and cross powers are compared)."""
     ads: ADSModel = eqx.field(default_factory=ADSModel)
     """ADS model applied to the simulation when the record is ``raw-ads``."""
 
@@ -106,6 +113,8 @@ class LineSettings(eqx.Module):
             raise ValueError(f"LineSettings.step_rate_hz must be > 0, got {self.step_rate_hz}")
         if not self.noise_halfwidth_hz > 0:
             raise ValueError("LineSettings.noise_halfwidth_hz must be > 0")
+        if self.phase not in PHASES:
+            raise ValueError(f"LineSettings.phase must be one of {PHASES}, got {self.phase!r}")
 
 
 class RecordLines(eqx.Module):
@@ -125,6 +134,8 @@ class RecordLines(eqx.Module):
     """The harmonic numbers ``k`` compared."""
     fs_hz: float = eqx.field(static=True)
     sensor: str = eqx.field(static=True, default="corrected")
+    phase: str = eqx.field(static=True, default="shift")
+    """:attr:`LineSettings.phase`."""
 
 
 def harmonics_in_band(step_rate_hz: float, band_hz: tuple[float, float]) -> tuple[int, ...]:
@@ -304,6 +315,7 @@ def precompute_lines(
         harmonics=harmonics,
         fs_hz=float(fs_hz),
         sensor=sensor,
+        phase=s.phase,
     )
 
 
@@ -344,6 +356,43 @@ def align(d, m, sigma):
     return m * rot[:, None]
 
 
+def align_shift(d, m, sigma, harmonics):
+    """``m`` delayed by the one time shift that best matches ``d`` (weights ``1 /
+    sigma^2``): harmonic ``k`` turned by ``e^{i k phi}``, ``phi = 2 pi f tau``.
+
+    ``phi`` maximises ``S(phi) = sum_k Re(z_k e^{-i k phi})``, ``z_k = sum_axes conj(m_k)
+    d_k / sigma_k^2``, a trigonometric polynomial with as many local maxima as the highest
+    harmonic: its grid maximum (32 points per period of the highest harmonic) is refined by
+    Newton steps. The shift is a nuisance parameter profiled out, so its derivative with
+    respect to the model follows from the implicit function theorem, ``dphi = -dS' /
+    S''``: that is what one last Newton step from the converged value, with the value
+    itself held constant, differentiates to."""
+    k = jnp.asarray(harmonics, dtype=float)
+    z = jnp.sum(jnp.conj(m) * d / sigma**2, axis=1)
+
+    def dS(phi):
+        e = z * jnp.exp(-1j * k * phi)
+        return jnp.sum(k * jnp.imag(e)), -jnp.sum(k**2 * jnp.real(e))
+
+    def newton(phi):
+        g, h = dS(phi)
+        return jnp.where(h < 0, phi - g / jnp.where(h < 0, h, -1.0), phi)
+
+    grid = jnp.linspace(0.0, 2 * jnp.pi, 32 * max(harmonics), endpoint=False)
+    s = jnp.real(jnp.exp(-1j * grid[:, None] * k[None, :]) @ z)
+    phi = jax.lax.stop_gradient(grid[jnp.argmax(s)])
+    for _ in range(4):
+        phi = jax.lax.stop_gradient(newton(phi))
+    phi = newton(phi)
+    return m * jnp.exp(1j * k * phi)[:, None]
+
+
+def _aligned(d, m, lines: RecordLines):
+    if lines.phase == "shift":
+        return align_shift(d, m, lines.sigma, lines.harmonics)
+    return align(d, m, lines.sigma)
+
+
 def line_noise_residuals(m, lines: RecordLines, n_draws: int, seed: int = 0) -> np.ndarray:
     """(n_draws, 6K) residuals of the model amplitudes ``m`` (K, 3) against themselves plus
     the record's noise: each amplitude's real and imaginary parts perturbed by independent
@@ -357,7 +406,7 @@ def line_noise_residuals(m, lines: RecordLines, n_draws: int, seed: int = 0) -> 
     d = m[None] + sig[None] * (z[:, 0] + 1j * z[:, 1])
 
     def one(dk):
-        e = (dk - align(dk, jnp.asarray(m), lines.sigma)) / lines.sigma
+        e = (dk - _aligned(dk, jnp.asarray(m), lines)) / lines.sigma
         return jnp.concatenate([jnp.real(e).ravel(), jnp.imag(e).ravel()])
 
     return np.asarray(jax.vmap(one)(jnp.asarray(d)))
@@ -374,7 +423,7 @@ def lines_residuals_from_amplitudes(m, lines: RecordLines):
     """:func:`line_residuals` from the model's amplitudes ``m`` (K, 3): the one place the
     residual is defined."""
     d, sig = lines.amplitudes, lines.sigma
-    e = (d - align(d, m, sig)) / sig
+    e = (d - _aligned(d, m, lines)) / sig
     return jnp.concatenate([jnp.real(e).ravel(), jnp.imag(e).ravel()])
 
 

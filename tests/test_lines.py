@@ -11,6 +11,7 @@ from helpers import header_truth
 import flexjax as fj
 from identify.lines import (
     LineSettings,
+    align_shift,
     estimate_step_rate,
     harmonic_regression,
     harmonics_in_band,
@@ -148,9 +149,10 @@ def test_transfer_function_lines_match_the_linear_time_series():
         assert np.max(np.abs(rel_m - rel_d)) < 1e-4 * np.abs(d).max()
 
 
-def test_residuals_are_blind_to_the_stepping_phase():
+@pytest.mark.parametrize("mode", ["shift", "harmonic"])
+def test_residuals_are_blind_to_the_stepping_phase(mode):
     """A record that starts at another point of the step cycle has the same line misfit
-    (the phase is removed harmonic by harmonic)."""
+    (its time shift, or each harmonic's phase, is removed)."""
     sc = load_default_spacecraft()
     th = jnp.array([0.0])
 
@@ -162,17 +164,18 @@ def test_residuals_are_blind_to_the_stepping_phase():
         )
 
     x = rec(0.0) + np.random.default_rng(0).normal(0, 0.02, (8000, 3))
-    lines = precompute_lines(x, 100.0, step_rate_of(sc), LineSettings(step_rate_hz=RATE))
+    settings = LineSettings(step_rate_hz=RATE, phase=mode)
+    lines = precompute_lines(x, 100.0, step_rate_of(sc), settings)
     for phase in (0.0, 0.4, 1.3):
-        r = line_residuals(jnp.asarray(rec(phase)), lines, RATE, LineSettings())
+        r = line_residuals(jnp.asarray(rec(phase)), lines, RATE, settings)
         misfit = 0.5 * float(r @ r)
-        assert misfit < 40.0, (phase, misfit)  # about 12.5 expected: 25 numbers of noise
+        assert misfit < 40.0, (phase, misfit)  # about 14.5 expected: 29 numbers of noise
 
 
 def test_independent_record_is_explained_by_its_truth():
     """The lines of the record made by the independent NumPy/SciPy implementation against
     flexjax's transfer-function lines at its truth values (at the record's mean array
-    angle): a misfit of the order of what the noise alone gives (0.5 * 25 = 12.5),
+    angle): a misfit of the order of what the noise alone gives (0.5 * 29 = 14.5),
     against several thousand for the finite-element values."""
     rec = read_record("data/records/independent_theta0_80hz.csv")
     rec = record_for_fit(rec, fs_model_hz=rec.fs_hz)
@@ -192,3 +195,35 @@ def test_independent_record_is_explained_by_its_truth():
 
     assert misfit(sc_true) < 40.0
     assert misfit(base) > 1000.0
+
+
+def test_one_time_shift_is_found_and_differentiated_as_the_implicit_function_theorem_says():
+    """A record delayed by tau (c_k -> c_k e^{-2 pi i k f tau}, tau anywhere in the step
+    period) is matched exactly by the model turned by the shift align_shift finds; with
+    noise, the derivative of the aligned model with respect to the model's amplitudes
+    matches central differences of the whole procedure (grid, Newton, profiled shift)."""
+    import jax
+
+    rng = np.random.default_rng(3)
+    _, _, m = _truth_lines(rng)
+    sigma = np.full(m.shape, 0.05)
+    k = np.asarray(HARM, dtype=float)
+    for tau in (0.0, 0.4, 1.2, 1.65):
+        d = m * np.exp(-2j * math.pi * k * RATE * tau)[:, None]
+        out = np.asarray(align_shift(jnp.asarray(d), jnp.asarray(m), jnp.asarray(sigma), HARM))
+        np.testing.assert_allclose(out, d, atol=1e-10)
+    d = m * np.exp(-2j * math.pi * k * RATE * 0.7)[:, None]
+    d = d + 0.05 * (rng.standard_normal(m.shape) + 1j * rng.standard_normal(m.shape))
+
+    def f(x):
+        mm = x[: m.size].reshape(m.shape) + 1j * x[m.size :].reshape(m.shape)
+        a = align_shift(jnp.asarray(d), mm, jnp.asarray(sigma), HARM)
+        return jnp.concatenate([jnp.real(a).ravel(), jnp.imag(a).ravel()])
+
+    x0 = jnp.concatenate([jnp.real(jnp.asarray(m)).ravel(), jnp.imag(jnp.asarray(m)).ravel()])
+    J = np.asarray(jax.jacfwd(f)(x0))
+    h = 1e-6
+    for i in rng.choice(x0.size, 6, replace=False):
+        e = jnp.zeros(x0.size).at[i].set(h)
+        fd = (np.asarray(f(x0 + e)) - np.asarray(f(x0 - e))) / (2 * h)
+        np.testing.assert_allclose(J[:, i], fd, atol=1e-6)
