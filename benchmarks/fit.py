@@ -390,6 +390,77 @@ def run_cli(args) -> dict:
     return out
 
 
+def run_against_baseline(commit: str, args) -> dict:
+    """The whole ``identify fit --theta 0`` as a process with a cold compilation cache,
+    for the tree at ``commit`` (a git worktree) and for this tree, one after the other in
+    this run: wall time and the fit each reports."""
+    out: dict = {"baseline_commit": commit, "runs": {}}
+    extra = ["--no-plots"]
+    if args.quick:
+        extra += ["--sim-duration", f"{QUICK['sim_duration_s']:g}", "--max-iter", "2"]
+    with tempfile.TemporaryDirectory(prefix="flexjax-fitbase-") as tmp:
+        wt = Path(tmp) / "baseline"
+        subprocess.run(
+            ["git", "-C", str(ROOT), "worktree", "add", "-q", "--detach", str(wt), commit],
+            check=True,
+        )
+        try:
+            sha = subprocess.run(
+                ["git", "-C", str(wt), "rev-parse", "--short", "HEAD"],
+                capture_output=True,
+                text=True,
+            ).stdout.strip()
+            for label, tree in (("baseline", wt), ("this tree", ROOT)):
+                fit_dir = Path(tmp) / f"fit_{label.replace(' ', '_')}"
+                env = dict(
+                    os.environ,
+                    PYTHONPATH=str(tree),
+                    FLEXJAX_CACHE_DIR=str(Path(tmp) / f"cache_{label[0]}"),
+                )
+                cmd = [
+                    sys.executable,
+                    "-c",
+                    "import sys; from identify.cli import main; sys.exit(main())",
+                    "fit",
+                    "--theta",
+                    f"{THETA_DEG:g}",
+                    "--out",
+                    str(fit_dir),
+                ] + extra
+                print(
+                    f"\n[{label}: {sha if label == 'baseline' else 'HEAD + working tree'}, cold cache] (load {load()})",
+                    flush=True,
+                )
+                t0 = time.perf_counter()
+                p = subprocess.run(cmd, capture_output=True, text=True, env=env, cwd=tree)
+                wall = time.perf_counter() - t0
+                run = {
+                    "wall_s": wall,
+                    "returncode": p.returncode,
+                    "commit": sha if label == "baseline" else "this tree",
+                }
+                try:
+                    fit = json.loads((fit_dir / "fit.json").read_text())
+                    run.update(
+                        {
+                            "initial_misfit": fit["initial_loss"],
+                            "final_misfit": fit["final_loss"],
+                            "reduction": fit["loss_reduction"],
+                            "loss": fit.get("loss", "welch"),
+                            "converged": fit["converged"],
+                        }
+                    )
+                except (OSError, json.JSONDecodeError, KeyError) as e:
+                    run["error"] = f"{e}; {p.stderr[-1500:]}"
+                print(f"  wall {wall:.1f} s, exit {p.returncode}", flush=True)
+                out["runs"][label] = run
+        finally:
+            subprocess.run(
+                ["git", "-C", str(ROOT), "worktree", "remove", "--force", str(wt)], check=False
+            )
+    return out
+
+
 # ---------------------------------------------------------------------------------------
 # 2. The same fit in this process, compilation measured
 # ---------------------------------------------------------------------------------------
@@ -1014,6 +1085,12 @@ def main(argv=None) -> int:
         "--repeats", type=int, default=3, help="timed repeats in point 3 (best of; default 3)"
     )
     ap.add_argument("--quiet-cli", action="store_true", help="do not echo the CLI's progress lines")
+    ap.add_argument(
+        "--baseline",
+        metavar="COMMIT",
+        help="also run the whole fit at COMMIT (a git worktree) and at this tree, cold cache each, "
+        "one after the other (e.g. afabec3, the fit before the global stage and the line loss)",
+    )
     ap.add_argument("--json", metavar="FILE", help="write all results as JSON")
     args = ap.parse_args(argv)
 
@@ -1050,6 +1127,8 @@ def main(argv=None) -> int:
     )
     t_all = time.perf_counter()
 
+    if args.baseline:
+        res["baseline"] = run_against_baseline(args.baseline, args)
     if not args.skip_cli:
         res["cli"] = run_cli(args)
 
@@ -1109,6 +1188,19 @@ def main(argv=None) -> int:
     res["load_end"] = load()
     res["total_s"] = time.perf_counter() - t_all
     text = report(res)
+    if "baseline" in res:
+        lines = [
+            "",
+            f"whole `identify fit --theta 0`, cold cache, baseline {res['baseline']['baseline_commit']} against this tree:",
+        ]
+        for label, r in res["baseline"]["runs"].items():
+            red = (
+                f"misfit {r['initial_misfit']:.4g} -> {r['final_misfit']:.4g} (/{r['reduction']:.3g}, {r['loss']} loss)"
+                if "final_misfit" in r
+                else r.get("error", "")[:200]
+            )
+            lines.append(f"  {label:<10} {r['commit']:<10} {r['wall_s']:7.1f} s  {red}")
+        text += "\n".join(lines)
     print("\n" + text + f"\n\nbenchmark total {res['total_s']:.0f} s", flush=True)
     if args.json:
         Path(args.json).write_text(json.dumps(res, indent=2, default=float) + "\n")

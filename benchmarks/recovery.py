@@ -13,9 +13,9 @@ Two tiers:
 - **linear** (``--truths`` per angle): records through flexjax's exact linear fast path,
   following the array's turn (``flexjax.linear_steady_response``), fitted by
   :func:`identify.fit.run_fit` with the default settings except the local model:
-  ``--model frozen`` (the global stage's own model, the linear model held at the record's
-  mean angle, which leaves out the turn). The fit does not know the truth, and its model is
-  not the one that made the record.
+  ``--model linear`` (the same path; ``--model frozen`` is the global stage's own model,
+  the linear model held at the record's mean angle, faster and approximate). The fit does
+  not know the truth, the stepping phase or the noise.
 - **reference** (``--reference`` per angle): records from the independent NumPy/SciPy
   implementation (``tests/reference/``: nonlinear, its own steady-state search, DOP853),
   fitted with the default settings as they are (global stage, linear warm stage, the
@@ -148,6 +148,11 @@ def fit_one(record: Record, nom, x_true, opts: FitOptions, out_dir: Path) -> dic
     for n in unc.identifiable:
         se = unc.standard_errors[n]
         z[n] = (res.parameters[n] - truth[n]) / se if se else math.inf
+    z_all = {
+        n: (res.parameters[n] - truth[n]) / unc.standard_errors[n]
+        for n in problem.space.free
+        if unc.standard_errors.get(n)
+    }
     g = res.global_search or {}
     return {
         "misfit": float(res.final_misfit),
@@ -157,6 +162,9 @@ def fit_one(record: Record, nom, x_true, opts: FitOptions, out_dir: Path) -> dic
         "converged": bool(res.converged),
         "identifiable": list(unc.identifiable),
         "z": z,
+        "z_all": z_all,
+        "prior_share": dict(unc.prior_share),
+        "relative_se": {n: unc.relative_standard_errors[n] for n in problem.space.free},
         "wall_s": wall,
         "truth_f_T1_hz": truth["f_T1_hz"],
         "fitted_f_T1_hz": res.parameters["f_T1_hz"],
@@ -234,7 +242,8 @@ def run(args) -> dict:
                 f"misfit {r['misfit']:.4g} (truth {r['misfit_at_truth']:.4g}) f_T1 "
                 f"{r['truth_f_T1_hz']:.4f} -> {r['fitted_f_T1_hz']:.4f}, "
                 f"{len(r['identifiable'])} identifiable, max |z| "
-                f"{max(map(abs, r['z'].values()), default=0):.2f}, {r['wall_s']:.1f} s",
+                f"{max(map(abs, r['z'].values()), default=0):.2f} "
+                f"({max(r['z'], key=lambda k: abs(r['z'][k]), default='-')}), {r['wall_s']:.1f} s",
                 flush=True,
             )
         full = FitOptions(theta_deg=theta, loss=args.loss, global_search=glob, **pw)
@@ -280,6 +289,20 @@ def report(paths: list[str]) -> None:
             f"{100 * (s['coverage_3se'] or 0):.1f} % | {s['identifiable_estimates']} | "
             f"{s['wall_s_median']:.1f}, {s['wall_s_max']:.1f} |"
         )
+    names = sorted({k for _, _, s, _ in rows for k in s.get("per_parameter", {})})
+    if names:
+        print("\nPer parameter, within 2 SE / 3 SE (fits where it was reported identifiable):\n")
+        print("| angle | tier | " + " | ".join(f"`{k}`" for k in names) + " |")
+        print("|---:|---|" + "---:|" * len(names))
+        for theta, tier, s, _ in sorted(rows, key=lambda r: (r[1], r[0])):
+            pp = s.get("per_parameter", {})
+            cells = [
+                f"{100 * pp[k]['cov2']:.0f} / {100 * pp[k]['cov3']:.0f} ({pp[k]['n']})"
+                if k in pp
+                else "-"
+                for k in names
+            ]
+            print(f"| {theta:g} | {tier} | " + " | ".join(cells) + " |")
     if rows:
         print(f"\nmachine: {rows[0][3]}")
 

@@ -13,6 +13,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "tests"))
 os.environ.setdefault("EQX_ON_ERROR", "nan")
 from flexjax.xla import apply_xla_workarounds
 
@@ -21,20 +22,13 @@ import jax
 
 jax.config.update("jax_enable_x64", True)
 
+from helpers import header_truth  # tests/helpers.py: the truth in a record's header
+
 from identify.fit import FitOptions, build_problem, run_fit, silent
 from identify.records import read_record, record_for_fit
 from identify.spacecraft import load_default_spacecraft
 
 RECORDS = ("flight_theta0_800hz", "flight_theta0_800hz_line")
-
-
-def header_truth(meta) -> dict:
-    out = {}
-    for g in ("alpha_IP1", "alpha_T1", "h_IP1", "h_T1"):
-        for a, v in zip("xyz", meta[f"truth_{g}"].split(",")):
-            out[f"{g}.{a}"] = float(v)
-    out["f_T1_hz"] = float(meta["truth_f_T1_hz"])
-    return out
 
 
 def main() -> None:

@@ -190,6 +190,28 @@ def with_values(sc: fj.Spacecraft, x) -> fj.Spacecraft:
     return eqx.tree_at(lambda s: s.appendages[k[0]], sc, a)
 
 
+def prior_scale(values: Mapping[str, float]) -> np.ndarray:
+    """(13,) the unit of the prior's standard deviation for each parameter, in ``NAMES``
+    order: for a coefficient, the larger of its own magnitude and the norm of its
+    vector (the mode's ``alpha`` or ``h``) [its unit]; for ``f_T1_hz``, ``F_SCALE`` [-,
+    relative].
+
+    Why the vector norm: an error in a finite-element mode shape turns the mode's
+    momentum vectors as well as stretching them, so a component that is small in the
+    model can be off by a fraction of the whole vector. Tadikonda's flight values (his
+    Table 5 against Table 2) are such changes: ``alpha_T1.z`` at 45 deg and ``alpha_T1.x``
+    at 90 deg move by 3.5 and 2.7 times the norm of ``alpha_T1`` (5.4 and 5.7 times their
+    own values), ``h_T1.x`` and ``h_T1.z`` by 0.3 times the norm of ``h_T1`` (5 and 13
+    times their own values); ``docs/fit.md``."""
+    x = np.array([float(values[n]) for n in NAMES])
+    out = np.empty(13)
+    for gi in range(4):
+        blk = x[3 * gi : 3 * gi + 3]
+        out[3 * gi : 3 * gi + 3] = np.maximum(np.abs(blk), np.linalg.norm(blk))
+    out[12] = F_SCALE
+    return out
+
+
 def parameter_space(
     base: fj.Spacecraft, free: Sequence[str] = NAMES, start: Mapping[str, float] | None = None
 ) -> ParameterSpace:

@@ -92,8 +92,8 @@ def register(subparsers) -> None:
             "--prior-width",
             _args.positive,
             FitOptions.__dataclass_fields__["prior_width"].default,
-            "prior standard deviation, in units of each parameter's scale (the finite-element "
-            "value, or a tenth of the mode's largest coefficient; 5 %% for f_T1)",
+            "prior standard deviation, in units of each coefficient's finite-element value or "
+            "the norm of its mode vector (alpha or h), whichever is larger; 5 %% for f_T1",
         ),
     )
     for flag, kind, default, text in numbers:
@@ -276,18 +276,26 @@ def summary(result, out: Path) -> None:
     if unc.error:
         print(unc.error, file=sys.stderr)
     print(
-        f"{'parameter':<12} {'start':>10} {'fitted':>10} {'std err':>10}  identifiable",
+        f"{'parameter':<12} {'start':>10} {'fitted':>10} {'std err':>10} {'prior':>6}  "
+        "identifiable",
         file=sys.stderr,
     )
     for n in NAMES:
         se = unc.standard_errors[n]
         status = "fixed" if n in unc.fixed else ("yes" if n in unc.identifiable else "no")
         se_text = f"{se:10.3g}" if se is not None else f"{'-':>10}"
+        share = unc.prior_share.get(n)
+        share_text = f"{100 * share:5.0f}%" if share is not None else f"{'-':>6}"
         print(
             f"{n:<12} {result.initial_parameters[n]:10.4f} {result.parameters[n]:10.4f} "
-            f"{se_text}  {status}",
+            f"{se_text} {share_text}  {status}",
             file=sys.stderr,
         )
+    print(
+        "(std err: after the profile check; prior: the part of the variance that comes from "
+        "the finite-element prior; identifiable: std err below 10 % of the value)",
+        file=sys.stderr,
+    )
     print(f"results: {out / 'fit.json'}, {out / 'fitted_spacecraft.toml'}", file=sys.stderr)
     q = unc.fit_quality
     if q is not None and unc.adequate is False:

@@ -25,7 +25,7 @@ from ._options import FitOptions
 from ._problem import FitProblem
 
 FILENAME = "checkpoint.json"
-SCHEMA = "identify.checkpoint/3"
+SCHEMA = "identify.checkpoint/4"
 
 
 def record_digest(problem: FitProblem) -> str:

@@ -127,7 +127,8 @@ class _Fit:
             say(f"{reason}; computing the standard errors (200 noise draws)")
         try:
             final = float(self.problem.objective.data_misfit(u)[0])
-            unc = uncertainty(self.problem, u, self.J)
+            spread = ((self.glob or {}).get("equivalent") or {}).get("spread")
+            unc = uncertainty(self.problem, u, self.J, equivalent_spread=spread)
         except KeyboardInterrupt as e:
             name = "SIGTERM" if isinstance(e, Terminated) else "SIGINT"
             result = self._interrupted_result(name)

@@ -38,6 +38,11 @@ from ._lm import lm_init, lm_step
 from ._options import FitOptions
 from ._problem import with_model
 
+EQUIVALENT_DELTA = 2.0
+"""End points whose objective is within this of the best one (two units of chi-square:
+not excluded at two standard deviations) are as good an explanation of the record; how far
+their parameters lie from the best one's is reported as ``equivalent.spread``, and the
+standard errors are widened to cover it (:func:`identify.fit.uncertainty`)."""
 BASIN_ABS_TOL = 0.5
 """End points whose objectives agree within this (the objective is half a chi-square: 0.5
 is one unit of chi-square, a difference noise makes) or 0.1 % and whose f_T1 lie within
@@ -58,10 +63,11 @@ class HeldResiduals(eqx.Module):
         return self.obj.stacked(jnp.where(self.free_mask, u, self.held), forward_mode=forward_mode)
 
 
-def start_points(obj: Objective, count: int, seed: int) -> jnp.ndarray:
+def start_points(obj: Objective, count: int, seed: int, spread=None) -> jnp.ndarray:
     """(count, n_free): the fit's start (``u = 0``), the prior centre where the start is
-    elsewhere, then physically valid draws from the prior at half its width (at the full
-    width most draws of the large IP1 coefficients make the mass matrix indefinite)."""
+    elsewhere, then physically valid draws around the prior centre of standard deviation
+    ``spread`` (u units; default half the prior's width: at the full width most draws of
+    the large IP1 coefficients make the mass matrix indefinite)."""
     n = obj.space.n_free
     fixed = [jnp.zeros(n)]
     if float(jnp.max(jnp.abs(obj.u_prior))) > 1e-12:
@@ -71,17 +77,21 @@ def start_points(obj: Objective, count: int, seed: int) -> jnp.ndarray:
     if k <= 0:
         return fixed
     key = jax.random.PRNGKey(seed)
-    cand = obj.u_prior + 0.5 * obj.prior_width * jax.random.normal(key, (50 * k, n))
+    spread = 0.5 * obj.prior_width if spread is None else jnp.asarray(spread)
+    cand = obj.u_prior + spread * jax.random.normal(key, (50 * k, n))
     valid = jax.lax.map(lambda u: mass_matrix_ok(obj.space.spacecraft(u), obj.theta0), cand)
     draws = cand[np.flatnonzero(np.asarray(valid))[:k]]
     return jnp.concatenate([fixed, draws])
 
 
 def _run_lm(model: HeldResiduals, U0, held, mask, iterations: int, max_step: float):
-    """``iterations`` LM steps from every row of ``U0``, vmapped; returns (u, cost, ok)."""
-    S = _init(model, U0, held, mask)
+    """``iterations`` LM steps from every row of ``U0``, one after another in one
+    executable; ``held`` and ``mask`` (the entries each fit may move) per row, (B, n), or
+    ``mask`` (n,) for all. Returns (u, cost, ok)."""
+    masks = jnp.broadcast_to(jnp.asarray(mask), U0.shape)
+    S = _init(model, U0, held, masks)
     for _ in range(iterations):
-        S = _step(model, S, held, mask, max_step)
+        S = _step(model, S, held, masks, max_step)
     return S.u, S.cost, S.ok
 
 
@@ -95,13 +105,15 @@ def _with(model, h, mask):
 # on each other's workers for ever (seen on 2 cores: every thread idle inside
 # ``jax::ParallelBatchMap`` of two triangular solves). One fit is microseconds.
 @eqx.filter_jit
-def _init(model, U0, held, mask):
-    return jax.lax.map(lambda a: lm_init(_with(model, a[1], mask), a[0]), (U0, held))
+def _init(model, U0, held, masks):
+    return jax.lax.map(lambda a: lm_init(_with(model, a[1], a[2]), a[0]), (U0, held, masks))
 
 
 @eqx.filter_jit
-def _step(model, S, held, mask, max_step):
-    return jax.lax.map(lambda a: lm_step(_with(model, a[1], mask), a[0], max_step), (S, held))
+def _step(model, S, held, masks, max_step):
+    return jax.lax.map(
+        lambda a: lm_step(_with(model, a[1], a[2]), a[0], max_step), (S, held, masks)
+    )
 
 
 def global_search(obj: Objective, opts: FitOptions) -> tuple[jnp.ndarray, dict[str, Any]]:
@@ -114,7 +126,9 @@ def global_search(obj: Objective, opts: FitOptions) -> tuple[jnp.ndarray, dict[s
     free = list(space.free)
     frozen = with_model(obj, "frozen", loss="lines")
     model = HeldResiduals(frozen, jnp.zeros(n), jnp.ones(n, dtype=bool))
-    starts = start_points(obj, g.starts, g.seed)
+    # Draws at half the prior's unit whatever its width: a wide prior leaves the weak
+    # directions free, and starts far out in them land in other basins.
+    starts = start_points(obj, g.starts, g.seed, 0.5 * obj.prior_width / opts.prior_width)
     if "f_T1_hz" in free:
         jf = free.index("f_T1_hz")
         half = math.log1p(g.span) / F_SCALE  # u units: f_T1 = start * exp(F_SCALE u)
@@ -172,11 +186,27 @@ def global_search(obj: Objective, opts: FitOptions) -> tuple[jnp.ndarray, dict[s
         "runner_up_objective": float(basins[1]["objective"]) if len(basins) > 1 else None,
         "reached_best": int(best["count"]),
         "best_values": {nm: float(x) for nm, x in zip(free, x_best)},
+        "equivalent": _equivalent(space, u2, cost, best),
     }
     return jnp.asarray(u2[best["index"]]), report
 
 
 _MODEL = "frozen linear model at the mean array angle, line-spectrum residuals"
+
+
+def _equivalent(space, u: np.ndarray, cost: np.ndarray, best: dict) -> dict[str, Any]:
+    """The end points within :data:`EQUIVALENT_DELTA` of the best objective: how many, and
+    per free parameter the largest distance of their values from the best one's [its
+    unit]."""
+    near = np.flatnonzero(np.isfinite(cost) & (cost <= best["objective"] + EQUIVALENT_DELTA))
+    x = np.array([space.free_values(jnp.asarray(v)) for v in u[near]])
+    x0 = np.asarray(space.free_values(jnp.asarray(u[best["index"]])))
+    spread = np.max(np.abs(x - x0[None, :]), axis=0)
+    return {
+        "delta": EQUIVALENT_DELTA,
+        "fits": int(near.size),
+        "spread": {nm: float(v) for nm, v in zip(space.free, spread)},
+    }
 
 
 def _finite_or_none(x) -> float | None:

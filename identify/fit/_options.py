@@ -150,7 +150,11 @@ class FitOptions(eqx.Module):
     - `model`: ``nonlinear`` (the stiff simulation) or ``linear`` (the exact linear fast path).
     - `loss`: ``lines`` (the step harmonics, :mod:`identify.lines`) or ``welch`` (every
       bin of the band, :mod:`identify.loss`).
-    - `prior_width`: prior standard deviation, in units of each parameter's scale.
+    - `prior_width`: prior standard deviation, in units of
+      :func:`identify.parameters.prior_scale` (for a coefficient the larger of its
+      finite-element value and the norm of its mode vector; 5 % for ``f_T1_hz``). The
+      default 3 holds Tadikonda's flight values (Table 5) within 1.2 widths of the
+      finite-element ones (Table 2) at every angle (docs/fit.md).
     - `sim_duration_s`: simulated length [s] (default: the record's).
     - `stopping`, `warm_start`, `global_search`, `lm`, `optax`: see those Modules.
     - `solver`: the integrator of the nonlinear model.
@@ -161,7 +165,7 @@ class FitOptions(eqx.Module):
     method: str = "lm"
     model: str = "nonlinear"
     loss: str = "lines"
-    prior_width: float = 1.0
+    prior_width: float = 3.0
     sim_duration_s: float | None = None
     stopping: Stopping = eqx.field(default_factory=Stopping)
     warm_start: WarmStart = eqx.field(default_factory=WarmStart)

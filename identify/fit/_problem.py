@@ -6,6 +6,7 @@ import dataclasses
 import math
 
 import jax.numpy as jnp
+import numpy as np
 
 import flexjax as fj
 
@@ -13,7 +14,7 @@ from .._errors import UserError
 from ..lines import LineSettings, precompute_lines, step_rate_of
 from ..loss import LossSettings, precompute
 from ..objective import Objective, record_noise_scale
-from ..parameters import ParameterSpace, parameter_space, read_values
+from ..parameters import ParameterSpace, parameter_space, prior_scale, read_values
 from ..records import Record
 from ._options import FitOptions
 
@@ -44,6 +45,15 @@ over 80 s."""
 def default_loss_settings(fs_hz: float) -> LossSettings:
     """The loss settings of a record at ``fs_hz``: Welch segments of 20.48 s."""
     return LossSettings(nperseg=int(round(2048 * fs_hz / 100.0)))
+
+
+def prior_widths(space, prior_values, width: float) -> np.ndarray:
+    """(n_free,) the prior's standard deviations in ``u`` units: ``width`` times
+    :func:`identify.parameters.prior_scale` of the prior centre."""
+    idx = list(space.free_index)
+    unit = prior_scale(prior_values)[idx]
+    is_f = np.array([n == "f_T1_hz" for n in space.free])
+    return float(width) * np.where(is_f, 1.0, unit / np.asarray(space.scale)[idx])
 
 
 def build_problem(
@@ -110,7 +120,7 @@ def build_problem(
         space=space,
         spectra=spectra,
         theta0=jnp.array([math.radians(opts.theta_deg)]),
-        prior_width=jnp.full(n, float(opts.prior_width)),
+        prior_width=jnp.asarray(prior_widths(space, prior_values, opts.prior_width)),
         u_prior=space.u_of(prior_values),
         noise_scale=jnp.asarray(s0),
         settings=settings,

@@ -12,7 +12,7 @@ from .._io import write_json_atomic
 from ..parameters import values_to_nested
 from ._uncertainty import Uncertainty
 
-SCHEMA = "identify.fit/3"
+SCHEMA = "identify.fit/4"
 
 NULLS = (
     "fit.json is strict JSON (RFC 8259): a number that does not exist is null, never NaN or "
@@ -119,6 +119,11 @@ class FitResult:
             "relative_standard_errors": unc.relative_standard_errors,
             "identifiable": unc.identifiable,
             "not_identifiable": unc.not_identifiable,
+            "prior_share": unc.prior_share,
+            "standard_errors_linearised": values_to_nested(unc.standard_errors_linearised)
+            if unc.standard_errors_linearised
+            else None,
+            "profile_check": unc.profile,
             "identifiability": {
                 "combinations": unc.combinations,
                 "residual_rms": unc.residual_rms,

@@ -13,9 +13,12 @@ from ..objective import noise_residuals, white_noise_rms
 from ..parameters import NAMES
 from ._lm import jacobian
 from ._problem import FitProblem
+from ._profile import profile_factors
 
 RELATIVE_SE_IDENTIFIABLE = 0.1
-"""A parameter is reported identifiable when its standard error is below 10 % of its value."""
+"""A parameter is reported identifiable when its standard error (after the profile check)
+is below 10 % of its value."""
+
 ADEQUATE_TAIL_PROBABILITY = 0.01
 """A fit is adequate when at least 1 % of the noise draws give a misfit as large as its own."""
 
@@ -48,6 +51,15 @@ class Uncertainty:
     """How the covariance was estimated (method, white-noise level per axis, draws, inflation)."""
     combinations: list[dict[str, Any]]
     """The singular directions of the scaled Jacobian: what the record determines."""
+    standard_errors_linearised: dict[str, float | None] = dataclasses.field(default_factory=dict)
+    """The sandwich's standard errors before the profile check (:mod:`identify.fit._profile`)."""
+    profile: dict[str, Any] = dataclasses.field(default_factory=dict)
+    """The profile check per parameter tested: the factor its standard error was scaled by,
+    and the rise of the objective at each offset against its quadratic approximation."""
+    prior_share: dict[str, float | None] = dataclasses.field(default_factory=dict)
+    """The part of each free parameter's variance that comes from the prior, ``(H^-1 P
+    H^-1)_ii / Cov(u)_ii`` (``P`` the prior's precision) [-]: 0 for a parameter the record
+    determines alone, 1 for one it does not inform."""
     fit_quality: dict[str, Any] | None = None
     """The misfit against what noise alone gives at the fitted model: ``misfit``,
     ``expected_misfit_from_noise`` (mean over the noise draws), their ``ratio``,
@@ -83,7 +95,24 @@ class Uncertainty:
         )
 
 
-def uncertainty(problem: FitProblem, u, J_stacked=None, *, n_draws: int = 200) -> Uncertainty:
+def sandwich(Hinv, cov_g, w2):
+    """``(Cov(u), its prior part)`` from the inverse Gauss-Newton Hessian ``Hinv`` (n, n),
+    the covariance of the data gradient under noise ``cov_g`` (n, n) and the prior
+    variances ``w2`` (n,): ``Hinv (cov_g + P) Hinv`` and ``Hinv P Hinv``, ``P =
+    diag(1 / w2)`` (:func:`uncertainty`)."""
+    cov_prior = Hinv @ np.diag(1.0 / np.asarray(w2)) @ Hinv
+    return Hinv @ cov_g @ Hinv + cov_prior, cov_prior
+
+
+def uncertainty(
+    problem: FitProblem,
+    u,
+    J_stacked=None,
+    *,
+    n_draws: int = 200,
+    profile: bool = True,
+    equivalent_spread: dict[str, float] | None = None,
+) -> Uncertainty:
     """Standard errors and the identifiability report at ``u``.
 
     The fit minimises ``Phi(u) = |r(u)|^2 / (2 s0^2) + |u - u0|^2 / (2 w^2)`` (data
@@ -113,19 +142,28 @@ def uncertainty(problem: FitProblem, u, J_stacked=None, *, n_draws: int = 200) -
     ``J / sigma`` are the parameter combinations the record determines (standard deviation
     ``1/s`` in u units).
 
+    With the line loss and ``profile``, every parameter that passes the 10 % test is then
+    profiled (:mod:`identify.fit._profile`): where the objective rises more slowly or
+    faster than this quadratic approximation says, its standard error is scaled to match.
+    ``equivalent_spread`` (per free parameter, its unit: how far the global stage's end
+    points that explain the record as well as the best lie from it) then sets a floor of
+    half that distance. The errors before both are kept as ``standard_errors_linearised``.
+
     A numerical failure (a singular matrix, an SVD that does not converge) does not raise:
     the result says what could not be computed in ``error``.
     """
     try:
         with np.errstate(all="ignore"):
-            return _uncertainty(problem, u, J_stacked, n_draws)
+            return _uncertainty(problem, u, J_stacked, n_draws, profile, equivalent_spread)
     except (np.linalg.LinAlgError, FloatingPointError, ValueError) as e:
         return Uncertainty.unavailable(
             problem.space.free, f"standard errors not computed: {type(e).__name__}: {e}"
         )
 
 
-def _uncertainty(problem: FitProblem, u, J_stacked, n_draws: int) -> Uncertainty:
+def _uncertainty(
+    problem: FitProblem, u, J_stacked, n_draws: int, profile: bool, equivalent_spread
+) -> Uncertainty:
     obj = problem.objective
     space = problem.space
     n = space.n_free
@@ -172,19 +210,43 @@ def _uncertainty(problem: FitProblem, u, J_stacked, n_draws: int) -> Uncertainty
         inflation = max(1.0, float(r @ r) / rss_noise)
         g = (draws - draws.mean(axis=0)) @ Jd / s0**2  # gradient noise, (n_draws, n)
         cov_g = inflation * (g.T @ g) / (n_draws - 1)
-        cov_u = Hinv @ (cov_g + np.diag(1.0 / w2)) @ Hinv
+        cov_u, cov_prior = sandwich(Hinv, cov_g, w2)
         method = "sandwich"
     else:  # a noise-free record: nothing to draw from
         inflation, cov_u, method = None, cov_fisher, "fisher (noise-free record)"
+        cov_prior = cov_fisher @ np.diag(1.0 / w2) @ cov_fisher
     x_free = space.free_values(u)
     dxdu = np.abs(space.dx_du(x_free))
-    se = np.sqrt(np.diag(cov_u)) * dxdu
+    se_u = np.sqrt(np.diag(cov_u))
+    se_lin = se_u * dxdu
+    profile_report: dict[str, Any] = {}
+    factor = np.ones(n)
+    if profile and obj.loss == "lines":
+        cand = {
+            nm: float(e_u)
+            for nm, e_u, e, x in zip(space.free, se_u, se_lin, x_free)
+            if x != 0 and e / abs(float(x)) < RELATIVE_SE_IDENTIFIABLE
+        }
+        pv = {nm: float(v) for nm, v in zip(space.free, np.diag(Hinv))}
+        try:
+            profile_report = profile_factors(problem, u, cand, pv)
+        except (np.linalg.LinAlgError, FloatingPointError, ValueError) as e:
+            profile_report = {"error": f"{type(e).__name__}: {e}"}
+        for i, nm in enumerate(space.free):
+            if isinstance(profile_report.get(nm), dict):
+                factor[i] = profile_report[nm]["factor"]
+    se = se_lin * factor
+    # Another end point of the global stage that explains the record as well (within two
+    # units of chi-square) is within two standard errors.
+    spread = equivalent_spread or {}
+    se = np.maximum(se, 0.5 * np.array([float(spread.get(nm, 0.0)) for nm in space.free]))
     se_f = np.sqrt(np.diag(cov_fisher)) * dxdu
     se_all: dict[str, float | None] = {nm: None for nm in NAMES}
     se_fisher = dict(se_all)
+    se_linear = dict(se_all)
     rel = dict(se_all)
-    for nm, e, ef, x in zip(space.free, se, se_f, x_free):
-        se_all[nm], se_fisher[nm] = float(e), float(ef)
+    for nm, e, el, ef, x in zip(space.free, se, se_lin, se_f, x_free):
+        se_all[nm], se_linear[nm], se_fisher[nm] = float(e), float(el), float(ef)
         rel[nm] = float(e) / abs(float(x)) if x != 0 else math.inf
     _, sv, Vt = np.linalg.svd(Jd / math.sqrt(sigma2), full_matrices=False)
     combos = []
@@ -199,6 +261,8 @@ def _uncertainty(problem: FitProblem, u, J_stacked, n_draws: int) -> Uncertainty
                 "loadings": {space.free[i]: float(v[i]) for i in order[:4] if abs(v[i]) > 0.05},
             }
         )
+    share = np.diag(cov_prior) / np.maximum(np.diag(cov_u), 1e-300)
+    prior_share = {nm: float(v) for nm, v in zip(space.free, share)}
     identifiable = [nm for nm in space.free if rel[nm] < RELATIVE_SE_IDENTIFIABLE]
     return Uncertainty(
         standard_errors=se_all,
@@ -215,7 +279,11 @@ def _uncertainty(problem: FitProblem, u, J_stacked, n_draws: int) -> Uncertainty
             "white_noise_rms_urad": [float(x) for x in noise],
             "draws": n_draws,
             "inflation": inflation,
+            "equivalent_spread": dict(spread) or None,
         },
         combinations=combos,
+        prior_share=prior_share,
+        standard_errors_linearised=se_linear,
+        profile=profile_report,
         fit_quality=quality,
     )

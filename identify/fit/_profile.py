@@ -1,0 +1,120 @@
+"""The profile check of the standard errors: does the objective rise as fast as the
+linearisation says?
+
+The standard errors of :mod:`identify.fit._uncertainty` are those of the objective's
+quadratic approximation at the optimum. Where the record leaves a direction to the prior
+and the valley along it is curved, the objective rises far more slowly than that
+approximation once a parameter moves a few standard errors: at 45 deg, ``f_T1_hz`` and
+``h_T1.x`` slide along a valley with ``alpha_T1.z`` (docs/fit.md), and a truth several
+linearised standard errors away costs less than one unit of chi-square.
+
+So for each free parameter ``i`` that passes the 10 % test, the check holds ``u_i`` at
+``u_i* +- z SE_i`` (``z`` = 2), fits every other parameter, and compares the rise of the
+objective ``D`` with the rise of its quadratic approximation, ``D_q = z^2 SE_i^2 / (2
+P_ii)`` (``P`` the posterior covariance ``H^-1``, so that the sandwich's own ratio to
+``P`` is kept). The standard error is scaled by ``sqrt(D_q / D)``, ``D`` the rise on the
+flatter side: the curvature the secant to that point implies, larger where the valley
+flattens, smaller where the objective is steeper than its quadratic on both sides. The
+check is repeated once at ``+- z`` times the new error, nearer the end of the profile
+interval, and that round's factor is kept (within ``1 / MAX_FACTOR`` and
+``MAX_FACTOR`` of the linearised error).
+
+The refits use the frozen linear model's line spectrum (microseconds a model, as the
+global stage), first re-centred at its own optimum from the fit's end point: its
+landscape has the full model's curvature to 1e-4 where its minimum may lie a little
+apart.
+"""
+
+from __future__ import annotations
+
+import math
+
+import jax.numpy as jnp
+import numpy as np
+
+from ._global import HeldResiduals, _run_lm
+from ._problem import FitProblem, with_model
+
+PROFILE_Z = 2.0
+"""Where the profile is read: this many standard errors either side."""
+ROUNDS = 2
+"""Profile rounds (each at the standard errors of the round before)."""
+ITERATIONS = 40
+"""Levenberg-Marquardt steps of each profile refit."""
+MAX_FACTOR = 10.0
+"""The largest factor a standard error may be scaled by, up (a profile that falls instead
+of rising: another minimum within reach) or down."""
+
+
+def profile_factors(
+    problem: FitProblem,
+    u,
+    se_u: dict[str, float],
+    posterior_var_u: dict[str, float],
+    *,
+    max_step: float = 1.0,
+    model: str = "frozen",
+    batch: int = 164,
+) -> dict[str, dict]:
+    """Per parameter of ``se_u`` (its standard error in ``u`` units): the factor its
+    standard error is scaled by, and for each round the rise of the objective at ``-z
+    SE`` and ``+z SE`` against its quadratic approximation (module docstring).
+    ``posterior_var_u``: the diagonal of ``H^-1`` for the same parameters."""
+    if not se_u:
+        return {}
+    obj = problem.objective
+    space = problem.space
+    n = space.n_free
+    free = list(space.free)
+    if model == "frozen":
+        surrogate = with_model(obj, "frozen", loss="lines")
+    else:
+        surrogate = with_model(obj, "linear" if obj.model == "nonlinear" else obj.model)
+    base = HeldResiduals(surrogate, jnp.zeros(n), jnp.ones(n, dtype=bool))
+    names = list(se_u)
+    # One batch of ``batch`` rows for every call: the global stage's shape, so that its
+    # compiled steps serve here too (rows beyond those needed repeat the first).
+    batch = max(batch, 2 * len(names))
+
+    def run(U0, masks):
+        rows = U0.shape[0]
+        U0 = np.concatenate([U0, np.repeat(U0[:1], batch - rows, axis=0)])
+        masks = np.concatenate([masks, np.repeat(masks[:1], batch - rows, axis=0)])
+        uu, cc, ok = _run_lm(
+            base, jnp.asarray(U0), jnp.asarray(U0), jnp.asarray(masks), ITERATIONS, max_step
+        )
+        return np.asarray(uu)[:rows], np.where(np.asarray(ok), np.asarray(cc), np.inf)[:rows]
+
+    # The surrogate's own optimum near the fit's.
+    uc, cc = run(np.asarray(u, dtype=float)[None, :], np.ones((1, n), dtype=bool))
+    uc, c0 = uc[0], float(cc[0])
+    if not math.isfinite(c0):
+        return {nm: {"factor": 1.0, "error": "the surrogate model is invalid here"} for nm in se_u}
+    idx = [free.index(nm) for nm in names]
+    se = np.array([se_u[nm] for nm in names])
+    pv = np.array([posterior_var_u[nm] for nm in names])
+    factor = np.ones(len(names))
+    rounds: list[list[dict]] = [[] for _ in names]
+    for _ in range(ROUNDS):
+        d = PROFILE_Z * se * factor  # u units
+        U0 = np.repeat(uc[None, :], 2 * len(names), axis=0)
+        masks = np.ones((2 * len(names), n), dtype=bool)
+        for k, i in enumerate(idx):
+            U0[2 * k, i] -= d[k]
+            U0[2 * k + 1, i] += d[k]
+            masks[2 * k : 2 * k + 2, i] = False
+        cost = run(U0, masks)[1] - c0
+        for k in range(len(names)):
+            dq = 0.5 * d[k] ** 2 / pv[k]
+            rise = cost[2 * k : 2 * k + 2]
+            flat = float(np.min(rise))
+            f = math.sqrt(dq / min(max(flat, dq / MAX_FACTOR**2), dq * MAX_FACTOR**2))
+            rounds[k].append(
+                {
+                    "offset_u": float(d[k]),
+                    "rise": [float(x) if math.isfinite(x) else None for x in rise],
+                    "rise_quadratic": float(dq),
+                }
+            )
+            factor[k] = f
+    return {nm: {"factor": float(factor[k]), "rounds": rounds[k]} for k, nm in enumerate(names)}
