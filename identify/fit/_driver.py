@@ -127,8 +127,12 @@ class _Fit:
             say(f"{reason}; computing the standard errors (200 noise draws)")
         try:
             final = float(self.problem.objective.data_misfit(u)[0])
-            spread = ((self.glob or {}).get("equivalent") or {}).get("spread")
-            unc = uncertainty(self.problem, u, self.J, equivalent_spread=spread)
+            glob = self.glob or {}
+            spread = (glob.get("equivalent") or {}).get("spread")
+            batch = glob.get("grid_points", 1) * glob.get("starts_per_point", 1)
+            unc = uncertainty(
+                self.problem, u, self.J, equivalent_spread=spread, profile_batch=batch
+            )
         except KeyboardInterrupt as e:
             name = "SIGTERM" if isinstance(e, Terminated) else "SIGINT"
             result = self._interrupted_result(name)

@@ -54,12 +54,17 @@ def profile_factors(
     *,
     max_step: float = 1.0,
     model: str = "frozen",
-    batch: int = 164,
+    batch: int = 1,
 ) -> dict[str, dict]:
     """Per parameter of ``se_u`` (its standard error in ``u`` units): the factor its
     standard error is scaled by, and for each round the rise of the objective at ``-z
     SE`` and ``+z SE`` against its quadratic approximation (module docstring).
-    ``posterior_var_u``: the diagonal of ``H^-1`` for the same parameters."""
+
+    - `posterior_var_u`: the diagonal of ``H^-1`` for the same parameters.
+    - `model`: ``frozen`` (the surrogate, default) or ``own``: the fit's own model (the
+      linear path for a nonlinear fit), for checking the surrogate; seconds a refit.
+    - `batch`: rows of every refit batch; the global stage's batch (grid points times
+      starts) reuses its compiled steps."""
     if not se_u:
         return {}
     obj = problem.objective

@@ -112,6 +112,7 @@ def uncertainty(
     n_draws: int = 200,
     profile: bool = True,
     equivalent_spread: dict[str, float] | None = None,
+    profile_batch: int = 1,
 ) -> Uncertainty:
     """Standard errors and the identifiability report at ``u``.
 
@@ -148,13 +149,17 @@ def uncertainty(
     ``equivalent_spread`` (per free parameter, its unit: how far the global stage's end
     points that explain the record as well as the best lie from it) then sets a floor of
     half that distance. The errors before both are kept as ``standard_errors_linearised``.
+    ``profile_batch``: rows of the profile's refit batches (the global stage's, to reuse
+    its compilation).
 
     A numerical failure (a singular matrix, an SVD that does not converge) does not raise:
     the result says what could not be computed in ``error``.
     """
     try:
         with np.errstate(all="ignore"):
-            return _uncertainty(problem, u, J_stacked, n_draws, profile, equivalent_spread)
+            return _uncertainty(
+                problem, u, J_stacked, n_draws, profile, equivalent_spread, profile_batch
+            )
     except (np.linalg.LinAlgError, FloatingPointError, ValueError) as e:
         return Uncertainty.unavailable(
             problem.space.free, f"standard errors not computed: {type(e).__name__}: {e}"
@@ -162,7 +167,7 @@ def uncertainty(
 
 
 def _uncertainty(
-    problem: FitProblem, u, J_stacked, n_draws: int, profile: bool, equivalent_spread
+    problem: FitProblem, u, J_stacked, n_draws, profile, equivalent_spread, profile_batch
 ) -> Uncertainty:
     obj = problem.objective
     space = problem.space
@@ -229,7 +234,7 @@ def _uncertainty(
         }
         pv = {nm: float(v) for nm, v in zip(space.free, np.diag(Hinv))}
         try:
-            profile_report = profile_factors(problem, u, cand, pv)
+            profile_report = profile_factors(problem, u, cand, pv, batch=profile_batch)
         except (np.linalg.LinAlgError, FloatingPointError, ValueError) as e:
             profile_report = {"error": f"{type(e).__name__}: {e}"}
         for i, nm in enumerate(space.free):
