@@ -54,3 +54,35 @@ def test_blank_states_batch():
     b = blank_state(jnp.zeros((5, 3)), 7)
     assert b.r.shape == (5, 7) and b.J.shape == (5, 7, 3) and b.cost.shape == (5,)
     assert bool(jnp.all(jnp.isinf(b.cost)))
+
+
+def broken(u, *, forward_mode=False):
+    """A residual whose tracing fails (as a model that cannot be built would)."""
+    raise ValueError("no model")
+
+
+def test_step_compiled_ahead_is_the_same_step():
+    from identify.fit._lm import StepAhead
+
+    ahead = StepAhead(rosenbrock, 2, 0.5)
+    s_a = lm_init(rosenbrock, jnp.array([-1.2, 1.0]), 1e-3, 2.0, 0.5, ahead)
+    s_b = lm_init(rosenbrock, jnp.array([-1.2, 1.0]), 1e-3, 2.0, 0.5)
+    assert ahead.ready and ahead.error is None
+    for _ in range(20):
+        s_a, s_b = ahead(s_a), lm_step(rosenbrock, s_b, 0.5)
+    for a, b in zip(jax.tree_util.tree_leaves(s_a), jax.tree_util.tree_leaves(s_b)):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    # A state of another length than the one compiled for falls back to lm_step.
+    other = StepAhead(lambda u, **k: (u - 1.0, jnp.asarray(True)), 3)
+    s3 = lm_init(lambda u, **k: (u - 1.0, jnp.asarray(True)), jnp.zeros(4), step=other)
+    np.testing.assert_allclose(np.asarray(other(s3).u), 1.0, atol=1e-2)
+
+
+def test_step_compiled_ahead_reports_a_failed_compilation_and_falls_back():
+    from identify.fit._lm import StepAhead
+
+    ahead = StepAhead(broken, 2)
+    ahead._done.wait(60)
+    assert isinstance(ahead.error, ValueError)
+    with pytest.raises(ValueError, match="no model"):
+        ahead(blank_state(jnp.zeros(2), 2))

@@ -146,6 +146,11 @@ class _Fit:
         obj, opts, ck = self.problem.objective, self.opts, self.ckpt
         n = self.problem.space.n_free
         u = jnp.asarray(ck.u) if ck else jnp.zeros(n)
+        main = stepper_for(obj, opts, opts.method)
+        if hasattr(main, "compile_ahead"):
+            # The main stage's step compiles on the second core while the start misfit,
+            # the global stage and the warm stage run on the first.
+            main.compile_ahead()
         if not ck:
             m0, ok0 = obj.data_misfit(u)
             if not bool(ok0):
@@ -213,7 +218,6 @@ class _Fit:
                 ck = None
             else:
                 mu0 = 10 * self.warm["final_mu"] if self.warm else opts.lm.mu0
-                main = stepper_for(obj, opts, opts.method)
                 state, info, reason = self._stage(
                     main,
                     obj,

@@ -18,6 +18,9 @@ control between iterations (progress, checkpoints, interruption), which optimist
 
 from __future__ import annotations
 
+import threading
+from collections.abc import Callable
+
 import equinox as eqx
 import jax
 import jax.numpy as jnp
@@ -85,19 +88,21 @@ def started(s: LMState, blank: LMState) -> LMState:
     return eqx.tree_at(lambda t: (t.mu, t.nu, t.accepted), s, (blank.mu, blank.nu, blank.accepted))
 
 
-def lm_init(fun, u, mu0=1e-3, nu0=2.0, max_step: float = 1.0):
+def lm_init(fun, u, mu0=1e-3, nu0=2.0, max_step: float = 1.0, step: Callable | None = None):
     """The state at ``u``: residual, Jacobian, damping ``mu0`` and growth factor ``nu0``
     (given when resuming from a checkpoint).
 
     Computed as one :func:`lm_step` from :func:`blank_state`, so that a stage compiles one
     function, not two: for the nonlinear model each is a simulation with its forward-mode
     Jacobian, tens of seconds of XLA compilation. Pass the ``max_step`` the stage's steps
-    use (a static argument of :func:`lm_step`). An invalid start point stays one: ``ok``
-    False, infinite cost, zero Jacobian."""
+    use (a static argument of :func:`lm_step`), and as ``step`` the stage's own
+    ``state -> state`` (e.g. a :class:`StepAhead`) if it has one. An invalid start point
+    stays one: ``ok`` False, infinite cost, zero Jacobian."""
     u = jnp.asarray(u)
     m = jax.eval_shape(lambda x: fun(x)[0], u).shape[0]
     blank = blank_state(u, m, mu0, nu0)
-    return started(lm_step(fun, blank, max_step), blank)
+    s = step(blank) if step is not None else lm_step(fun, blank, max_step)
+    return started(s, blank)
 
 
 @eqx.filter_jit
@@ -133,3 +138,64 @@ def lm_step(fun, s: LMState, max_step: float = 1.0) -> LMState:
         invalid_proposal=~ok_new,
         grad_norm=jnp.max(jnp.abs(g_new)),
     )
+
+
+class StepAhead:
+    """:func:`lm_step` for one residual function ``fun`` and ``max_step``, compiled in a
+    background thread while the caller does other work.
+
+    The main stage of a fit needs the nonlinear model's step, a simulation with its
+    13-column forward-mode Jacobian whose XLA compilation is the largest single cost of a
+    cold fit (about a minute and a half on a 2-core machine); the stages before it (the
+    global search, the linear warm stage) need other functions. XLA compiles without the
+    GIL, so on a machine with a second core that compilation overlaps the earlier stages
+    instead of following them. The executable is the one ``lm_step(fun, s, max_step)``
+    would compile for the same argument shapes, so the results are the same to the bit.
+
+    Calling it waits for the compilation (and is interruptible: Ctrl-C reaches the
+    caller). If the compilation failed, or a state of other shapes or dtypes comes, the
+    call falls back to :func:`lm_step`, which compiles (or raises) as it always would.
+    The thread is a daemon: an interrupted fit does not wait for it.
+
+    **Arguments:**
+
+    - `fun`: ``fun(u) -> (r, ok)``, as for :func:`lm_step`.
+    - `n`: the length of ``u``.
+    - `max_step`: the stage's step cap (static in :func:`lm_step`).
+    """
+
+    def __init__(self, fun, n: int, max_step: float = 1.0):
+        self.fun, self.max_step = fun, max_step
+        self._compiled = None
+        self.error: BaseException | None = None
+        self._done = threading.Event()
+        self._thread = threading.Thread(
+            target=self._compile, args=(n,), name="identify-lm-step-ahead", daemon=True
+        )
+        self._thread.start()
+
+    def _compile(self, n: int) -> None:
+        try:
+            u = jnp.zeros(n, dtype=jnp.float64)
+            m = jax.eval_shape(lambda x: self.fun(x)[0], u).shape[0]
+            blank = blank_state(u, m)
+            self._compiled = lm_step.lower(self.fun, blank, self.max_step).compile()
+        except Exception as e:  # reported through `error`; the call falls back
+            self.error = e
+        finally:
+            self._done.set()
+
+    @property
+    def ready(self) -> bool:
+        """The compilation has ended (successfully or not)."""
+        return self._done.is_set()
+
+    def __call__(self, s: LMState) -> LMState:
+        while not self._done.wait(0.25):
+            pass  # short waits, so that a signal reaches the main thread promptly
+        if self._compiled is not None:
+            try:
+                return self._compiled(self.fun, s, self.max_step)
+            except TypeError:
+                pass  # a state of other shapes or dtypes than the blank one compiled for
+        return lm_step(self.fun, s, self.max_step)

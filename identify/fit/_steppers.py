@@ -17,7 +17,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..objective import Objective, value_and_grad
-from ._lm import LMState, lm_init, lm_step
+from ._lm import LMState, StepAhead, lm_init, lm_step
 from ._options import FitOptions, Stopping
 
 INVALID = "step rejected: invalid model (mass matrix not positive definite or solver failure)"
@@ -56,6 +56,12 @@ class LMStepper:
 
     def __init__(self, obj: Objective, opts: FitOptions):
         self.obj, self.max_step = obj, opts.lm.max_step
+        self._ahead: StepAhead | None = None
+
+    def compile_ahead(self) -> None:
+        """Start compiling this stage's step in a background thread (:class:`StepAhead`),
+        for a stage that runs after other work."""
+        self._ahead = StepAhead(self.obj.stacked, self.obj.space.n_free, self.max_step)
 
     def init(self, u, optimiser: dict[str, Any]) -> LMState:
         saved = optimiser.get("state")
@@ -80,9 +86,11 @@ class LMStepper:
         # recompile for every value.
         mu0 = jnp.asarray(optimiser["mu"], dtype=jnp.float64)
         nu0 = jnp.asarray(optimiser.get("nu", 2.0), dtype=jnp.float64)
-        return lm_init(self.obj.stacked, jnp.asarray(u), mu0, nu0, self.max_step)
+        return lm_init(self.obj.stacked, jnp.asarray(u), mu0, nu0, self.max_step, self._ahead)
 
     def step(self, s: LMState) -> LMState:
+        if self._ahead is not None:
+            return self._ahead(s)
         return lm_step(self.obj.stacked, s, self.max_step)
 
     def info(self, s: LMState, previous: StepInfo | None) -> StepInfo:
