@@ -204,7 +204,9 @@ class _Fit:
                 self.warm = {
                     "model": "linear",
                     "parameters": values_to_nested(self.problem.space.as_dict(u)),
-                    "data_misfit_linear_model": float(lin.data_misfit(u)[0]),
+                    # From the stage's own last residual: a separate evaluation would
+                    # compile the linear model's output for this one number.
+                    "data_misfit_linear_model": info.data_misfit,
                     "iterations": sum(1 for h in self.history if h.get("stage") == "warm") - 1,
                     "stop_reason": reason,
                     "final_mu": info.optimiser["mu"],
