@@ -374,3 +374,24 @@ def test_checkpoint_of_another_fit_is_refused(truth_record, uninterrupted):
         prob = build_problem(truth_record[1], problem.space.base, other, settings=SETTINGS)
         with pytest.raises(Exception, match=f"checkpoint is of another fit.*{differs}"):
             run_fit(prob, other, folder, resume=True, progress=silent)
+
+
+@pytest.mark.parametrize(
+    "stage, says",
+    [
+        ("start", "while computing the start misfit"),
+        ("global", "in the global stage (frozen model)"),
+        ("warm", "in the warm stage (linear model)"),
+    ],
+)
+def test_an_interruption_names_the_stage_it_came_in(truth_record, tmp_path, stage, says):
+    from identify.fit._checkpoint import identity
+    from identify.fit._driver import _Fit
+
+    problem, opts = _two_stage(truth_record)
+    fit = _Fit(problem, opts, tmp_path, identity(problem, opts), lambda *a: None, None)
+    assert fit.stage_name == "start"
+    fit.stage_name = stage
+    result = fit._interrupted_result("SIGINT")
+    assert says in result.stop_reason and result.interrupted["stage"] == stage
+    assert not result.converged

@@ -107,7 +107,9 @@ class _Fit:
         self.best_u = np.asarray(ckpt.best_u) if ckpt else None
         self.best_misfit = math.nan
         self.best_objective = ckpt.best_objective if ckpt else None
-        self.stage_name = ckpt.stage if ckpt else "main"
+        # "start" until a stage begins (the start misfit), "global" during the global
+        # stage: what an interruption reports; checkpoints are written from "warm" on.
+        self.stage_name = ckpt.stage if ckpt else "start"
         self.J = None
         self.t0 = time.perf_counter()
 
@@ -168,6 +170,7 @@ class _Fit:
                         f"global stage: {g.grid} f_T1 values x {g.starts} starts "
                         "(frozen linear model, line spectrum)"
                     )
+                self.stage_name = "global"
                 u, self.glob = global_search(obj, opts)
                 b = self.glob
                 runner = b.get("runner_up_objective")
@@ -347,13 +350,20 @@ class _Fit:
         u = jnp.asarray(result_u(self))
         misfit = self.best_misfit if math.isfinite(self.best_misfit) else self.misfit0
         stage = self.stage_name
-        model = "linear" if stage == "warm" else self.opts.model
+        model = {"warm": "linear", "global": "frozen", "start": self.opts.model}.get(
+            stage, self.opts.model
+        )
         return self._result(
             u,
             misfit,
             False,
-            f"interrupted by {signal_name} in the {stage} stage ({model} model); "
-            "continue with --resume",
+            f"interrupted by {signal_name} "
+            + (
+                "while computing the start misfit"
+                if stage == "start"
+                else f"in the {stage} stage ({model} model)"
+            )
+            + "; continue with --resume",
             Uncertainty.unavailable(
                 self.problem.space.free,
                 "interrupted: standard errors are computed when a fit ends; continue with --resume",
