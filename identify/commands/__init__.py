@@ -1,5 +1,5 @@
 """Sub-commands of the ``identify`` CLI, one module each."""
 
-from . import fem, fit, frequencies, plot, psd, simulate, sweep, synth
+from . import fem, fit, frequencies, plot, psd, simulate, survey, sweep, synth
 
-ALL: list = [fit, sweep, simulate, synth, frequencies, psd, plot, fem]
+ALL: list = [fit, survey, sweep, simulate, synth, frequencies, psd, plot, fem]

@@ -31,6 +31,15 @@ def register(subparsers) -> None:
     p.add_argument(
         "--out", metavar="DIR", help="output folder (default runs/fit_theta<DEG>_<time>)"
     )
+    add_fit_options(p)
+    p.add_argument("--resume", action="store_true", help="continue from the checkpoint in --out")
+    p.add_argument("--no-plots", action="store_true", help="skip the figures")
+    p.add_argument("--quiet", action="store_true", help="no progress lines")
+    p.set_defaults(func=run)
+
+
+def add_fit_options(p) -> None:
+    """The options that say what a fit does (``identify fit`` and ``identify survey``)."""
     p.add_argument(
         "--free",
         default="all",
@@ -126,10 +135,6 @@ def register(subparsers) -> None:
         f"and N-1 draws from the prior (default {_GLOBAL.starts})",
     )
     _args.add_memory_argument(p)
-    p.add_argument("--resume", action="store_true", help="continue from the checkpoint in --out")
-    p.add_argument("--no-plots", action="store_true", help="skip the figures")
-    p.add_argument("--quiet", action="store_true", help="no progress lines")
-    p.set_defaults(func=run)
 
 
 def default_record(theta: float) -> Path:
@@ -143,11 +148,12 @@ def default_record(theta: float) -> Path:
     return p
 
 
-def options_from_args(args) -> FitOptions:
+def options_from_args(args, theta_deg: float | None = None) -> FitOptions:
+    """The :class:`FitOptions` of the parsed options (at ``theta_deg``, default ``--theta``)."""
     from identify.parameters import expand_names
 
     return FitOptions(
-        theta_deg=args.theta,
+        theta_deg=args.theta if theta_deg is None else theta_deg,
         free=expand_names(args.free, flag="--free"),
         method=args.method,
         model=args.model,

@@ -96,7 +96,18 @@ TRUTHS = {
         "f_T1_hz": 1.815,
     },
 }
-TRUTH_NAMES = (*TRUTHS, "far")
+# Angle-dependent truths for the survey's full-turn set (data/records/make_survey_set.sh):
+# each alpha and h component is ``mean + cos * cos(theta) + sin * sin(theta)``; the T1
+# frequency does not depend on the angle. The means are the "independent" preset; the
+# first harmonics are of the size of Table 5's drift with the angle.
+FOURIER_TRUTH = {
+    "alpha_IP1": {"mean": (-0.0004, 0.0611, 7.0), "cos": (0.0, 0.0, 0.5), "sin": (0.0, 0.0, -0.3)},
+    "alpha_T1": {"mean": (-0.30, -0.0079, -0.25), "cos": (-0.06, 0.0, 0.05), "sin": (0.04, 0.0, 0.0)},
+    "h_IP1": {"mean": (31.5, 0.55, 0.9), "cos": (-1.5, 0.0, 0.3), "sin": (1.0, 0.0, -0.2)},
+    "h_T1": {"mean": (-1.40, 4.60, 1.20), "cos": (0.2, 0.2, -0.15), "sin": (-0.15, 0.0, 0.1)},
+    "f_T1_hz": {"mean": 1.81, "cos": 0.0, "sin": 0.0},
+}
+TRUTH_NAMES = (*TRUTHS, "far", "fourier")
 FAR_FACTORS = (1.5, 1.4, 1.3)  # tried in turn until M(theta) is positive definite
 FAR_THETA_DEG = 90.0
 FAR_F_T1_HZ = 1.76
@@ -125,6 +136,19 @@ def far_truth(factor: float) -> dict:
             t5 = np.asarray(var["modes"][mode][key], dtype=float)
             out[f"{key}_{mode}"] = tuple(round(float(x), 7) for x in nom + factor * (t5 - nom))
     out["f_T1_hz"] = FAR_F_T1_HZ
+    return out
+
+
+def fourier_truth(theta_deg: float) -> dict:
+    """The ``fourier`` preset at ``theta_deg`` (:data:`FOURIER_TRUTH`), rounded to 1e-9 so
+    the header states it exactly."""
+    c, s = math.cos(math.radians(theta_deg)), math.sin(math.radians(theta_deg))
+    out = {}
+    for name, t in FOURIER_TRUTH.items():
+        v = np.asarray(t["mean"]) + c * np.asarray(t["cos"]) + s * np.asarray(t["sin"])
+        out[name] = (
+            round(float(v), 9) if v.ndim == 0 else tuple(round(float(x), 9) for x in v)
+        )
     return out
 
 
@@ -158,7 +182,7 @@ def truth_params(truth: dict, theta0_deg: float):
 def choose_truth(name: str, theta0_deg: float):
     """(truth dict, p, far factor or None) for the preset `name`."""
     if name != "far":
-        truth = TRUTHS[name]
+        truth = fourier_truth(theta0_deg) if name == "fourier" else TRUTHS[name]
         p, lam = truth_params(truth, theta0_deg)
         if p is None:
             raise SystemExit(f"mass matrix not positive definite (min eigenvalue {lam:g})")
@@ -306,7 +330,8 @@ def parse_args(argv=None) -> argparse.Namespace:
         "--truth",
         choices=TRUTH_NAMES,
         default="independent",
-        help="IP1/T1 truth preset (far: nominal + 1.5 (Table 5 at 90 deg - nominal))",
+        help="IP1/T1 truth preset (far: nominal + 1.5 (Table 5 at 90 deg - nominal); fourier: "
+        "first harmonics in the array angle, FOURIER_TRUTH)",
     )
     ap.add_argument(
         "--line",
@@ -371,6 +396,8 @@ def main(argv=None) -> None:
     params = "goes8 nominal (Table 2) with IP1/T1 replaced by the truth_* values"
     if args.truth == "flight_a":
         params += " (preset flight_a)"
+    elif args.truth == "fourier":
+        params += " (preset fourier: mean + cos theta + sin theta per component, FOURIER_TRUTH)"
     elif args.truth == "far":
         reduced = (
             ""

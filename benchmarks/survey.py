@@ -1,0 +1,307 @@
+"""``identify survey`` on Dask: throughput on 1 and 2 local workers, a killed worker, an
+interrupted run resumed, and the joint fit on the full-turn synthetic set.
+
+Parts (each optional, all by default):
+
+- ``throughput``: the same N records (``--records``, default the first 6 of the full-turn
+  set) surveyed on 1 and then 2 local workers in the same run, each with a cold
+  compilation cache of its own. Reported: the wall time, records per minute, and per
+  worker the wall time of its first record (compilation and fit) against the median of
+  its later ones (fit only): the compile cost is paid once per worker, not once per record.
+- ``kill``: the full-turn set on 2 workers of a LocalCluster made here; once every worker
+  is fitting, one worker process is killed (SIGKILL). Dask reschedules its record, which
+  continues from its checkpoint. Checked: every record has an ``ok`` row, and no record's
+  fit was started from scratch twice (``attempts.log`` in each record's folder).
+- ``resume``: ``identify survey`` on the full-turn set in a subprocess, SIGINT once two
+  records are done, then the same command with ``--resume``. Checked: the rows kept, every
+  record ``ok``, none started from scratch twice.
+- ``joint``: the survey of the full-turn set and its joint fit (every alpha and h component
+  a first-order Fourier series in the angle, f_T1 shared), against the truth in
+  ``data/records/survey/truth.json``: each identifiable coefficient's Fourier coefficients
+  within 3 standard errors, and the joint standard errors of h_IP1.z, alpha_IP1.z, h_T1.x
+  at the records' angles against the per-record ones.
+
+Usage::
+
+    python benchmarks/survey.py [--parts throughput,kill,resume,joint] [--model linear]
+        [--json benchmarks/results/survey.json]
+
+The records are made by ``data/records/make_survey_set.sh`` (the independent NumPy/SciPy
+model). The model is ``--model`` (default linear: the exact linear fast path, so that the
+full-turn set is minutes, not hours, on a 2-core machine).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import platform
+import signal
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+SET = ROOT / "data" / "records" / "survey"
+EXE = Path(sys.executable).with_name("identify")
+FOURIER = ("alpha_IP1", "alpha_T1", "h_IP1", "h_T1")
+WEAK = ("h_IP1.z", "alpha_IP1.z", "h_T1.x")
+
+
+def full_turn() -> list[Path]:
+    recs = sorted(SET.glob("fourier_theta*.csv"), key=lambda p: float(p.stem.split("theta")[1]))
+    if not recs:
+        raise SystemExit(f"no records in {SET}: run data/records/make_survey_set.sh")
+    return recs
+
+
+def survey_cmd(records, out, model, *extra) -> list[str]:
+    return [str(EXE), "survey", *map(str, records), "--model", model, "--out", str(out),
+            "--no-plots", *extra]  # fmt: skip
+
+
+def run(cmd, env=None, timeout=7200) -> tuple[subprocess.CompletedProcess, float]:
+    t0 = time.perf_counter()
+    p = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=timeout, cwd=ROOT)
+    return p, time.perf_counter() - t0
+
+
+def cold_env() -> dict:
+    return {**os.environ, "FLEXJAX_CACHE_DIR": tempfile.mkdtemp(prefix="flexjax-cache-")}
+
+
+def rows_of(out: Path) -> list[dict]:
+    return json.loads((out / "survey.json").read_text())["rows"]
+
+
+def attempts(out: Path) -> dict[str, list[str]]:
+    res = {}
+    for d in sorted((out / "records").iterdir()):
+        log = d / "attempts.log"
+        res[d.name] = log.read_text().split("\n")[:-1] if log.exists() else []
+    return res
+
+
+def per_worker(rows) -> dict:
+    by = {}
+    for r in sorted(rows, key=lambda r: r.get("finished_utc") or ""):
+        by.setdefault(r.get("worker"), []).append(r["wall_s"])
+    return {
+        w: {
+            "records": len(t),
+            "first_s": t[0],
+            "later_median_s": statistics.median(t[1:]) if len(t) > 1 else None,
+        }
+        for w, t in by.items()
+    }
+
+
+def throughput(records, model) -> dict:
+    out = {}
+    for n in (1, 2):
+        d = Path(tempfile.mkdtemp(prefix=f"survey-w{n}-"))
+        p, wall = run(survey_cmd(records, d, model, "--workers", str(n), "--quiet"), cold_env())
+        if p.returncode != 0:
+            raise SystemExit(f"survey on {n} workers failed:\n{p.stderr[-3000:]}")
+        rows = rows_of(d)
+        out[f"workers_{n}"] = {
+            "wall_s": wall,
+            "records": len(rows),
+            "records_per_min": 60.0 * len(rows) / wall,
+            "per_worker": per_worker(rows),
+            "out": str(d),
+        }
+        print(f"throughput, {n} worker(s): {len(rows)} records in {wall:.1f} s "
+              f"({60 * len(rows) / wall:.2f} /min); {out[f'workers_{n}']['per_worker']}", flush=True)  # fmt: skip
+    out["speedup"] = out["workers_1"]["wall_s"] / out["workers_2"]["wall_s"]
+    return out
+
+
+def kill(records, model) -> dict:
+    from distributed import Client, LocalCluster
+
+    from identify.survey._run import worker_env
+
+    d = Path(tempfile.mkdtemp(prefix="survey-kill-"))
+    env = worker_env()
+    env["FLEXJAX_CACHE_DIR"] = tempfile.mkdtemp(prefix="flexjax-cache-")
+    cluster = LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                           dashboard_address=None, env=env)  # fmt: skip
+    client = Client(cluster)
+    try:
+        cmd = survey_cmd(records, d, model, "--scheduler", cluster.scheduler_address)
+        t0 = time.perf_counter()
+        proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                                cwd=ROOT)  # fmt: skip
+        # Wait until both workers are fitting (a record each has logged its start).
+        killed = None
+        while proc.poll() is None and killed is None:
+            time.sleep(2.0)
+            running = [a for a in attempts(d).values() if a] if (d / "records").exists() else []
+            done = len(rows_of(d)) if (d / "survey.json").exists() else 0
+            if len(running) - done >= 2 and time.perf_counter() - t0 > 60:
+                pids = client.run(os.getpid)
+                addr, pid = sorted(pids.items())[0]
+                os.kill(pid, signal.SIGKILL)
+                killed = {"worker": addr, "pid": pid, "at_s": time.perf_counter() - t0,
+                          "records_done_before": done}  # fmt: skip
+                print(f"kill: SIGKILL to worker {addr} (pid {pid}) at {killed['at_s']:.0f} s", flush=True)
+        stdout, stderr = proc.communicate(timeout=7200)
+        wall = time.perf_counter() - t0
+    finally:
+        client.close()
+        cluster.close()
+    rows = rows_of(d)
+    att = attempts(d)
+    twice = {k: v for k, v in att.items() if sum(a.startswith("start") for a in v) > 1}
+    resumed = {k: v for k, v in att.items() if any(a.startswith("resume") for a in v)}
+    res = {
+        "returncode": proc.returncode,
+        "wall_s": wall,
+        "killed": killed,
+        "records": len(records),
+        "rows_ok": sum(r["status"] == "ok" for r in rows),
+        "started_twice": twice,
+        "resumed_from_checkpoint": resumed,
+        "out": str(d),
+        "stderr_tail": stderr[-1500:],
+    }
+    res["passed"] = (killed is not None and res["rows_ok"] == len(records) and not twice
+                     and proc.returncode == 0)  # fmt: skip
+    print(f"kill: {res['rows_ok']}/{len(records)} ok, started twice: {list(twice)}, resumed: "
+          f"{list(resumed)}; passed {res['passed']}", flush=True)  # fmt: skip
+    return res
+
+
+def resume(records, model) -> dict:
+    d = Path(tempfile.mkdtemp(prefix="survey-resume-"))
+    env = cold_env()
+    cmd = survey_cmd(records, d, model, "--workers", "2")
+    t0 = time.perf_counter()
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            cwd=ROOT, env=env)  # fmt: skip
+    while proc.poll() is None:
+        time.sleep(1.0)
+        if (d / "survey.json").exists() and len(rows_of(d)) >= 2:
+            proc.send_signal(signal.SIGINT)
+            break
+    _, err1 = proc.communicate(timeout=600)
+    first = {"returncode": proc.returncode, "rows": len(rows_of(d)), "wall_s": time.perf_counter() - t0,
+             "stderr_tail": err1[-800:]}  # fmt: skip
+    print(f"resume: interrupted with {first['rows']} rows (exit {proc.returncode})", flush=True)
+    p, wall = run([*cmd, "--resume"], env)
+    rows = rows_of(d)
+    att = attempts(d)
+    twice = {k: v for k, v in att.items() if sum(a.startswith("start") for a in v) > 1}
+    res = {
+        "interrupted": first,
+        "resumed": {"returncode": p.returncode, "wall_s": wall, "stderr_tail": p.stderr[-1500:]},
+        "rows_ok": sum(r["status"] == "ok" for r in rows),
+        "kept": sum(1 for r in rows if r.get("reused")) ,
+        "started_twice": twice,
+        "attempts": att,
+        "out": str(d),
+    }
+    res["passed"] = (first["returncode"] == 130 and p.returncode == 0 and res["rows_ok"] == len(records)
+                     and not twice)  # fmt: skip
+    print(f"resume: {res['rows_ok']}/{len(records)} ok, started twice: {list(twice)}; passed {res['passed']}", flush=True)
+    return res
+
+
+def joint(records, model) -> dict:
+    d = Path(tempfile.mkdtemp(prefix="survey-joint-"))
+    cmd = survey_cmd(records, d, model, "--workers", "2", "--joint", "--joint-shared", "f_T1_hz",
+                     "--joint-fourier", ",".join(FOURIER), "--fourier-order", "1")  # fmt: skip
+    cmd.remove("--no-plots")
+    p, wall = run(cmd)
+    if p.returncode != 0:
+        raise SystemExit(f"joint survey failed:\n{p.stderr[-3000:]}")
+    doc = json.loads((d / "joint.json").read_text())
+    truth = json.loads((SET / "truth.json").read_text())["truth"]
+    rows = rows_of(d)
+    coef = doc["coefficients"]
+    checks, worst = [], 0.0
+    for g in FOURIER:
+        for a, axis in enumerate("xyz"):
+            n = f"{g}.{axis}"
+            c = coef[n]
+            for key, tkey in (("c0", "mean"), ("cos1", "cos"), ("sin1", "sin")):
+                est, se = c[key]["value"], c[key]["se"]
+                tv = truth[g][tkey][a]
+                z = (est - tv) / se
+                # Determined: the standard error is below 10 % of the component's size
+                # (its estimated constant term, or this coefficient if larger).
+                identifiable = se < 0.1 * max(abs(c["c0"]["value"]), abs(est))
+                checks.append({"parameter": n, "coefficient": key, "estimate": est, "se": se,
+                               "truth": tv, "z": z, "identifiable": identifiable})  # fmt: skip
+                if identifiable:
+                    worst = max(worst, abs(z))
+    f = coef["f_T1_hz"]
+    fz = (f["value"] - truth["f_T1_hz"]["mean"]) / f["se"]
+    se_cmp = {}
+    per = {r["record"]: r for r in rows}
+    for n in WEAK:
+        ratios = []
+        for jr, path in zip(doc["per_record"], doc["record_paths"]):
+            s_rec = per[path].get(f"{n}_se")
+            if s_rec:
+                ratios.append(jr[f"{n}_se"] / s_rec)
+        se_cmp[n] = {"median_joint_over_record": statistics.median(ratios), "max": max(ratios),
+                     "records": len(ratios)}  # fmt: skip
+    smaller = [n for n, v in se_cmp.items() if v["max"] < 1.0]
+    res = {
+        "wall_s": wall,
+        "joint_wall_s": doc["wall_s"],
+        "iterations": doc["iterations"],
+        "converged": doc["converged"],
+        "likelihood_ratio": doc["likelihood_ratio"],
+        "se_inflation": doc["se_inflation"],
+        "coefficients": checks,
+        "worst_identifiable_abs_z": worst,
+        "f_T1_z": fz,
+        "se_joint_vs_record": se_cmp,
+        "smaller_se_for": smaller,
+        "out": str(d),
+    }
+    res["passed"] = worst <= 3.0 and abs(fz) <= 3.0 and len(smaller) >= 2
+    print(f"joint: worst |z| of identifiable Fourier coefficients {worst:.2f} "
+          f"({sum(c['identifiable'] for c in checks)} of {len(checks)} identifiable), f_T1 z {fz:.2f}; "
+          f"SE joint/record {se_cmp}; passed {res['passed']}", flush=True)  # fmt: skip
+    return res
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--parts", default="throughput,kill,resume,joint")
+    ap.add_argument("--model", default="linear", choices=("nonlinear", "linear", "frozen"))
+    ap.add_argument("--records", type=int, default=6, help="records of the throughput part")
+    ap.add_argument("--json", type=Path, help="write the results here")
+    a = ap.parse_args(argv)
+    recs = full_turn()
+    parts = a.parts.split(",")
+    res = {
+        "machine": f"{platform.node()}: {os.cpu_count()} cores, {platform.processor() or platform.machine()}, "
+        f"Python {platform.python_version()}",
+        "started_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+        "model": a.model,
+        "records": [p.name for p in recs],
+    }
+    for part, fn, rr in (("throughput", throughput, recs[: a.records]), ("kill", kill, recs),
+                         ("resume", resume, recs), ("joint", joint, recs)):  # fmt: skip
+        if part in parts:
+            res[part] = fn(rr, a.model)
+            if a.json:
+                a.json.parent.mkdir(parents=True, exist_ok=True)
+                a.json.write_text(json.dumps(res, indent=1, default=str) + "\n")
+    ok = all(res[p].get("passed", True) for p in parts if p in res)
+    return 0 if ok else 1
+
+
+if __name__ == "__main__":
+    os.environ.setdefault("EQX_ON_ERROR", "nan")
+    sys.exit(main())

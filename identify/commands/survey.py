@@ -1,0 +1,328 @@
+"""``identify survey``: fit many records, each at its own array angle, and jointly."""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+from datetime import UTC, datetime
+from pathlib import Path
+
+from identify._errors import UserError
+from identify.commands import _args
+from identify.commands.fit import add_fit_options, options_from_args
+
+
+def register(subparsers) -> None:
+    p = _args.command(
+        subparsers,
+        "survey",
+        theta=False,
+        help="fit many records, each at the array angle in its header, in parallel (Dask); "
+        "optionally jointly across the angles",
+        description="Fits every RECORD as `identify fit` would (same options), at the "
+        "angle in its header, on Dask workers: a local cluster of one process per core, or "
+        "the cluster at --scheduler. Writes survey.csv and survey.json (a row per record), "
+        "each record's fit in OUT/records/<name>/, and a figure per coefficient against the "
+        "angle with Tadikonda's Table 5 marked. --joint then fits all records in one "
+        "objective with the parameters of --joint-shared shared and those of "
+        "--joint-fourier expanded in the angle.",
+    )
+    p.add_argument("records", nargs="+", metavar="RECORD", help="records (.csv/.npz)")
+    p.add_argument(
+        "--out", metavar="DIR", help="output folder (default runs/survey_<time>)"
+    )
+    add_fit_options(p)
+    p.add_argument(
+        "--workers",
+        type=_args.positive_count,
+        metavar="N",
+        help="local worker processes (default: one per core, at most one per record)",
+    )
+    p.add_argument(
+        "--scheduler",
+        metavar="ADDRESS",
+        help="an existing Dask scheduler (e.g. tcp://host:8786, or one started by "
+        "dask-jobqueue); its workers must see the records and --out at the same paths",
+    )
+    p.add_argument(
+        "--joint", action="store_true", help="after the per-record fits, fit all records jointly"
+    )
+    p.add_argument(
+        "--joint-shared",
+        default="f_T1_hz",
+        metavar="LIST",
+        help="parameters with one value for all records (default f_T1_hz; 'none' for none)",
+    )
+    p.add_argument(
+        "--joint-fourier",
+        default="none",
+        metavar="LIST",
+        help="parameters expanded in a Fourier series of the array angle, e.g. h_IP1,alpha_IP1.z "
+        "(default none)",
+    )
+    p.add_argument(
+        "--fourier-order",
+        type=_args.count,
+        default=1,
+        metavar="K",
+        help="order of the series (2K+1 coefficients each; default 1)",
+    )
+    p.add_argument(
+        "--joint-max-iter",
+        type=_args.count,
+        default=30,
+        metavar="N",
+        help="iteration limit of the joint fit (default 30)",
+    )
+    p.add_argument(
+        "--resume", action="store_true", help="keep the finished records of the survey in --out"
+    )
+    p.add_argument("--no-plots", action="store_true", help="skip the figures")
+    p.add_argument("--quiet", action="store_true", help="no progress lines")
+    p.set_defaults(func=run, theta=0.0)
+
+
+def _names(text: str, flag: str) -> tuple[str, ...]:
+    from identify.parameters import expand_names
+
+    return () if text.strip().lower() == "none" else expand_names(text, flag=flag)
+
+
+def run(args) -> int:
+    from identify.records import read_record
+    from identify.survey import JointSpec, RecordTask, SurveyInterrupted, run_survey
+
+    t0 = time.perf_counter()
+    opts = options_from_args(args, theta_deg=0.0)
+    spec = None
+    if args.joint:
+        spec = JointSpec(
+            shared=_names(args.joint_shared, "--joint-shared"),
+            fourier=_names(args.joint_fourier, "--joint-fourier"),
+            order=args.fourier_order,
+            max_iter=args.joint_max_iter,
+        )
+        outside = [n for n in (*spec.shared, *spec.fourier) if n not in opts.free]
+        if outside:
+            raise UserError(
+                f"--joint-shared/--joint-fourier: {', '.join(outside)} not among --free",
+                source="--joint-shared",
+            )
+    paths = [Path(r) for r in args.records]
+    seen: dict[str, Path] = {}
+    for p in paths:
+        read_record(p)  # every record checked before any work: a bad one is named now
+        key = str(p.resolve())
+        if key in seen:
+            raise UserError(f"{p}: given twice", source=str(p))
+        seen[key] = p
+    out = (
+        Path(args.out)
+        if args.out
+        else Path("runs") / ("survey_" + datetime.now(UTC).strftime("%Y%m%dT%H%M%S"))
+    )
+    from identify.fit import prepare_output_dir
+
+    prepare_output_dir(out)
+    names = _folder_names(paths)
+    tasks = [
+        RecordTask(
+            record=str(p),
+            out_dir=str(out / "records" / name),
+            options=opts,
+            window=args.window,
+            fs_model_hz=args.fs_model,
+            start=args.start,
+            plots=not args.no_plots,
+        )
+        for p, name in zip(paths, names)
+    ]
+    meta = {
+        "command": "identify survey " + " ".join(sys.argv[2:]) if sys.argv[1:2] == ["survey"] else None,
+        "started_utc": datetime.now(UTC).isoformat(timespec="seconds"),
+        "options": {
+            "free": list(opts.free),
+            "method": opts.method,
+            "model": opts.model,
+            "loss": opts.loss,
+            "global_search": opts.global_search.enabled,
+            "warm_start": opts.warm_start.enabled,
+            "window": args.window,
+            "fs_model_hz": args.fs_model,
+        },
+    }
+    where = f"the Dask cluster at {args.scheduler}" if args.scheduler else (
+        f"{args.workers or 'one per core'} local worker(s)"
+    )
+    print(
+        f"survey of {len(tasks)} records on {where}: {opts.method}, {opts.model} model; "
+        f"output in {out}",
+        file=sys.stderr,
+    )
+    bar = _Bar(len(tasks), enabled=not args.quiet)
+    try:
+        run_ = run_survey(
+            tasks,
+            out,
+            workers=args.workers,
+            scheduler=args.scheduler,
+            resume=args.resume,
+            meta=meta,
+            progress=bar,
+        )
+    except SurveyInterrupted as e:
+        ok = sum(r.get("status") == "ok" for r in e.rows)
+        print(
+            f"interrupted ({e.signal_name}): {ok} finished records in {out / 'survey.csv'}; "
+            f"the running fits keep their checkpoints: continue with --resume --out {out} "
+            "and the same records",
+            file=sys.stderr,
+        )
+        return 143 if e.signal_name == "SIGTERM" else 130
+    if run_.skipped:
+        print(f"--resume: kept {len(run_.skipped)} finished records", file=sys.stderr)
+    rows = run_.rows
+    joint = None
+    if spec is not None:
+        joint = _joint(rows, tasks, opts, spec, out, quiet=args.quiet)
+    if not args.no_plots:
+        from identify.survey import plot_survey
+
+        for f in plot_survey(rows, out, joint):
+            print(f"wrote {f}", file=sys.stderr)
+    _summary(rows, out, time.perf_counter() - t0, run_.workers, joint)
+    return 0 if all(r.get("status") == "ok" for r in rows) else 1
+
+
+def _joint(rows, tasks, opts, spec, out: Path, *, quiet: bool):
+    import dataclasses
+
+    from identify._io import write_json_atomic
+    from identify.fit import build_problem
+    from identify.records import read_record, record_for_fit
+    from identify.spacecraft import load_default_spacecraft, read_start_values
+    from identify.survey import joint_fit
+
+    by_record = {r["record"]: r for r in rows}
+    used, problems, fitted = [], [], []
+    base = load_default_spacecraft()
+    start = read_start_values(tasks[0].start)
+    for t in tasks:
+        r = by_record.get(t.record)
+        if r is None or r.get("status") != "ok":
+            continue
+        raw = read_record(t.record)
+        o = dataclasses.replace(opts, theta_deg=float(raw.theta_deg))
+        rec = record_for_fit(raw, window_text=t.window, fs_model_hz=t.fs_model_hz)
+        problems.append(build_problem(rec, base, o, start_values=start))
+        fitted.append(r)
+        used.append(t.record)
+    left = len(rows) - len(used)
+    print(
+        f"joint fit of {len(used)} records" + (f" ({left} failed records left out)" if left else ""),
+        file=sys.stderr,
+    )
+    doc = joint_fit(
+        problems, fitted, spec, progress=None if quiet else lambda s: print(s, file=sys.stderr)
+    )
+    doc["record_paths"] = used
+    write_json_atomic(out / "joint.json", doc)
+    _write_joint_csv(doc, out / "joint.csv")
+    print(f"wrote {out / 'joint.json'}, {out / 'joint.csv'}", file=sys.stderr)
+    return doc
+
+
+def _write_joint_csv(doc, path: Path) -> None:
+    import csv
+    import io
+
+    from flexjax import write_text_atomic
+    from identify.parameters import NAMES
+
+    cols = ["record", "theta_deg", *(c for n in NAMES for c in (n, f"{n}_se"))]
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=cols, extrasaction="ignore", lineterminator="\n")
+    w.writeheader()
+    for r in doc["per_record"]:
+        w.writerow({c: "" if r.get(c) is None else r.get(c) for c in cols})
+    write_text_atomic(path, buf.getvalue())
+
+
+def _folder_names(paths: list[Path]) -> list[str]:
+    """A folder name per record: its file name without suffix, numbered where two agree."""
+    stems = [p.stem for p in paths]
+    return [s if stems.count(s) == 1 else f"{s}_{i}" for i, s in enumerate(stems)]
+
+
+class _Bar:
+    """One line per finished record: a bar over the records, the record, its verdict."""
+
+    def __init__(self, total: int, enabled: bool = True):
+        self.total, self.enabled, self.t0 = total, enabled, time.perf_counter()
+
+    def __call__(self, done: int, total: int, row: dict) -> None:
+        if not self.enabled:
+            return
+        width = 20
+        k = min(width, round(width * done / max(total, 1)))
+        name = Path(row.get("record", "?")).name
+        if row.get("status") == "ok":
+            what = (
+                f"theta {row['theta_deg']:g} deg, misfit {row['misfit']:.4g}, "
+                f"{'adequate' if row.get('adequate') else 'NOT adequate'}, "
+                f"{row.get('wall_s', float('nan')):.0f} s"
+                + (" (kept from before)" if row.get("reused") else "")
+            )
+        else:
+            what = f"FAILED: {row.get('error')}"
+        print(
+            f"[{'#' * k}{'.' * (width - k)}] {done}/{total} records  "
+            f"{time.perf_counter() - self.t0:6.1f} s  {name}: {what}",
+            file=sys.stderr,
+            flush=True,
+        )
+
+
+def _summary(rows, out: Path, wall_s: float, workers: int, joint) -> None:
+    from identify.parameters import NAMES
+
+    ok = [r for r in rows if r.get("status") == "ok"]
+    failed = [r for r in rows if r.get("status") != "ok"]
+    print(
+        f"survey: {len(ok)} of {len(rows)} records fitted in {wall_s:.1f} s on {workers} "
+        f"worker(s); {sum(1 for r in ok if r.get('adequate') is False)} not adequate",
+        file=sys.stderr,
+    )
+    for r in failed:
+        print(f"  failed: {r['record']}: {r.get('error')}", file=sys.stderr)
+    ok.sort(key=lambda r: r["theta_deg"])
+    if ok:
+        head = f"{'parameter':<12}" + "".join(f"{r['theta_deg']:>12g}" for r in ok[:8])
+        print(head + ("  (first 8 records by angle; * not identifiable)" if len(ok) > 8 else "  (* not identifiable)"), file=sys.stderr)
+        for n in NAMES:
+            cells = "".join(
+                f"{r[n]:11.4f}{'' if r.get(f'{n}_identifiable') else '*'}"
+                + ("" if r.get(f"{n}_identifiable") else "")
+                for r in ok[:8]
+            )
+            print(f"{n:<12}{cells}", file=sys.stderr)
+    if joint is not None:
+        lr = joint["likelihood_ratio"]
+        p = lr["tail_probability"]
+        print(
+            f"joint fit: objective {joint['objective']:.6g} in {joint['iterations']} iterations "
+            f"({joint['stop_reason']}); likelihood ratio {lr['statistic']:.3g} on {lr['dof']} "
+            f"degrees of freedom" + (f", tail probability {p:.3g}" if p is not None else ""),
+            file=sys.stderr,
+        )
+        for n, c in joint["coefficients"].items():
+            if "value" in c:
+                print(f"  {n} ({c['kind']}): {c['value']:.6g} +- {c['se']:.3g}", file=sys.stderr)
+            else:
+                parts = ", ".join(
+                    f"{k} {v['value']:.5g} +- {v['se']:.2g}" for k, v in c.items() if isinstance(v, dict)
+                )
+                print(f"  {n} ({c['kind']}): {parts}", file=sys.stderr)
+    print(f"results: {out / 'survey.csv'}, {out / 'survey.json'}", file=sys.stderr)
+    _ = json  # survey.json is written by the library (identify.survey.write_table)

@@ -1,0 +1,461 @@
+"""A joint fit across the records of a survey.
+
+The records' residuals are fitted in one objective whose unknowns are, per free parameter,
+
+- ``record``: one value per record (as the per-record fits);
+- ``shared``: one value for every record (e.g. ``f_T1_hz``, if the T1 frequency does not
+  move with the angle);
+- ``fourier``: a Fourier series of order K in the array angle,
+  ``c0 + sum_k (a_k cos k theta + b_k sin k theta)``, theta the record's angle.
+
+With ``u_i`` the scaled unknowns of record ``i`` (:mod:`identify.parameters`) and ``g`` the
+joint unknowns, ``u_i = A_i g`` is linear, so the joint Jacobian is ``J_i A_i`` for each
+record's own 13-column Jacobian ``J_i``: the cost of an iteration is one Jacobian per record,
+whatever the number of joint unknowns. The objective is
+
+    0.5 sum_i |r_i(A_i g)|^2 + 0.5 |(g - g_prior) / w|^2
+
+with each record's data residuals in units of their noise (:mod:`identify.objective`) and
+the finite-element prior taken once per joint unknown (a series' constant term is centred on
+the finite-element value, its harmonics on zero, each with the prior width of the
+parameter). Levenberg-Marquardt minimises it, from the per-record fits (a shared value
+starts at their inverse-variance mean, a series at their weighted least-squares series).
+
+Standard errors are Gauss-Newton, ``(J^T J)^-1`` of the whole stacked residual, inflated by
+the square root of the data misfit per degree of freedom where that exceeds one. Whether the
+records accept the sharing is a likelihood-ratio test: twice the rise of the objective from
+the per-record optima to the joint optimum is chi-square with as many degrees of freedom
+as the sharing removed unknowns, if the shared model is right.
+
+``f_T1_hz`` is scaled logarithmically (:mod:`identify.parameters`), so its series is one in
+``ln f_T1``; it is reported as the series of ``ln(f_T1_hz / 1 Hz)``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from .._errors import FitFailed, UserError
+from ..parameters import F_SCALE, NAMES
+
+KINDS = ("record", "shared", "fourier")
+
+
+@dataclasses.dataclass(frozen=True)
+class JointSpec:
+    """Which parameters the records share.
+
+    **Arguments:**
+
+    - `shared`: parameters with one value for all records.
+    - `fourier`: parameters expanded in a Fourier series of the array angle.
+    - `order`: the series' order K (``2K + 1`` coefficients each).
+    - `max_iter`, `ftol`: Levenberg-Marquardt's iteration limit and relative-decrease stop.
+    """
+
+    shared: tuple[str, ...] = ("f_T1_hz",)
+    fourier: tuple[str, ...] = ()
+    order: int = 1
+    max_iter: int = 30
+    ftol: float = 1e-6
+
+    def __post_init__(self):
+        both = set(self.shared) & set(self.fourier)
+        if both:
+            raise UserError(
+                f"--joint-shared and --joint-fourier both name {', '.join(sorted(both))}; "
+                "a parameter is either shared or expanded",
+                field="--joint-fourier",
+            )
+        for n in (*self.shared, *self.fourier):
+            if n not in NAMES:
+                raise UserError(f"joint fit: unknown parameter {n!r}; expected names of {NAMES}")
+        if not (isinstance(self.order, int) and self.order >= 0):
+            raise UserError(f"--fourier-order {self.order!r}: expected an integer >= 0")
+
+    def kind(self, name: str) -> str:
+        return "shared" if name in self.shared else "fourier" if name in self.fourier else "record"
+
+    def describe(self) -> dict[str, Any]:
+        return {"shared": list(self.shared), "fourier": list(self.fourier), "order": self.order}
+
+
+def fourier_basis(theta_deg, order: int) -> np.ndarray:
+    """(n, 2K + 1) ``[1, cos theta, sin theta, ..., cos K theta, sin K theta]``."""
+    t = np.radians(np.atleast_1d(np.asarray(theta_deg, dtype=float)))
+    cols = [np.ones_like(t)]
+    for k in range(1, order + 1):
+        cols += [np.cos(k * t), np.sin(k * t)]
+    return np.stack(cols, axis=-1)
+
+
+def coefficient_names(order: int) -> list[str]:
+    return ["c0"] + [f"{ab}{k}" for k in range(1, order + 1) for ab in ("cos", "sin")]
+
+
+@dataclasses.dataclass
+class _Layout:
+    """Where each record's scaled unknowns sit in the joint vector ``g``."""
+
+    free: tuple[str, ...]
+    kinds: dict[str, str]
+    slices: dict[str, slice]
+    A: np.ndarray  # (n_rec, n_free, n_g)
+    n_g: int
+    labels: list[tuple[str, str]]  # (parameter, coefficient or record index) per entry of g
+
+
+def _layout(free, spec: JointSpec, theta_deg: np.ndarray) -> _Layout:
+    n_rec = len(theta_deg)
+    B = fourier_basis(theta_deg, spec.order)
+    slices, labels, at = {}, [], 0
+    kinds = {n: spec.kind(n) for n in free}
+    for n in free:
+        k = kinds[n]
+        size = 1 if k == "shared" else B.shape[1] if k == "fourier" else n_rec
+        slices[n] = slice(at, at + size)
+        if k == "shared":
+            labels.append((n, "shared"))
+        elif k == "fourier":
+            labels += [(n, c) for c in coefficient_names(spec.order)]
+        else:
+            labels += [(n, f"record{i}") for i in range(n_rec)]
+        at += size
+    A = np.zeros((n_rec, len(free), at))
+    for j, n in enumerate(free):
+        s = slices[n]
+        if kinds[n] == "shared":
+            A[:, j, s.start] = 1.0
+        elif kinds[n] == "fourier":
+            A[:, j, s] = B
+        else:
+            A[np.arange(n_rec), j, s.start + np.arange(n_rec)] = 1.0
+    return _Layout(tuple(free), kinds, slices, A, at, labels)
+
+
+@eqx.filter_jit
+def _residual(obj, u):
+    r, ok = obj.data_residuals(u, forward_mode=True)
+    return r / obj.noise_scale, ok
+
+
+@eqx.filter_jit
+def _residual_and_jacobian(obj, u):
+    def f(x):
+        r, ok = obj.data_residuals(x, forward_mode=True)
+        r = r / obj.noise_scale
+        return r, (r, ok)
+
+    J, (r, ok) = jax.jacfwd(f, has_aux=True)(u)
+    return r, J, ok
+
+
+def joint_fit(
+    problems: Sequence,
+    rows: Sequence[dict[str, Any]],
+    spec: JointSpec,
+    *,
+    progress: Callable[[str], None] | None = None,
+) -> dict[str, Any]:
+    """Fit `problems` (one :class:`identify.fit.FitProblem` per record, all with the same
+    free parameters, start and scales) jointly, from their per-record fits `rows`
+    (:data:`identify.survey.COLUMNS`).
+
+    **Returns:** the ``joint.json`` document: the joint unknowns with standard errors (in
+    the parameters' units), every record's parameters under the joint model, curves
+    against the angle for the figures, the misfits and the likelihood-ratio test.
+
+    **Raises:** [`identify.UserError`][] when the records cannot be fitted jointly (too
+    few for the series, different parameter spaces); [`identify.FitFailed`][] when the
+    model is invalid at the start.
+    """
+    t0 = time.perf_counter()
+    say = progress or (lambda s: None)
+    n_rec = len(problems)
+    if n_rec < 2:
+        raise UserError(f"joint fit: needs at least 2 fitted records, got {n_rec}")
+    space = problems[0].space
+    for p in problems[1:]:
+        if p.space.free != space.free or not (
+            np.allclose(p.space.start, space.start) and np.allclose(p.space.scale, space.scale)
+        ):
+            raise UserError(
+                f"joint fit: {p.record.name} has other free parameters or start values than "
+                f"{problems[0].record.name}; a joint fit needs the same for every record"
+            )
+    free = space.free
+    n_coef = 2 * spec.order + 1
+    if spec.fourier and n_rec < n_coef:
+        raise UserError(
+            f"joint fit: a Fourier series of order {spec.order} has {n_coef} coefficients; "
+            f"{n_rec} records cannot determine it (lower --fourier-order)"
+        )
+    theta = np.array([float(p.record.theta_deg) for p in problems])
+    lay = _layout(free, spec, theta)
+    obj0 = problems[0].objective
+    u_prior = np.asarray(obj0.u_prior)
+    w = np.asarray(obj0.prior_width)
+
+    # Start: each record's own fit, then the shared values and series through them.
+    U = np.stack([np.asarray(p.space.u_of(_values(r))) for p, r in zip(problems, rows)])
+    dU = np.stack([_u_se(p.space, r) for p, r in zip(problems, rows)])
+    g0 = np.zeros(lay.n_g)
+    gp = np.zeros(lay.n_g)  # prior centre
+    gw = np.zeros(lay.n_g)  # prior width
+    for j, n in enumerate(free):
+        s = lay.slices[n]
+        wt = 1.0 / np.maximum(dU[:, j], 1e-12) ** 2
+        gw[s] = w[j]
+        if lay.kinds[n] == "record":
+            g0[s], gp[s] = U[:, j], u_prior[j]
+        elif lay.kinds[n] == "shared":
+            g0[s], gp[s] = np.sum(wt * U[:, j]) / np.sum(wt), u_prior[j]
+        else:
+            B = fourier_basis(theta, spec.order)
+            sw = np.sqrt(wt)
+            g0[s] = np.linalg.lstsq(B * sw[:, None], U[:, j] * sw, rcond=None)[0]
+            gp[s.start] = u_prior[j]
+
+    objs = [p.objective for p in problems]
+
+    def residual(g):
+        rs, oks = [], []
+        for i, o in enumerate(objs):
+            r, ok = _residual(o, jnp.asarray(lay.A[i] @ g))
+            rs.append(np.asarray(r))
+            oks.append(bool(ok))
+        return rs, all(oks)
+
+    def residual_and_jacobian(g):
+        rs, Js, oks = [], [], []
+        for i, o in enumerate(objs):
+            r, J, ok = _residual_and_jacobian(o, jnp.asarray(lay.A[i] @ g))
+            rs.append(np.asarray(r))
+            Js.append(np.asarray(J) @ lay.A[i])
+            oks.append(bool(ok))
+        return rs, Js, all(oks)
+
+    def stack(rs, g):
+        return np.concatenate([*rs, (g - gp) / gw])
+
+    # The per-record optima, for the likelihood-ratio test.
+    sep = [residual_at(o, U[i]) for i, o in enumerate(objs)]
+    separate_data = sum(0.5 * float(r @ r) for r in sep)
+    separate_prior = 0.5 * float(np.sum(((U - u_prior) / w) ** 2))
+
+    say(f"joint fit: {n_rec} records, {lay.n_g} unknowns ({_kinds_text(lay)})")
+    rs, Js, ok = residual_and_jacobian(g0)
+    if not ok:
+        raise FitFailed("joint fit: the model is invalid at the start (the per-record fits)")
+    g = g0
+    R = stack(rs, g)
+    Jg = np.vstack([*Js, np.diag(1.0 / gw)])
+    cost = 0.5 * float(R @ R)
+    cost0 = cost
+    H = Jg.T @ Jg
+    mu, nu = 1e-3 * float(np.max(np.diag(H))), 2.0
+    history = [{"iteration": 0, "objective": cost}]
+    stop = "iteration limit"
+    converged = False
+    for it in range(1, spec.max_iter + 1):
+        grad = Jg.T @ R
+        d = np.linalg.solve(H + mu * np.eye(lay.n_g), -grad)
+        g_new = g + d
+        rs_new, ok_new = residual(g_new)
+        cost_new = 0.5 * float(np.sum(stack(rs_new, g_new) ** 2)) if ok_new else math.inf
+        predicted = -(grad @ d) - 0.5 * d @ H @ d
+        if cost_new < cost:
+            rho = (cost - cost_new) / max(predicted, 1e-300)
+            decrease = (cost - cost_new) / cost
+            g, cost = g_new, cost_new
+            rs, Js, ok = residual_and_jacobian(g)
+            R = stack(rs, g)
+            Jg = np.vstack([*Js, np.diag(1.0 / gw)])
+            H = Jg.T @ Jg
+            mu *= max(1.0 / 3.0, 1.0 - (2.0 * rho - 1.0) ** 3)
+            nu = 2.0
+            history.append({"iteration": it, "objective": cost, "accepted": True})
+            say(f"joint fit: iteration {it}, objective {cost:.6g} (start {cost0:.6g})")
+            if decrease < spec.ftol:
+                stop, converged = f"relative decrease {decrease:.2g} < ftol {spec.ftol:g}", True
+                break
+        else:
+            mu *= nu
+            nu *= 2.0
+            history.append({"iteration": it, "objective": cost, "accepted": False})
+            if mu > 1e12 * float(np.max(np.diag(H))):
+                stop, converged = "no step lowers the objective (damping at its limit)", True
+                break
+        if float(np.max(np.abs(Jg.T @ R))) < 1e-9:
+            stop, converged = "gradient below 1e-9", True
+            break
+
+    m_data = sum(r.size for r in rs)
+    data_misfit = sum(0.5 * float(r @ r) for r in rs)
+    dof = max(m_data - lay.n_g, 1)
+    inflation = max(1.0, math.sqrt(2.0 * data_misfit / dof))
+    C = np.linalg.inv(H) * inflation**2
+    removed = n_rec * len(free) - lay.n_g
+    lr = 2.0 * (cost - (separate_data + separate_prior))
+    doc = {
+        "schema": "identify.survey.joint/1",
+        "spec": spec.describe(),
+        "model": obj0.model,
+        "records": [p.record.name for p in problems],
+        "theta_deg": theta.tolist(),
+        "unknowns": lay.n_g,
+        "iterations": sum(1 for h in history if h.get("accepted")),
+        "converged": converged,
+        "stop_reason": stop,
+        "objective_start": cost0,
+        "objective": cost,
+        "data_misfit": data_misfit,
+        "data_misfit_by_record": [0.5 * float(r @ r) for r in rs],
+        "residuals": m_data,
+        "se_inflation": inflation,
+        "likelihood_ratio": {
+            "statistic": lr,
+            "dof": removed,
+            "tail_probability": _chi2_sf(lr, removed) if removed > 0 else None,
+            "what": "2 (joint objective - sum of the per-record objectives at their own fits); "
+            "chi-square with dof degrees of freedom when the sharing is right. A small tail "
+            "probability says the records do not accept it (too low a series order, a "
+            "parameter that does move with the angle).",
+        },
+        "coefficients": _coefficients(lay, space, g, C, spec),
+        "per_record": _per_record(lay, space, g, C, problems),
+        "curves": _curves(lay, space, g, C, spec, theta),
+        "history": history,
+        "wall_s": time.perf_counter() - t0,
+    }
+    return doc
+
+
+def residual_at(obj, u) -> np.ndarray:
+    r, _ = _residual(obj, jnp.asarray(u))
+    return np.asarray(r)
+
+
+def _values(row) -> dict[str, float]:
+    return {n: float(row[n]) for n in NAMES}
+
+
+def _u_se(space, row) -> np.ndarray:
+    """Each free parameter's standard error in ``u`` units (1e3, no weight, when missing)."""
+    x = np.array([float(row[n]) for n in space.free])
+    d = space.dx_du(x)
+    se = np.array([row.get(f"{n}_se") for n in space.free], dtype=object)
+    out = np.full(len(space.free), 1e3)
+    for j, s in enumerate(se):
+        if isinstance(s, int | float) and math.isfinite(s) and s > 0:
+            out[j] = s / abs(d[j])
+    return out
+
+
+def _to_value(space, j, u):
+    """Parameter ``j``'s value [its unit] at scaled ``u`` and ``d value / d u``."""
+    x0 = float(np.asarray(space.start)[space.free_index[j]])
+    s = float(np.asarray(space.scale)[space.free_index[j]])
+    if space.free[j] == "f_T1_hz":
+        v = x0 * np.exp(F_SCALE * u)
+        return v, F_SCALE * v
+    return x0 + s * u, s + 0.0 * u
+
+
+def _coefficients(lay, space, g, C, spec) -> dict[str, Any]:
+    out = {}
+    for j, n in enumerate(lay.free):
+        k = lay.kinds[n]
+        if k == "record":
+            continue
+        s = lay.slices[n]
+        gg, se = g[s], np.sqrt(np.diag(C)[s])
+        x0 = float(np.asarray(space.start)[space.free_index[j]])
+        scale = float(np.asarray(space.scale)[space.free_index[j]])
+        if n == "f_T1_hz":
+            if k == "shared":
+                v, dv = _to_value(space, j, gg[0])
+                out[n] = {"kind": k, "value": float(v), "se": float(abs(dv) * se[0]), "unit": "Hz"}
+            else:
+                c = F_SCALE * gg
+                c[0] += math.log(x0)
+                out["ln_f_T1_hz"] = {
+                    "kind": k,
+                    "series_of": "ln(f_T1_hz / 1 Hz)",
+                    **{cn: {"value": float(cv), "se": float(F_SCALE * sv)} for cn, cv, sv in
+                       zip(coefficient_names(spec.order), c, se)},
+                }
+            continue
+        if k == "shared":
+            out[n] = {"kind": k, "value": x0 + scale * float(gg[0]), "se": scale * float(se[0])}
+        else:
+            vals = scale * gg
+            vals[0] += x0
+            out[n] = {
+                "kind": k,
+                **{cn: {"value": float(cv), "se": scale * float(sv)} for cn, cv, sv in
+                   zip(coefficient_names(spec.order), vals, se)},
+            }
+    return out
+
+
+def _per_record(lay, space, g, C, problems) -> list[dict[str, Any]]:
+    rows = []
+    for i, p in enumerate(problems):
+        A = lay.A[i]
+        u = A @ g
+        cu = A @ C @ A.T
+        row = {"record": p.record.name, "theta_deg": float(p.record.theta_deg)}
+        values = dict(zip(NAMES, np.asarray(space.values(jnp.asarray(u))).tolist()))
+        for n in NAMES:
+            row[n] = values[n]
+            row[f"{n}_se"] = None
+        for j, n in enumerate(lay.free):
+            v, dv = _to_value(space, j, u[j])
+            row[n] = float(v)
+            row[f"{n}_se"] = float(abs(dv) * math.sqrt(max(cu[j, j], 0.0)))
+        rows.append(row)
+    return rows
+
+
+def _curves(lay, space, g, C, spec, theta) -> dict[str, Any]:
+    lo, hi = float(theta.min()), float(theta.max())
+    grid = np.linspace(lo, hi, 181) if hi > lo else np.array([lo])
+    B = fourier_basis(grid, spec.order)
+    out = {}
+    for j, n in enumerate(lay.free):
+        k = lay.kinds[n]
+        if k == "record":
+            continue
+        s = lay.slices[n]
+        Bk = np.ones((grid.size, 1)) if k == "shared" else B
+        u = Bk @ g[s]
+        su = np.sqrt(np.einsum("ij,jk,ik->i", Bk, C[s, s], Bk))
+        v, dv = _to_value(space, j, u)
+        out[n] = {
+            "kind": k,
+            "theta_deg": grid.tolist(),
+            "value": np.asarray(v).tolist(),
+            "se": (np.abs(dv) * su).tolist(),
+        }
+    return out
+
+
+def _kinds_text(lay) -> str:
+    by = {k: [n for n in lay.free if lay.kinds[n] == k] for k in KINDS}
+    return "; ".join(f"{k}: {', '.join(v)}" for k, v in by.items() if v)
+
+
+def _chi2_sf(x: float, dof: int) -> float:
+    from scipy.stats import chi2
+
+    return float(chi2.sf(max(x, 0.0), dof))

@@ -1,0 +1,202 @@
+"""One record of a survey: the fit a worker runs, and the row it returns.
+
+A task is a plain, picklable description (paths and :class:`identify.fit.FitOptions`), so
+that Dask can send it to a worker process on this machine or another. The worker fits the
+record at the angle in its header, exactly as ``identify fit`` would, into the record's own
+folder, and returns one row (:data:`identify.survey.COLUMNS`). A task is idempotent: a
+record whose folder already holds the finished row of the same task (same record bytes,
+same options) is not fitted again, and a fit that was cut off (a killed worker, a killed
+survey) continues from its last checkpoint.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import os
+import socket
+import time
+import traceback
+from pathlib import Path
+from typing import Any
+
+from .._errors import FitFailed, UserError
+from .._io import write_json_atomic
+from ..fit import FitOptions
+from ..parameters import NAMES
+
+ROW_FILE = "row.json"
+"""The finished row of a record, in its folder: the survey's record that it is done."""
+ATTEMPTS_FILE = "attempts.log"
+"""One line per start of a record's fit (``start`` or ``resume``, UTC time, worker): how
+often a record was fitted, and from where."""
+
+
+@dataclasses.dataclass(frozen=True)
+class RecordTask:
+    """The fit of one record of a survey.
+
+    **Arguments:**
+
+    - `record`: the record's path (read on the worker: a cluster needs a shared file system).
+    - `out_dir`: the record's own folder (``fit.json``, ``checkpoint.json``, figures, ``row.json``).
+    - `options`: the fit's settings; `theta_deg` is replaced by the record's angle.
+    - `window`: ``START:END`` [s] part of the record, or ``None``.
+    - `fs_model_hz`: the rate the model runs at [Hz].
+    - `start`: start values (a ``fit.json`` or spacecraft TOML), or ``None``.
+    - `plots`: write the fit's figures.
+    """
+
+    record: str
+    out_dir: str
+    options: FitOptions
+    window: str | None = None
+    fs_model_hz: float = 100.0
+    start: str | None = None
+    plots: bool = True
+
+    def key(self) -> str:
+        """What makes two tasks the same fit: the record's bytes and every setting."""
+        h = hashlib.sha256()
+        h.update(Path(self.record).read_bytes())
+        opts = dataclasses.replace(self.options, theta_deg=0.0)
+        settings = [_canonical(opts), self.window, repr(float(self.fs_model_hz))]
+        h.update(json.dumps(settings, sort_keys=True).encode())
+        if self.start:
+            h.update(Path(self.start).read_bytes())
+        return h.hexdigest()[:16]
+
+
+def _canonical(obj):
+    """Settings as plain JSON values, the same in every process (an equinox repr is not:
+    it leaves out defaults and wraps lines at the terminal's width)."""
+    if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
+        fields = {f.name: _canonical(getattr(obj, f.name)) for f in dataclasses.fields(obj)}
+        return {"__type__": type(obj).__qualname__, **fields}
+    if isinstance(obj, list | tuple):
+        return [_canonical(v) for v in obj]
+    if isinstance(obj, dict):
+        return {str(k): _canonical(v) for k, v in obj.items()}
+    if isinstance(obj, float):
+        return repr(obj)
+    if obj is None or isinstance(obj, bool | int | str):
+        return obj
+    return f"{type(obj).__qualname__}:{obj!r}"
+
+
+def finished_row(task: RecordTask) -> dict[str, Any] | None:
+    """The row in `task`'s folder if it is the finished row of this very task, else ``None``."""
+    p = Path(task.out_dir) / ROW_FILE
+    try:
+        row = json.loads(p.read_text())
+        return row if row.get("key") == task.key() and row.get("status") == "ok" else None
+    except (OSError, ValueError, UserError):
+        return None
+
+
+def worker_setup() -> None:
+    """What a fresh worker process needs before its first JAX computation: the XLA flags,
+    float64 and the persistent compilation cache (idempotent)."""
+    os.environ.setdefault("EQX_ON_ERROR", "nan")
+    from flexjax.xla import apply_xla_workarounds
+
+    from .._runtime import setup_jax
+
+    apply_xla_workarounds()
+    setup_jax()
+
+
+def fit_record(task: RecordTask) -> dict[str, Any]:
+    """Fit `task`'s record and return its row; a failure is a row too (``status`` and
+    ``error`` say what happened), so one bad record stops nothing. Runs on a worker."""
+    worker_setup()
+    t0 = time.perf_counter()
+    base_row = {"record": task.record, "fit_dir": task.out_dir, "worker": _worker_name()}
+    try:
+        done = finished_row(task)
+        if done is not None:
+            return {**done, "reused": True}
+        row = _fit(task)
+    except (UserError, FitFailed) as e:
+        row = {**base_row, "status": "failed", "error": str(e)}
+    except Exception as e:  # a bug or a crash of the model: the row keeps the traceback's end
+        tb = traceback.format_exception_only(type(e), e)[-1].strip()
+        row = {**base_row, "status": "failed", "error": f"{type(e).__name__}: {tb}"}
+    from datetime import UTC, datetime
+
+    row = {
+        **base_row,
+        **row,
+        "wall_s": time.perf_counter() - t0,
+        "finished_utc": datetime.now(UTC).isoformat(timespec="seconds"),
+    }
+    try:
+        row["key"] = task.key()
+    except OSError:
+        row["key"] = None
+    if row["status"] == "ok":
+        write_json_atomic(Path(task.out_dir) / ROW_FILE, row)
+    return row
+
+
+def _fit(task: RecordTask) -> dict[str, Any]:
+    from ..fit import build_problem, prepare_output_dir, run_fit, silent
+    from ..records import read_record, record_for_fit
+    from ..spacecraft import load_default_spacecraft, read_start_values
+
+    raw = read_record(task.record)
+    opts = dataclasses.replace(task.options, theta_deg=float(raw.theta_deg))
+    record = record_for_fit(raw, window_text=task.window, fs_model_hz=task.fs_model_hz)
+    out = Path(task.out_dir)
+    prepare_output_dir(out)
+    problem = build_problem(
+        record, load_default_spacecraft(), opts, start_values=read_start_values(task.start)
+    )
+    resume = (out / "checkpoint.json").exists()
+    _log_attempt(out, "resume" if resume else "start")
+    result = run_fit(problem, opts, out, resume=resume, progress=silent)
+    if task.plots:
+        from ..plot_fit import plot_fit_results
+
+        plot_fit_results(problem, result, out)
+    return row_of(result, resumed=resume)
+
+
+def row_of(result, *, resumed: bool = False) -> dict[str, Any]:
+    """The survey row of an :class:`identify.fit.FitResult`: the angle, every parameter
+    with its standard error and whether it is identifiable, and the fit's verdicts."""
+    unc = result.uncertainty
+    row: dict[str, Any] = {
+        "status": "ok",
+        "theta_deg": result.theta_deg,
+        "misfit": result.final_misfit,
+        "initial_misfit": result.initial_misfit,
+        "adequate": unc.adequate,
+        "converged": result.converged,
+        "stop_reason": result.stop_reason,
+        "resumed": resumed,
+    }
+    for n in NAMES:
+        row[n] = result.parameters[n]
+        row[f"{n}_se"] = unc.standard_errors.get(n)
+        row[f"{n}_identifiable"] = n in unc.identifiable
+    row["error"] = None
+    return row
+
+
+def _log_attempt(out: Path, what: str) -> None:
+    from datetime import UTC, datetime
+
+    stamp = datetime.now(UTC).isoformat(timespec="seconds")
+    with open(out / ATTEMPTS_FILE, "a") as f:
+        f.write(f"{what} {stamp} {_worker_name()}\n")
+
+
+def _worker_name() -> str:
+    try:
+        from distributed import get_worker
+
+        return f"{socket.gethostname()}:{get_worker().name}"
+    except (ImportError, ValueError):
+        return f"{socket.gethostname()}:{os.getpid()}"
