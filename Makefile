@@ -3,7 +3,7 @@ PY ?= python3
 VENV ?= .venv
 BIN := $(VENV)/bin
 
-.PHONY: setup run test test-slow bench records records-flight clean
+.PHONY: setup run test test-slow bench records records-flight records-survey clean
 
 setup: $(VENV)/.installed
 
@@ -34,6 +34,10 @@ records: setup
 # Flight-like records from the independent NumPy/SciPy model (data/README.md).
 records-flight: setup
 	PATH=$(abspath $(BIN)):$$PATH bash data/records/make_flight_like.sh
+
+# The survey's full-turn set, from the independent NumPy/SciPy model (data/README.md).
+records-survey: setup
+	PATH=$(abspath $(BIN)):$$PATH bash data/records/make_survey_set.sh
 
 clean:
 	rm -rf $(VENV) runs .pytest_cache

@@ -221,6 +221,11 @@ def joint(records, model) -> dict:
     p, wall = run(cmd)
     if p.returncode != 0:
         raise SystemExit(f"joint survey failed:\n{p.stderr[-3000:]}")
+    return {"wall_s": wall, **joint_check(d)}
+
+
+def joint_check(d: Path) -> dict:
+    """The joint fit in the survey folder `d` against the set's truth."""
     doc = json.loads((d / "joint.json").read_text())
     truth = json.loads((SET / "truth.json").read_text())["truth"]
     rows = rows_of(d)
@@ -255,7 +260,6 @@ def joint(records, model) -> dict:
                      "records": len(ratios)}  # fmt: skip
     smaller = [n for n, v in se_cmp.items() if v["max"] < 1.0]
     res = {
-        "wall_s": wall,
         "joint_wall_s": doc["wall_s"],
         "iterations": doc["iterations"],
         "converged": doc["converged"],
@@ -281,7 +285,13 @@ def main(argv=None) -> int:
     ap.add_argument("--model", default="linear", choices=("nonlinear", "linear", "frozen"))
     ap.add_argument("--records", type=int, default=6, help="records of the throughput part")
     ap.add_argument("--json", type=Path, help="write the results here")
+    ap.add_argument("--joint-dir", type=Path, help="only check the joint fit of this survey folder")
     a = ap.parse_args(argv)
+    if a.joint_dir:
+        res = joint_check(a.joint_dir)
+        if a.json:
+            a.json.write_text(json.dumps(res, indent=1, default=str) + "\n")
+        return 0 if res["passed"] else 1
     recs = full_turn()
     parts = a.parts.split(",")
     res = {

@@ -71,9 +71,9 @@ def register(subparsers) -> None:
     p.add_argument(
         "--joint-max-iter",
         type=_args.count,
-        default=30,
+        default=100,
         metavar="N",
-        help="iteration limit of the joint fit (default 30)",
+        help="iteration limit of the joint fit (default 100)",
     )
     p.add_argument(
         "--resume", action="store_true", help="keep the finished records of the survey in --out"

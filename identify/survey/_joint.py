@@ -65,7 +65,7 @@ class JointSpec:
     shared: tuple[str, ...] = ("f_T1_hz",)
     fourier: tuple[str, ...] = ()
     order: int = 1
-    max_iter: int = 30
+    max_iter: int = 100
     ftol: float = 1e-6
 
     def __post_init__(self):
@@ -284,7 +284,10 @@ def joint_fit(
             mu *= max(1.0 / 3.0, 1.0 - (2.0 * rho - 1.0) ** 3)
             nu = 2.0
             history.append({"iteration": it, "objective": cost, "accepted": True})
-            say(f"joint fit: iteration {it}, objective {cost:.6g} (start {cost0:.6g})")
+            say(
+                f"joint fit: iteration {it}, objective {cost:.6g} (start {cost0:.6g}), "
+                f"mu {mu / float(np.max(np.diag(H))):.2g}"
+            )
             if decrease < spec.ftol:
                 stop, converged = f"relative decrease {decrease:.2g} < ftol {spec.ftol:g}", True
                 break

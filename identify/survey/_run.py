@@ -177,7 +177,13 @@ def _connect(scheduler: str | None, workers: int | None, n_tasks: int):
     import dask
     from distributed import Client, LocalCluster
 
-    dask.config.set({"distributed.scheduler.allowed-failures": ALLOWED_FAILURES})
+    dask.config.set(
+        {
+            "distributed.scheduler.allowed-failures": ALLOWED_FAILURES,
+            # JAX is running in this process: its workers are spawned, never forked.
+            "distributed.worker.multiprocessing-method": "spawn",
+        }
+    )
     if scheduler:
         try:
             return Client(scheduler, timeout="30s"), None
