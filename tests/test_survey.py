@@ -190,7 +190,7 @@ def _linear_problems(rng, truth_g):
 
 def _separate_rows(probs, design, space):
     rows = []
-    for (M, y, _), p in zip(design, probs):
+    for M, y, _ in design:
         X = np.vstack([M, np.eye(3) / 30.0])
         u = np.linalg.lstsq(X, np.concatenate([y, np.zeros(3)]), rcond=None)[0]
         se_u = np.sqrt(np.diag(np.linalg.inv(X.T @ X)))

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import sys
 import time
 from datetime import UTC, datetime
@@ -29,9 +28,7 @@ def register(subparsers) -> None:
         "--joint-fourier expanded in the angle.",
     )
     p.add_argument("records", nargs="+", metavar="RECORD", help="records (.csv/.npz)")
-    p.add_argument(
-        "--out", metavar="DIR", help="output folder (default runs/survey_<time>)"
-    )
+    p.add_argument("--out", metavar="DIR", help="output folder (default runs/survey_<time>)")
     add_fit_options(p)
     p.add_argument(
         "--workers",
@@ -128,18 +125,21 @@ def run(args) -> int:
     names = _folder_names(paths)
     tasks = [
         RecordTask(
-            record=str(p),
-            out_dir=str(out / "records" / name),
+            # Absolute paths: a cluster's workers need not share this process's folder.
+            record=str(p.resolve()),
+            out_dir=str((out / "records" / name).resolve()),
             options=opts,
             window=args.window,
             fs_model_hz=args.fs_model,
-            start=args.start,
+            start=str(Path(args.start).resolve()) if args.start else None,
             plots=not args.no_plots,
         )
         for p, name in zip(paths, names)
     ]
     meta = {
-        "command": "identify survey " + " ".join(sys.argv[2:]) if sys.argv[1:2] == ["survey"] else None,
+        "command": "identify survey " + " ".join(sys.argv[2:])
+        if sys.argv[1:2] == ["survey"]
+        else None,
         "started_utc": datetime.now(UTC).isoformat(timespec="seconds"),
         "options": {
             "free": list(opts.free),
@@ -152,8 +152,11 @@ def run(args) -> int:
             "fs_model_hz": args.fs_model,
         },
     }
-    where = f"the Dask cluster at {args.scheduler}" if args.scheduler else (
-        f"{args.workers or 'one per core'} local worker(s)"
+    import os
+
+    n_local = args.workers or min(os.cpu_count() or 1, len(tasks))
+    where = (
+        f"the Dask cluster at {args.scheduler}" if args.scheduler else f"{n_local} local worker(s)"
     )
     print(
         f"survey of {len(tasks)} records on {where}: {opts.method}, {opts.model} model; "
@@ -220,7 +223,8 @@ def _joint(rows, tasks, opts, spec, out: Path, *, quiet: bool):
         used.append(t.record)
     left = len(rows) - len(used)
     print(
-        f"joint fit of {len(used)} records" + (f" ({left} failed records left out)" if left else ""),
+        f"joint fit of {len(used)} records"
+        + (f" ({left} failed records left out)" if left else ""),
         file=sys.stderr,
     )
     doc = joint_fit(
@@ -261,11 +265,15 @@ class _Bar:
     def __init__(self, total: int, enabled: bool = True):
         self.total, self.enabled, self.t0 = total, enabled, time.perf_counter()
 
-    def __call__(self, done: int, total: int, row: dict) -> None:
+    def __call__(self, done: int, total: int, row: dict | None) -> None:
         if not self.enabled:
             return
         width = 20
         k = min(width, round(width * done / max(total, 1)))
+        bar = f"[{'#' * k}{'.' * (width - k)}] {done}/{total} records  {time.perf_counter() - self.t0:6.1f} s"
+        if row is None:
+            print(f"{bar}  fitting ...", file=sys.stderr, flush=True)
+            return
         name = Path(row.get("record", "?")).name
         if row.get("status") == "ok":
             what = (
@@ -276,12 +284,7 @@ class _Bar:
             )
         else:
             what = f"FAILED: {row.get('error')}"
-        print(
-            f"[{'#' * k}{'.' * (width - k)}] {done}/{total} records  "
-            f"{time.perf_counter() - self.t0:6.1f} s  {name}: {what}",
-            file=sys.stderr,
-            flush=True,
-        )
+        print(f"{bar}  {name}: {what}", file=sys.stderr, flush=True)
 
 
 def _summary(rows, out: Path, wall_s: float, workers: int, joint) -> None:
@@ -299,12 +302,18 @@ def _summary(rows, out: Path, wall_s: float, workers: int, joint) -> None:
     ok.sort(key=lambda r: r["theta_deg"])
     if ok:
         head = f"{'parameter':<12}" + "".join(f"{r['theta_deg']:>12g}" for r in ok[:8])
-        print(head + ("  (first 8 records by angle; * not identifiable)" if len(ok) > 8 else "  (* not identifiable)"), file=sys.stderr)
+        print(
+            head
+            + (
+                "  (first 8 records by angle; * not identifiable)"
+                if len(ok) > 8
+                else "  (* not identifiable)"
+            ),
+            file=sys.stderr,
+        )
         for n in NAMES:
             cells = "".join(
-                f"{r[n]:11.4f}{'' if r.get(f'{n}_identifiable') else '*'}"
-                + ("" if r.get(f"{n}_identifiable") else "")
-                for r in ok[:8]
+                f"{r[n]:11.4f}{' ' if r.get(f'{n}_identifiable') else '*'}" for r in ok[:8]
             )
             print(f"{n:<12}{cells}", file=sys.stderr)
     if joint is not None:
@@ -321,8 +330,9 @@ def _summary(rows, out: Path, wall_s: float, workers: int, joint) -> None:
                 print(f"  {n} ({c['kind']}): {c['value']:.6g} +- {c['se']:.3g}", file=sys.stderr)
             else:
                 parts = ", ".join(
-                    f"{k} {v['value']:.5g} +- {v['se']:.2g}" for k, v in c.items() if isinstance(v, dict)
+                    f"{k} {v['value']:.5g} +- {v['se']:.2g}"
+                    for k, v in c.items()
+                    if isinstance(v, dict)
                 )
                 print(f"  {n} ({c['kind']}): {parts}", file=sys.stderr)
     print(f"results: {out / 'survey.csv'}, {out / 'survey.json'}", file=sys.stderr)
-    _ = json  # survey.json is written by the library (identify.survey.write_table)

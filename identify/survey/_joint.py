@@ -394,8 +394,10 @@ def _coefficients(lay, space, g, C, spec) -> dict[str, Any]:
                 out["ln_f_T1_hz"] = {
                     "kind": k,
                     "series_of": "ln(f_T1_hz / 1 Hz)",
-                    **{cn: {"value": float(cv), "se": float(F_SCALE * sv)} for cn, cv, sv in
-                       zip(coefficient_names(spec.order), c, se)},
+                    **{
+                        cn: {"value": float(cv), "se": float(F_SCALE * sv)}
+                        for cn, cv, sv in zip(coefficient_names(spec.order), c, se)
+                    },
                 }
             continue
         if k == "shared":
@@ -405,8 +407,10 @@ def _coefficients(lay, space, g, C, spec) -> dict[str, Any]:
             vals[0] += x0
             out[n] = {
                 "kind": k,
-                **{cn: {"value": float(cv), "se": scale * float(sv)} for cn, cv, sv in
-                   zip(coefficient_names(spec.order), vals, se)},
+                **{
+                    cn: {"value": float(cv), "se": scale * float(sv)}
+                    for cn, cv, sv in zip(coefficient_names(spec.order), vals, se)
+                },
             }
     return out
 

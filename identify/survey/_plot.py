@@ -65,16 +65,36 @@ def _panel(ax, name, rows, nominal, table5, joint):
     val = np.array([_num(r.get(name)) for r in rows])
     se = np.array([_num(r.get(f"{name}_se")) for r in rows])
     ident = np.array([bool(r.get(f"{name}_identifiable")) for r in rows])
-    for sel, face, label in ((ident, "C0", "fit, identifiable"), (~ident, "none", "fit, not identifiable")):
+    for sel, face, label in (
+        (ident, "C0", "fit, identifiable"),
+        (~ident, "none", "fit, not identifiable"),
+    ):
         if sel.any():
             ax.errorbar(
-                th[sel], val[sel], yerr=np.nan_to_num(se[sel]), fmt="o", mfc=face, mec="C0",
-                ecolor="C0", ms=4, capsize=2, label=label + " (+-1 SE)",
+                th[sel],
+                val[sel],
+                yerr=np.nan_to_num(se[sel]),
+                fmt="o",
+                mfc=face,
+                mec="C0",
+                ecolor="C0",
+                ms=4,
+                capsize=2,
+                label=label + " (+-1 SE)",
             )
     ax.axhline(nominal[name], color="0.4", ls="--", lw=1, label="finite elements (Table 2)")
     angles = sorted(table5)
-    ax.plot(angles, [table5[a][name] for a in angles], "x", color="C3", ms=7, mew=1.5,
-            label="Tadikonda Table 5")
+    # Table 5's -90 deg is 270 deg on a survey whose angles run over [0, 360).
+    shown = [a + 360.0 if a < 0 and th.size and th.min() >= 0 else a for a in angles]
+    ax.plot(
+        shown,
+        [table5[a][name] for a in angles],
+        "x",
+        color="C3",
+        ms=7,
+        mew=1.5,
+        label="Tadikonda Table 5",
+    )
     # The axis follows the values, not the error bars: a record that does not determine a
     # coefficient has an error bar far larger than the spread of the others (clipped).
     refs = [nominal[name], *(table5[a][name] for a in angles)]

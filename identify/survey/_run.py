@@ -28,6 +28,10 @@ ALLOWED_FAILURES = 2
 record is then a ``failed`` row, the survey goes on)."""
 
 
+HEARTBEAT_S = 60.0
+"""Seconds without a finished record after which ``progress`` is called with no row."""
+
+
 class SurveyInterrupted(KeyboardInterrupt):
     """Ctrl-C or SIGTERM during a survey: the finished rows are written (``rows``); the
     fits that were running keep their checkpoints, and ``--resume`` continues."""
@@ -94,7 +98,8 @@ def run_survey(
       workers must see the records and `out_dir` at the same paths.
     - `resume`: keep the finished rows of the survey in `out_dir` and fit only the rest.
     - `meta`: the survey's settings, written into ``survey.json``.
-    - `progress`: called as ``progress(done, total, row)`` after each record.
+    - `progress`: called as ``progress(done, total, row)`` after each record, and with
+      ``row = None`` after :data:`HEARTBEAT_S` without one.
 
     **Returns:** a :class:`SurveyRun`.
 
@@ -127,12 +132,14 @@ def run_survey(
         return SurveyRun(list(rows.values()), skipped, time.perf_counter() - t0, 0, files)
 
     client, cluster = _connect(scheduler, workers, len(todo))
-    n_workers = len(client.scheduler_info(n_workers=-1)["workers"]) if scheduler else cluster_size(cluster)
+    n_workers = (
+        len(client.scheduler_info(n_workers=-1)["workers"]) if scheduler else cluster_size(cluster)
+    )
     done = len(rows)
     total = len(tasks)
     futures = []
     try:
-        from distributed import as_completed
+        from distributed import wait
 
         futures = client.map(
             fit_record,
@@ -141,22 +148,32 @@ def run_survey(
             retries=0,
         )
         which = {f.key: t for f, t in zip(futures, todo)}
-        for fut in as_completed(futures):
-            task = which[fut.key]
+        pending = set(futures)
+        while pending:
             try:
-                row = fut.result()
-            except Exception as e:  # the worker died ALLOWED_FAILURES + 1 times, or Dask failed
-                row = {
-                    "record": task.record,
-                    "fit_dir": task.out_dir,
-                    "status": "failed",
-                    "error": f"{type(e).__name__}: {e}",
-                }
-            rows[task.record] = row
-            done += 1
-            files = write_table(out_dir, list(rows.values()), meta)
-            if progress is not None:
-                progress(done, total, row)
+                finished, pending = wait(
+                    list(pending), timeout=HEARTBEAT_S, return_when="FIRST_COMPLETED"
+                )
+            except TimeoutError:  # nothing finished for a while: say that it runs
+                if progress is not None:
+                    progress(done, total, None)
+                continue
+            for fut in finished:
+                task = which[fut.key]
+                try:
+                    row = fut.result()
+                except Exception as e:  # the worker died ALLOWED_FAILURES + 1 times
+                    row = {
+                        "record": task.record,
+                        "fit_dir": task.out_dir,
+                        "status": "failed",
+                        "error": f"{type(e).__name__}: {e}",
+                    }
+                rows[task.record] = row
+                done += 1
+                files = write_table(out_dir, list(rows.values()), meta)
+                if progress is not None:
+                    progress(done, total, row)
     except KeyboardInterrupt as e:
         for f in futures:
             f.cancel()

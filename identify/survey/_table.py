@@ -89,8 +89,16 @@ def read_rows(out_dir: Path) -> list[dict[str, Any]]:
         doc = json.loads(p.read_text())
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
         raise UserError(f"{p}: not readable as JSON ({e}); move it away to start afresh") from None
-    if not isinstance(doc, dict) or doc.get("schema") != SCHEMA or not isinstance(doc.get("rows"), list):
-        raise UserError(f"{p}: field 'schema': expected {SCHEMA!r} with a list of 'rows'", source=str(p), field="schema")
+    if (
+        not isinstance(doc, dict)
+        or doc.get("schema") != SCHEMA
+        or not isinstance(doc.get("rows"), list)
+    ):
+        raise UserError(
+            f"{p}: field 'schema': expected {SCHEMA!r} with a list of 'rows'",
+            source=str(p),
+            field="schema",
+        )
     return doc["rows"]
 
 
