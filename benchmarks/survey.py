@@ -10,11 +10,17 @@ Parts (each optional, all by default):
   its later ones (fit only): the compile cost is paid once per worker, not once per record.
 - ``kill``: the full-turn set on 2 workers of a LocalCluster made here; once every worker
   is fitting, one worker process is killed (SIGKILL). Dask reschedules its record, which
-  continues from its checkpoint. Checked: every record has an ``ok`` row, and no record's
-  fit was started from scratch twice (``attempts.log`` in each record's folder).
-- ``resume``: ``identify survey`` on the full-turn set in a subprocess, SIGINT once two
+  continues from its checkpoint. Checked: every record has an ``ok`` row, and no record was
+  fitted to the end twice (``attempts.log`` in each record's folder: ``start``, ``resume``,
+  ``done``).
+- ``resume``: ``identify survey`` on the full-turn set in a subprocess, SIGINT to its
+  process group (Ctrl-C: the survey and its workers) once two
   records are done, then the same command with ``--resume``. Checked: the rows kept, every
-  record ``ok``, none started from scratch twice.
+  record ``ok``, none fitted to the end twice.
+- ``table5`` (not in the default parts: four default nonlinear fits, about 25 minutes on
+  2 cores): ``identify survey data/records/goes8_theta*_table5.csv`` with every default,
+  each identifiable parameter against Tadikonda's Table 5 value at its angle (within 3
+  standard errors). ``--table5-dir DIR`` only checks a survey made before.
 - ``joint``: the survey of the full-turn set and its joint fit (every alpha and h component
   a first-order Fourier series in the angle, f_T1 shared), against the truth in
   ``data/records/survey/truth.json``: each identifiable coefficient's Fourier coefficients
@@ -23,8 +29,8 @@ Parts (each optional, all by default):
 
 Usage::
 
-    python benchmarks/survey.py [--parts throughput,kill,resume,joint] [--model linear]
-        [--json benchmarks/results/survey.json]
+    python benchmarks/survey.py [--parts throughput,kill,resume,joint,table5] [--model linear]
+        [--json benchmarks/results/survey.json] [--joint-dir DIR | --table5-dir DIR]
 
 The records are made by ``data/records/make_survey_set.sh`` (the independent NumPy/SciPy
 model). The model is ``--model`` (default linear: the exact linear fast path, so that the
@@ -35,6 +41,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import platform
 import signal
@@ -62,6 +69,23 @@ def full_turn() -> list[Path]:
 def survey_cmd(records, out, model, *extra) -> list[str]:
     return [str(EXE), "survey", *map(str, records), "--model", model, "--out", str(out),
             "--no-plots", *extra]  # fmt: skip
+
+
+def rms(v) -> float:
+    return math.sqrt(sum(x * x for x in v) / len(v)) if v else float("nan")
+
+
+def header_truth(path: Path) -> dict[str, float]:
+    """The truth in a record's ``# truth_*`` header lines, by parameter name."""
+    from identify.records import read_record
+
+    meta = read_record(path).meta
+    t = {}
+    for g in FOURIER:
+        for a, v in zip("xyz", meta[f"truth_{g}"].split(",")):
+            t[f"{g}.{a}"] = float(v)
+    t["f_T1_hz"] = float(meta["truth_f_T1_hz"])
+    return t
 
 
 def run(cmd, env=None, timeout=7200) -> tuple[subprocess.CompletedProcess, float]:
@@ -130,26 +154,37 @@ def kill(records, model) -> dict:
     env = worker_env()
     env["FLEXJAX_CACHE_DIR"] = tempfile.mkdtemp(prefix="flexjax-cache-")
     cluster = LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
-                           dashboard_address=None, env=env)  # fmt: skip
+                           dashboard_address=":0", env=env)  # fmt: skip
     client = Client(cluster)
     try:
         cmd = survey_cmd(records, d, model, "--scheduler", cluster.scheduler_address)
         t0 = time.perf_counter()
         proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                                 cwd=ROOT)  # fmt: skip
-        # Wait until both workers are fitting (a record each has logged its start).
+        # Once two records are done (the workers are warm), kill the worker of a running
+        # record that has a checkpoint, so that its rescheduled fit resumes from there.
         killed = None
         while proc.poll() is None and killed is None:
             time.sleep(2.0)
-            running = [a for a in attempts(d).values() if a] if (d / "records").exists() else []
-            done = len(rows_of(d)) if (d / "survey.json").exists() else 0
-            if len(running) - done >= 2 and time.perf_counter() - t0 > 60:
-                pids = client.run(os.getpid)
-                addr, pid = sorted(pids.items())[0]
-                os.kill(pid, signal.SIGKILL)
-                killed = {"worker": addr, "pid": pid, "at_s": time.perf_counter() - t0,
-                          "records_done_before": done}  # fmt: skip
-                print(f"kill: SIGKILL to worker {addr} (pid {pid}) at {killed['at_s']:.0f} s", flush=True)
+            if not (d / "records").exists():
+                continue
+            att = attempts(d)
+            done = sum(any(a.startswith("done") for a in v) for v in att.values())
+            if done < 2:
+                continue
+            for name, lines in att.items():
+                running = lines and not any(a.startswith("done") for a in lines)
+                if running and (d / "records" / name / "checkpoint.json").exists():
+                    victim = lines[-1].split()[-1].split(":", 1)[1]  # the worker's name
+                    info = client.scheduler_info(n_workers=-1)["workers"]
+                    addr = next(a for a, w in info.items() if str(w["name"]) == victim)
+                    pid = client.run(os.getpid, workers=[addr])[addr]
+                    os.kill(pid, signal.SIGKILL)
+                    killed = {"worker": addr, "pid": pid, "record": name,
+                              "at_s": time.perf_counter() - t0, "records_done_before": done}  # fmt: skip
+                    print(f"kill: SIGKILL to worker {addr} (pid {pid}) fitting {name} at "
+                          f"{killed['at_s']:.0f} s", flush=True)  # fmt: skip
+                    break
         stdout, stderr = proc.communicate(timeout=7200)
         wall = time.perf_counter() - t0
     finally:
@@ -157,7 +192,7 @@ def kill(records, model) -> dict:
         cluster.close()
     rows = rows_of(d)
     att = attempts(d)
-    twice = {k: v for k, v in att.items() if sum(a.startswith("start") for a in v) > 1}
+    twice = {k: v for k, v in att.items() if sum(a.startswith("done") for a in v) > 1}
     resumed = {k: v for k, v in att.items() if any(a.startswith("resume") for a in v)}
     res = {
         "returncode": proc.returncode,
@@ -182,12 +217,14 @@ def resume(records, model) -> dict:
     env = cold_env()
     cmd = survey_cmd(records, d, model, "--workers", "2")
     t0 = time.perf_counter()
+    # Its own process group, so that SIGINT reaches the survey and its workers together,
+    # as Ctrl-C in a terminal does.
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            cwd=ROOT, env=env)  # fmt: skip
+                            cwd=ROOT, env=env, start_new_session=True)  # fmt: skip
     while proc.poll() is None:
         time.sleep(1.0)
         if (d / "survey.json").exists() and len(rows_of(d)) >= 2:
-            proc.send_signal(signal.SIGINT)
+            os.killpg(proc.pid, signal.SIGINT)
             break
     _, err1 = proc.communicate(timeout=600)
     first = {"returncode": proc.returncode, "rows": len(rows_of(d)), "wall_s": time.perf_counter() - t0,
@@ -196,7 +233,7 @@ def resume(records, model) -> dict:
     p, wall = run([*cmd, "--resume"], env)
     rows = rows_of(d)
     att = attempts(d)
-    twice = {k: v for k, v in att.items() if sum(a.startswith("start") for a in v) > 1}
+    twice = {k: v for k, v in att.items() if sum(a.startswith("done") for a in v) > 1}
     res = {
         "interrupted": first,
         "resumed": {"returncode": p.returncode, "wall_s": wall, "stderr_tail": p.stderr[-1500:]},
@@ -258,6 +295,27 @@ def joint_check(d: Path) -> dict:
         se_cmp[n] = {"median_joint_over_record": statistics.median(ratios), "max": max(ratios),
                      "records": len(ratios)}  # fmt: skip
     smaller = [n for n, v in se_cmp.items() if v["max"] < 1.0]
+    # Bias: every record's parameters against the truth in its header, from its own fit
+    # (identifiable ones) and under the joint model (all), in standard errors.
+    z_rec, z_joint = [], []
+    for jr, path in zip(doc["per_record"], doc["record_paths"]):
+        t = header_truth(Path(path))
+        r = per[path]
+        for n in t:
+            if r.get(f"{n}_identifiable") and r.get(f"{n}_se"):
+                z_rec.append((r[n] - t[n]) / r[f"{n}_se"])
+            if jr.get(f"{n}_se"):
+                z_joint.append((jr[n] - t[n]) / jr[f"{n}_se"])
+    zc = [c["z"] for c in checks] + [fz]
+    bias = {
+        "coefficients_rms_z": rms(zc),
+        "coefficients_chi2": sum(z * z for z in zc),
+        "coefficients_n": len(zc),
+        "per_record_fits_identifiable": {"n": len(z_rec), "rms_z": rms(z_rec),
+                                         "max_abs_z": max(map(abs, z_rec))},  # fmt: skip
+        "joint_at_each_record_all": {"n": len(z_joint), "rms_z": rms(z_joint),
+                                     "max_abs_z": max(map(abs, z_joint))},  # fmt: skip
+    }
     res = {
         "joint_wall_s": doc["wall_s"],
         "iterations": doc["iterations"],
@@ -269,13 +327,47 @@ def joint_check(d: Path) -> dict:
         "f_T1_z": fz,
         "se_joint_vs_record": se_cmp,
         "smaller_se_for": smaller,
+        "bias": bias,
         "out": str(d),
     }
     res["passed"] = worst <= 3.0 and abs(fz) <= 3.0 and len(smaller) >= 2
+    print(f"joint: bias {bias}", flush=True)
     print(f"joint: worst |z| of identifiable Fourier coefficients {worst:.2f} "
           f"({sum(c['identifiable'] for c in checks)} of {len(checks)} identifiable), f_T1 z {fz:.2f}; "
           f"SE joint/record {se_cmp}; passed {res['passed']}", flush=True)  # fmt: skip
     return res
+
+
+def table5(_records, _model) -> dict:
+    recs = sorted((ROOT / "data" / "records").glob("goes8_theta*_table5.csv"))
+    d = Path(tempfile.mkdtemp(prefix="survey-table5-"))
+    p, wall = run([str(EXE), "survey", *map(str, recs), "--out", str(d)], cold_env())
+    if p.returncode != 0:
+        raise SystemExit(f"table5 survey failed:\n{p.stderr[-3000:]}")
+    return {"wall_s": wall, "out": str(d), "stderr_tail": p.stderr[-4000:], **table5_check(d)}
+
+
+def table5_check(d: Path) -> dict:
+    """The survey of the four bundled Table 5 records in `d`: every parameter reported
+    identifiable within 3 standard errors of Tadikonda's Table 5 value at its angle."""
+    from identify.parameters import NAMES
+    from identify.survey import reference_values
+
+    _, table5 = reference_values()
+    out, worst = [], 0.0
+    for r in sorted(rows_of(d), key=lambda r: r.get("theta_deg", 0)):
+        if r["status"] != "ok":
+            out.append({"record": r["record"], "status": r["status"], "error": r.get("error")})
+            worst = math.inf
+            continue
+        t5 = table5[float(r["theta_deg"])]
+        zs = {n: (r[n] - t5[n]) / r[f"{n}_se"] for n in NAMES if r[f"{n}_identifiable"]}
+        worst = max([worst, *map(abs, zs.values())])
+        out.append({"theta_deg": r["theta_deg"], "adequate": r["adequate"], "wall_s": r["wall_s"],
+                    "identifiable": len(zs), "z": zs})  # fmt: skip
+        print(f"table5: theta {r['theta_deg']:g}: {len(zs)} identifiable, max |z| "
+              f"{max(map(abs, zs.values())):.2f}, adequate {r['adequate']}", flush=True)  # fmt: skip
+    return {"records": out, "worst_abs_z": worst, "passed": worst <= 3.0}
 
 
 def main(argv=None) -> int:
@@ -285,9 +377,10 @@ def main(argv=None) -> int:
     ap.add_argument("--records", type=int, default=6, help="records of the throughput part")
     ap.add_argument("--json", type=Path, help="write the results here")
     ap.add_argument("--joint-dir", type=Path, help="only check the joint fit of this survey folder")
+    ap.add_argument("--table5-dir", type=Path, help="only check this survey of the Table 5 records")
     a = ap.parse_args(argv)
-    if a.joint_dir:
-        res = joint_check(a.joint_dir)
+    if a.joint_dir or a.table5_dir:
+        res = joint_check(a.joint_dir) if a.joint_dir else table5_check(a.table5_dir)
         if a.json:
             a.json.write_text(json.dumps(res, indent=1, default=str) + "\n")
         return 0 if res["passed"] else 1
@@ -301,7 +394,8 @@ def main(argv=None) -> int:
         "records": [p.name for p in recs],
     }
     for part, fn, rr in (("throughput", throughput, recs[: a.records]), ("kill", kill, recs),
-                         ("resume", resume, recs), ("joint", joint, recs)):  # fmt: skip
+                         ("resume", resume, recs), ("joint", joint, recs),
+                         ("table5", table5, recs)):  # fmt: skip
         if part in parts:
             res[part] = fn(rr, a.model)
             if a.json:

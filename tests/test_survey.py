@@ -64,10 +64,10 @@ def test_a_survey_fits_each_record_at_its_angle_and_a_failure_stops_nothing(surv
     doc = json.loads((out / "survey.json").read_text())
     assert doc["records"] == 3 and doc["failed"] == 1 and doc["units"]["f_T1_hz"] == "Hz"
     assert f"failed: {recs[2]}" in p.stderr
-    # Each record's folder logs every start of its fit: one each here.
+    # Each record's folder logs every start and end of its fit: one each here.
     for rec in recs[:2]:
         log = (out / "records" / rec.stem / "attempts.log").read_text().splitlines()
-        assert len(log) == 1 and log[0].startswith("start "), log
+        assert [a.split()[0] for a in log] == ["start", "done"], log
 
 
 def test_resume_keeps_the_finished_records_and_refits_only_the_rest(survey):

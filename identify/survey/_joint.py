@@ -374,13 +374,16 @@ def _to_value(space, j, u):
     return x0 + s * u, s + 0.0 * u
 
 
+def _joint_parameters(lay):
+    """``(j, name, kind, slice of g)`` of the shared and expanded parameters."""
+    for j, n in enumerate(lay.free):
+        if lay.kinds[n] != "record":
+            yield j, n, lay.kinds[n], lay.slices[n]
+
+
 def _coefficients(lay, space, g, C, spec) -> dict[str, Any]:
     out = {}
-    for j, n in enumerate(lay.free):
-        k = lay.kinds[n]
-        if k == "record":
-            continue
-        s = lay.slices[n]
+    for j, n, k, s in _joint_parameters(lay):
         gg, se = g[s], np.sqrt(np.diag(C)[s])
         x0 = float(np.asarray(space.start)[space.free_index[j]])
         scale = float(np.asarray(space.scale)[space.free_index[j]])
@@ -439,11 +442,7 @@ def _curves(lay, space, g, C, spec, theta) -> dict[str, Any]:
     grid = np.linspace(lo, hi, 181) if hi > lo else np.array([lo])
     B = fourier_basis(grid, spec.order)
     out = {}
-    for j, n in enumerate(lay.free):
-        k = lay.kinds[n]
-        if k == "record":
-            continue
-        s = lay.slices[n]
+    for j, n, k, s in _joint_parameters(lay):
         Bk = np.ones((grid.size, 1)) if k == "shared" else B
         u = Bk @ g[s]
         su = np.sqrt(np.einsum("ij,jk,ik->i", Bk, C[s, s], Bk))

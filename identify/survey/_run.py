@@ -169,7 +169,7 @@ def run_survey(
                         "status": "failed",
                         "error": f"{type(e).__name__}: {e}",
                     }
-                rows[task.record] = row
+                rows[task.record] = {**row, "record": task.record}
                 done += 1
                 files = write_table(out_dir, list(rows.values()), meta)
                 if progress is not None:
@@ -214,7 +214,7 @@ def _connect(scheduler: str | None, workers: int | None, n_tasks: int):
         n_workers=n,
         threads_per_worker=1,
         processes=True,
-        dashboard_address=None,
+        dashboard_address=":0",  # any free port: several surveys may run at once
         silence_logs=logging.ERROR,
         env=worker_env(),
     )

@@ -29,8 +29,9 @@ from ..parameters import NAMES
 ROW_FILE = "row.json"
 """The finished row of a record, in its folder: the survey's record that it is done."""
 ATTEMPTS_FILE = "attempts.log"
-"""One line per start of a record's fit (``start`` or ``resume``, UTC time, worker): how
-often a record was fitted, and from where."""
+"""A line per start of a record's fit (``start`` from scratch or ``resume`` from its
+checkpoint) and per finished fit (``done``), with the UTC time and the worker: how often a
+record was fitted, and from where."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -115,8 +116,8 @@ def fit_record(task: RecordTask) -> dict[str, Any]:
     base_row = {"record": task.record, "fit_dir": task.out_dir, "worker": _worker_name()}
     try:
         done = finished_row(task)
-        if done is not None:
-            return {**done, "reused": True}
+        if done is not None:  # this very fit, finished before (the paths may be new)
+            return {**done, "reused": True, "record": task.record, "fit_dir": task.out_dir}
         row = _fit(task)
     except (UserError, FitFailed) as e:
         row = {**base_row, "status": "failed", "error": str(e)}
@@ -137,6 +138,7 @@ def fit_record(task: RecordTask) -> dict[str, Any]:
         row["key"] = None
     if row["status"] == "ok":
         write_json_atomic(Path(task.out_dir) / ROW_FILE, row)
+        _log_attempt(Path(task.out_dir), "done")
     return row
 
 
