@@ -89,12 +89,36 @@ def test_without_resume_an_existing_survey_is_not_overwritten(survey):
     assert "holds a survey already" in p.stderr and "--resume" in p.stderr
 
 
+def test_resumed_with_other_settings_the_records_are_fitted_afresh(survey):
+    """A finished row of other settings is not kept, and the record's checkpoint of the
+    other fit is set aside (not resumed, not fatal)."""
+    recs, out, _ = survey
+    p = _run("survey", str(recs[0]), *QUICK, "--prior-width", "2.5", "--out", str(out), "--resume",
+             check=False)  # fmt: skip
+    assert p.returncode == 0, p.stderr
+    assert "kept" not in p.stderr
+    folder = out / "records" / recs[0].stem
+    log = [a.split()[0] for a in (folder / "attempts.log").read_text().splitlines()]
+    assert log[-2:] == ["start", "done"] and log.count("start") == 2, log
+    assert (folder / "checkpoint.json.other").exists()
+    fit = json.loads((folder / "fit.json").read_text())
+    assert fit["prior_width"] == 2.5
+
+
 def test_a_bad_record_is_named_before_any_work(tmp_path):
     bad = tmp_path / "bad.csv"
     bad.write_text("# theta_deg: 0\nt_s,roll_urad,pitch_urad,yaw_urad\n0,1,2\n")
     p = _run("survey", str(RECORDS / "goes8_theta0_table5.csv"), str(bad), *QUICK,
              "--out", str(tmp_path / "o"), check=False)  # fmt: skip
     assert p.returncode == 2 and str(bad) in p.stderr, p.stderr
+    assert not (tmp_path / "o" / "survey.json").exists()
+
+
+def test_a_record_too_large_for_a_workers_memory_is_refused_before_any_work(tmp_path):
+    rec = RECORDS / "goes8_theta0_table5.csv"
+    p = _run("survey", str(rec), "--max-memory-gb", "0.01", "--out", str(tmp_path / "o"),
+             check=False)  # fmt: skip
+    assert p.returncode == 2 and str(rec) in p.stderr and "--max-memory-gb" in p.stderr
     assert not (tmp_path / "o" / "survey.json").exists()
 
 

@@ -137,6 +137,54 @@ def add_fit_options(p) -> None:
     _args.add_memory_argument(p)
 
 
+def check_fit_memory(raw, args, opts: FitOptions, *, share: int = 1, label: str = "") -> None:
+    """Refuse, before any work, a fit of the record `raw` whose memory estimate exceeds
+    the limit (``--max-memory-gb``, else 80 % of the memory available, divided among
+    `share` fits running at once); `label` starts the message (e.g. the record's name).
+
+    **Raises:** [`identify.ResourceError`][] with the estimate and what to change.
+    """
+    from identify.resources import (
+        available_memory_bytes,
+        check_memory,
+        global_search_bytes,
+        simulation_bytes,
+    )
+    from identify.spacecraft import load_default_spacecraft
+    from identify.synthesis import state_size
+
+    if args.window:
+        from identify.records import parse_window
+
+        a, b = parse_window(args.window)
+        span = min(b, raw.t_s[-1]) - max(a, raw.t_s[0])
+    else:
+        span = raw.duration_s
+    limit = args.max_memory_gb
+    if limit is None and share > 1:
+        limit = 0.8 * available_memory_bytes() / share / 1e9
+    duration = args.sim_duration or span
+    n_samples = int(duration * args.fs_model) + 1
+    where = f"{label}: " if label else ""
+    check_memory(
+        simulation_bytes(n_samples, state_size(load_default_spacecraft()), len(opts.free)),
+        f"{where}fitting {duration:g} s at {args.fs_model:g} Hz with {len(opts.free)} free "
+        "parameters" + (f" ({share} fits at once)" if share > 1 else ""),
+        limit_gb=limit,
+        hint="fit a part of the record (--window START:END or --sim-duration S) or run the "
+        "model at a lower rate (--fs-model)" + (" or use fewer --workers" if share > 1 else ""),
+    )
+    g = opts.global_search
+    if g.enabled:
+        fits = g.starts * (g.grid if "f_T1_hz" in opts.free else 1)
+        check_memory(
+            global_search_bytes(fits, len(opts.free)),
+            f"the global stage's {fits} fits ({g.grid} f_T1 values x --starts {g.starts})",
+            limit_gb=limit,
+            hint="use fewer --starts",
+        )
+
+
 def default_record(theta: float) -> Path:
     """The bundled Table 5 record of the angle ``theta`` [deg]."""
     from identify._runtime import repo_data_dir
@@ -172,40 +220,12 @@ def options_from_args(args, theta_deg: float | None = None) -> FitOptions:
 def run(args) -> int:
     from identify.fit import FitInterrupted, Progress, build_problem, prepare_output_dir, run_fit
     from identify.records import read_record, record_for_fit
-    from identify.resources import check_memory, global_search_bytes, simulation_bytes
     from identify.spacecraft import load_default_spacecraft, read_start_values
-    from identify.synthesis import state_size
 
     opts = options_from_args(args)
     rec_path = Path(args.record) if args.record else default_record(args.theta)
     raw = read_record(rec_path)
-    if args.window:
-        from identify.records import parse_window
-
-        a, b = parse_window(args.window)
-        span = min(b, raw.t_s[-1]) - max(a, raw.t_s[0])
-    else:
-        span = raw.duration_s
-    base = load_default_spacecraft()
-    duration = args.sim_duration or span
-    n_state = state_size(base)
-    n_samples = int(duration * args.fs_model) + 1
-    check_memory(
-        simulation_bytes(n_samples, n_state, n_tangents=len(opts.free)),
-        f"fitting {duration:g} s at {args.fs_model:g} Hz with {len(opts.free)} free parameters",
-        limit_gb=args.max_memory_gb,
-        hint="fit a part of the record (--window START:END or --sim-duration S) or run the "
-        "model at a lower rate (--fs-model)",
-    )
-    g = opts.global_search
-    if g.enabled:
-        fits = g.starts * (g.grid if "f_T1_hz" in opts.free else 1)
-        check_memory(
-            global_search_bytes(fits, len(opts.free)),
-            f"the global stage's {fits} fits ({g.grid} f_T1 values x --starts {g.starts})",
-            limit_gb=args.max_memory_gb,
-            hint="use fewer --starts",
-        )
+    check_fit_memory(raw, args, opts)
     record = record_for_fit(raw, window_text=args.window, fs_model_hz=args.fs_model)
     out = (
         Path(args.out)
@@ -216,7 +236,9 @@ def run(args) -> int:
     if args.resume and not (out / "checkpoint.json").exists():
         print(f"--resume: no checkpoint in {out}; starting afresh", file=sys.stderr)
     prepare_output_dir(out)
-    problem = build_problem(record, base, opts, start_values=read_start_values(args.start))
+    problem = build_problem(
+        record, load_default_spacecraft(), opts, start_values=read_start_values(args.start)
+    )
     free = opts.free
     print(
         f"fitting {len(free)} parameters ({', '.join(free) if len(free) < 13 else 'all 13'}) "

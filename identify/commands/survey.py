@@ -9,7 +9,7 @@ from pathlib import Path
 
 from identify._errors import UserError
 from identify.commands import _args
-from identify.commands.fit import add_fit_options, options_from_args
+from identify.commands.fit import add_fit_options, check_fit_memory, options_from_args
 
 
 def register(subparsers) -> None:
@@ -106,10 +106,16 @@ def run(args) -> int:
                 f"--joint-shared/--joint-fourier: {', '.join(outside)} not among --free",
                 source="--joint-shared",
             )
+    import os
+
     paths = [Path(r) for r in args.records]
+    n_local = args.workers or min(os.cpu_count() or 1, len(paths))
     seen: dict[str, Path] = {}
     for p in paths:
-        read_record(p)  # every record checked before any work: a bad one is named now
+        # Every record is read and its fit's memory estimated before any work: a bad
+        # record, or one too large for a worker's share of the memory, is named now.
+        raw = read_record(p)
+        check_fit_memory(raw, args, opts, share=1 if args.scheduler else n_local, label=str(p))
         key = str(p.resolve())
         if key in seen:
             raise UserError(f"{p}: given twice", source=str(p))
@@ -152,9 +158,6 @@ def run(args) -> int:
             "fs_model_hz": args.fs_model,
         },
     }
-    import os
-
-    n_local = args.workers or min(os.cpu_count() or 1, len(tasks))
     where = (
         f"the Dask cluster at {args.scheduler}" if args.scheduler else f"{n_local} local worker(s)"
     )

@@ -19,7 +19,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
-from .._errors import UserError
+from .._errors import Terminated, UserError
 from ._table import read_rows, write_table
 from ._task import RecordTask, fit_record
 
@@ -169,6 +169,9 @@ def run_survey(
                         "status": "failed",
                         "error": f"{type(e).__name__}: {e}",
                     }
+                # Released once read: a result kept on a worker that then dies would be
+                # recomputed by Dask (the task would find its row, but need not run).
+                fut.release()
                 rows[task.record] = {**row, "record": task.record}
                 done += 1
                 files = write_table(out_dir, list(rows.values()), meta)
@@ -179,7 +182,7 @@ def run_survey(
             f.cancel()
         write_table(out_dir, list(rows.values()), meta)
         raise SurveyInterrupted(
-            list(rows.values()), "SIGTERM" if type(e).__name__ == "Terminated" else "SIGINT"
+            list(rows.values()), "SIGTERM" if isinstance(e, Terminated) else "SIGINT"
         ) from None
     finally:
         _close(client, cluster)

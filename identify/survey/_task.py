@@ -143,7 +143,7 @@ def fit_record(task: RecordTask) -> dict[str, Any]:
 
 
 def _fit(task: RecordTask) -> dict[str, Any]:
-    from ..fit import build_problem, prepare_output_dir, run_fit, silent
+    from ..fit import Checkpoint, build_problem, identity, prepare_output_dir, run_fit, silent
     from ..records import read_record, record_for_fit
     from ..spacecraft import load_default_spacecraft, read_start_values
 
@@ -156,6 +156,14 @@ def _fit(task: RecordTask) -> dict[str, Any]:
         record, load_default_spacecraft(), opts, start_values=read_start_values(task.start)
     )
     resume = (out / "checkpoint.json").exists()
+    if resume:
+        # A checkpoint of this fit continues; one of other settings (a survey resumed with
+        # new options) or a damaged one is set aside, and the record is fitted afresh.
+        try:
+            Checkpoint.read(out, identity(problem, opts))
+        except UserError:
+            os.replace(out / "checkpoint.json", out / "checkpoint.json.other")
+            resume = False
     _log_attempt(out, "resume" if resume else "start")
     result = run_fit(problem, opts, out, resume=resume, progress=silent)
     if task.plots:
