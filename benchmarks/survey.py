@@ -227,6 +227,7 @@ def resume(records, model) -> dict:
             os.killpg(proc.pid, signal.SIGINT)
             break
     _, err1 = proc.communicate(timeout=600)
+    before = {r["record"]: r for r in rows_of(d)}
     first = {"returncode": proc.returncode, "rows": len(rows_of(d)), "wall_s": time.perf_counter() - t0,
              "stderr_tail": err1[-800:]}  # fmt: skip
     print(f"resume: interrupted with {first['rows']} rows (exit {proc.returncode})", flush=True)
@@ -238,7 +239,8 @@ def resume(records, model) -> dict:
         "interrupted": first,
         "resumed": {"returncode": p.returncode, "wall_s": wall, "stderr_tail": p.stderr[-1500:]},
         "rows_ok": sum(r["status"] == "ok" for r in rows),
-        "kept": sum(1 for r in rows if r.get("reused")) ,
+        # Rows of the interrupted run that the resumed one kept as they were.
+        "kept": sum(1 for r in rows if before.get(r["record"]) == r),
         "started_twice": twice,
         "attempts": att,
         "out": str(d),
