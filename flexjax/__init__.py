@@ -25,6 +25,8 @@ from ._mass_matrix import mass_matrix as mass_matrix
 from ._schema import SchemaError as SchemaError
 from ._schema import SchemaReader as SchemaReader
 from ._schema import is_positive_definite as is_positive_definite
+from ._sensitivity import StageSensitivities as StageSensitivities
+from ._sensitivity import TangentField as TangentField
 from ._simulate import SOLVERS as SOLVERS
 from ._simulate import Simulation as Simulation
 from ._simulate import SimulationError as SimulationError

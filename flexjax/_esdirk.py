@@ -54,7 +54,12 @@ Two more things matter for the stepping problem and for derivatives:
   pass, some error estimates there differ from the forward pass's in their last bits,
   and the recomputed step sequence differs from the forward one. Forward mode recomputes
   nothing and agrees with diffrax's ``Kvaerno5`` in reverse mode to ~5e-8
-  (``tests/test_esdirk.py``).
+  (``tests/test_esdirk.py``). But forward mode differentiates the chord iteration where
+  it evaluates the field, at the stage predictor, and the predictor's error stays in the
+  tangent: on the 20-s stepping response the Jacobian's columns for the mass-matrix
+  coefficients are off by 1-12 % at rtol 1e-7 (benchmarks/README.md).
+  ``flexjax.StageSensitivities`` (``flexjax/_sensitivity.py``) linearises at the iterate
+  instead: 4.8e-4.
 
 For a linear system with an exact ``J`` one chord iteration solves a stage exactly; the
 stepping problem is linear to about ``rho ~ 1e-5`` (measured), so the single iterations
@@ -72,6 +77,7 @@ import diffrax
 import equinox as eqx
 import jax
 import jax.numpy as jnp
+import jax.tree_util as jtu
 import numpy as np
 import optimistix as optx
 
@@ -144,7 +150,9 @@ def _iteration_inverse(jac, h, W_old):
 class Kvaerno5Chord(diffrax.AbstractImplicitSolver, diffrax.AbstractAdaptiveSolver):
     """Kvaerno's 5(4) ESDIRK with chord iterations on a kept Jacobian (see module doc).
 
-    For a single ``ODETerm`` whose state is a 1-D array.
+    For a single ``ODETerm`` whose state is a 1-D array, or a pair ``(state, tangent)``
+    with the sensitivity-augmented field of [`flexjax.TangentField`][] (the tangent's
+    stages reuse the state's iteration matrix: ``flexjax/_sensitivity.py``).
 
     **Arguments:**
 
@@ -207,6 +215,10 @@ class Kvaerno5Chord(diffrax.AbstractImplicitSolver, diffrax.AbstractAdaptiveSolv
         return tols
 
     def _jac(self, terms, t, y, args):
+        if isinstance(y, tuple):  # (state, tangent): the Jacobian of the state's field
+            return jax.lax.stop_gradient(
+                jax.jacfwd(lambda xx: terms.vf(t, (xx, None), args)[0])(y[0])
+            )
         return jax.lax.stop_gradient(jax.jacfwd(lambda yy: terms.vf(t, yy, args))(y))
 
     def init(self, terms, t0, t1, y0, args):
@@ -219,6 +231,96 @@ class Kvaerno5Chord(diffrax.AbstractImplicitSolver, diffrax.AbstractAdaptiveSolv
         return terms.vf(t0, y0, args)
 
     def _attempt(self, terms, t0, t1, y0, args, f0, W, iterations, kappa):
+        if isinstance(y0, tuple):
+            return self._attempt_tangent(terms, t0, t1, y0, args, f0, W, iterations, kappa)
+        return self._attempt_state(terms, t0, t1, y0, args, f0, W, iterations, kappa)
+
+    def _attempt_tangent(self, terms, t0, t1, y0, args, f0, W, iterations, kappa):
+        """[`_attempt_state`][] for a state and its tangent ``y0 = (x, s)``, with the field
+        ``terms.vf(t, (x, s))= (f, f_x s + f_p dp)`` of [`flexjax.TangentField`][]
+        (``s = None``: the state's field alone).
+
+        The state's stages are iterated exactly as [`_attempt_state`][] iterates them.
+        Each stage's tangent then makes one iteration of its linearised stage equation
+        ``(I - h gamma f_x(Y)) dk = h (f_x(Y) dY_partial + f_p(Y) dp)`` with the same ``W``,
+        from the stage predictor, with ``f_x`` and ``f_p`` taken **at the state's iterate
+        after its first iteration**, not at the predictor: ``f_p`` is proportional to the
+        state (the parameters scale the inertial and elastic forces), so the predictor's
+        error, which the state's own iteration removes, would stay in the tangent, at
+        first order (measured on the 20-s stepping response: 1-12 % per column of the
+        Jacobian at rtol 1e-7). The field's value at that point is the last stage's second
+        iteration, as it is without tangents."""
+        x0, s0 = y0
+        f0x, f0s = f0
+        h = t1 - t0
+        rtol, atol, norm = self._tolerances()
+        scale = jax.lax.stop_gradient(atol + rtol * jnp.abs(x0))
+
+        def wnorm(x):
+            return norm((x / scale,))
+
+        kx0 = jnp.zeros((7,) + x0.shape, x0.dtype).at[0].set(h * f0x)
+        ks0 = jnp.zeros((7,) + s0.shape, s0.dtype).at[0].set(h * f0s)
+
+        def stage(carry, inp):
+            kxs, kss, rate, biggest, _ = carry
+            i, a_row, p_row, c_i = inp
+            x_partial = x0 + a_row @ kxs
+            s_partial = s0 + a_row @ kss
+            kx = p_row @ kxs
+            ks = p_row @ kss
+            ti = jnp.where(c_i == 1.0, t1, t0 + c_i * h)
+            if self.clip_stage_times:
+                ti = jnp.minimum(ti, t1)
+            fk = terms.vf(ti, (x_partial + _G * kx, None), args)[0]
+            delta = W @ (kx - h * fk)
+            kx = kx - delta
+            size1 = wnorm(delta)
+            f1, tf = terms.vf(ti, (x_partial + _G * kx, s_partial + _G * ks), args)
+            ks = ks - W @ (ks - h * tf)
+
+            def second(kx):
+                delta2 = W @ (kx - h * f1)
+                size2 = wnorm(delta2)
+                return kx - delta2, size2, size2 / size1
+
+            if iterations >= 2:
+                kx, size, r = second(kx)
+            else:
+                kx, size, r = jax.lax.cond(
+                    i == 6, second, lambda kx: (kx, size1, jnp.zeros_like(size1)), kx
+                )
+            carry = (
+                kxs.at[i].set(kx),
+                kss.at[i].set(ks),
+                jnp.maximum(rate, r),
+                jnp.maximum(biggest, size),
+                # The next step's first stage: the field at this stage's point, and the
+                # tangent of this stage's derivative (dk / h: exact for the stiffly accurate
+                # last stage, whose point is the step's end).
+                (f1, ks / h),
+            )
+            return carry, None
+
+        zero = jnp.zeros((), x0.dtype)
+        xs = (
+            jnp.arange(1, 7),
+            jnp.asarray(_A[1:], dtype=x0.dtype),
+            jnp.asarray(_P[1:], dtype=x0.dtype),
+            jnp.asarray(_C[1:], dtype=x0.dtype),
+        )
+        init = (kx0, ks0, zero, zero, f0)
+        (kxs, kss, rate, biggest, f_last), _ = jax.lax.scan(stage, init, xs)
+        left = biggest * rate / (1 - rate)
+        ok = (rate < 1) & (left < kappa)
+        b_sol = jnp.asarray(_B_SOL, dtype=x0.dtype)
+        b_err = jnp.asarray(_B_ERR, dtype=x0.dtype)
+        y1 = (x0 + b_sol @ kxs, s0 + b_sol @ kss)
+        y_error = (b_err @ kxs, b_err @ kss)
+        ok = ok & jnp.all(jnp.isfinite(y1[0]))
+        return y1, y_error, (kxs[0], kss[0]), (kxs[6], kss[6]), f_last, ok, rate
+
+    def _attempt_state(self, terms, t0, t1, y0, args, f0, W, iterations, kappa):
         """One try at the step with the inverse iteration matrix ``W``: ``(y1, y_error,
         k0, k6, f1, ok, rate)``, ``f1`` the field at the last stage's previous iterate,
         ``ok`` False if the iterations did not converge.
@@ -301,16 +403,18 @@ class Kvaerno5Chord(diffrax.AbstractImplicitSolver, diffrax.AbstractAdaptiveSolv
 
         jac, W, out = jax.lax.cond(out[5], lambda: (jac, W, out), fresh_jacobian)
         y1, y_error, k0, k6, f1, ok, rate = out
-        y_error = jnp.where(ok, y_error, jnp.inf)
-        y1 = jnp.where(ok, y1, y0)
-        dense_info = dict(y0=y0, y1=y1, k=jnp.stack([k0, k6]))
+        y_error = jtu.tree_map(lambda e: jnp.where(ok, e, jnp.inf), y_error)
+        y1 = jtu.tree_map(lambda a, b: jnp.where(ok, a, b), y1, y0)
+        k = jtu.tree_map(lambda a, b: jnp.stack([a, b]), k0, k6)
+        dense_info = dict(y0=y0, y1=y1, k=k)
         # Stiffly accurate: the next step's first stage is h f(t1, y1). f(t1, y1) is taken
         # as the field at the last stage's previous iterate (it differs from y1 by that
         # iteration's correction, within the tolerance times the contraction rate), not as
         # k6 / h: a recomputation of the step (RecursiveCheckpointAdjoint's backward pass)
         # does not reproduce the quotient's last bits. Reverse mode is wrong all the same,
         # through the error estimates (module docstring).
-        state = _State(f0=jnp.where(ok, f1, f0), jac=jac, W=W, refresh=rate > self.slow_rate)
+        f0_next = jtu.tree_map(lambda a, b: jnp.where(ok, a, b), f1, f0)
+        state = _State(f0=f0_next, jac=jac, W=W, refresh=rate > self.slow_rate)
         return y1, y_error, dense_info, state, diffrax.RESULTS.successful
 
 

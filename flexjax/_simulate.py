@@ -23,6 +23,7 @@ from jaxtyping import Array, Float, Int
 from ._eom import Dynamics, periodic_schedule, rest_state
 from ._esdirk import Kvaerno5Chord
 from ._kinematics import quat_conjugate, quat_multiply, rotation_vector
+from ._sensitivity import StageSensitivities, result_from_code, solve_with_sensitivities
 from ._spacecraft import Spacecraft
 from ._steady import periodic_state, step_period
 
@@ -115,17 +116,23 @@ def _make_solver(config):
 
 
 def _solve(sc, theta0, y0, t_start, t_end, ts, *, first_step, config, motor, damping, adjoint):
+    """``(ys, result, num_steps, num_rejected)`` of the stepping response."""
     periods = [float(a.motor.period) for a in sc.articulated] or [1.0]
     # Enough steps to cover [t_start, t_end] for any phase: t_start >= -period.
     schedule = periodic_schedule(sc, first_step, int((t_end + max(periods)) // min(periods)) + 2)
     dyn = Dynamics(sc, theta0, schedule, motor=motor, damping=damping)
+    motor_steps = schedule.all_times() is not None and motor
+    if isinstance(adjoint, StageSensitivities):
+        ys, code, num_steps, num_rejected = solve_with_sensitivities(
+            dyn, y0, t_start, ts, t_end=t_end, config=config, motor=motor_steps
+        )
+        return ys, result_from_code(code), num_steps, num_rejected
     controller = diffrax.PIDController(
         rtol=config.rtol, atol=config.atol, pcoeff=config.pcoeff, icoeff=config.icoeff
     )
-    jumps = schedule.all_times()
-    if jumps is not None and motor:
-        controller = diffrax.ClipStepSizeController(controller, jump_ts=jumps)
-    return diffrax.diffeqsolve(
+    if motor_steps:
+        controller = diffrax.ClipStepSizeController(controller, jump_ts=schedule.all_times())
+    sol = diffrax.diffeqsolve(
         diffrax.ODETerm(dyn),
         _make_solver(config),
         t0=t_start,
@@ -138,6 +145,7 @@ def _solve(sc, theta0, y0, t_start, t_end, ts, *, first_step, config, motor, dam
         adjoint=adjoint,
         throw=False,
     )
+    return sol.ys, sol.result, sol.stats["num_steps"], sol.stats["num_rejected_steps"]
 
 
 def _simulate_impl(
@@ -173,7 +181,7 @@ def _simulate_impl(
     else:
         raise ValueError(f"start must be 'rest', 'steady' or 'given', got {start!r}")
     t_end = float(ts_np[-1])  # static: it fixes the step schedule
-    sol = _solve(
+    ys, result, num_steps, num_rejected = _solve(
         sc,
         theta0,
         y0,
@@ -186,7 +194,6 @@ def _simulate_impl(
         damping=damping,
         adjoint=adjoint,
     )
-    ys = sol.ys
     q = ys[:, 3:7]
     q0inv = quat_conjugate(q[0])
     att = jax.vmap(lambda qq: rotation_vector(quat_multiply(q0inv, qq)))(q)
@@ -194,9 +201,9 @@ def _simulate_impl(
         t=ts,
         attitude=att,
         states=ys if save_states else None,
-        result=sol.result,
-        num_steps=sol.stats["num_steps"],
-        num_rejected=sol.stats["num_rejected_steps"],
+        result=result,
+        num_steps=num_steps,
+        num_rejected=num_rejected,
     )
 
 
@@ -295,7 +302,10 @@ def simulate(
 def default_adjoint(config: SolverConfig) -> diffrax.AbstractAdjoint:
     """The adjoint [`simulate`][] uses: ``diffrax.ForwardMode()`` for ``kvaerno5chord``
     (``jax.jvp``, ``jax.jacfwd``; with a handful of parameters forward mode is also the
-    cheaper one), diffrax's default ``RecursiveCheckpointAdjoint()`` for the others."""
+    cheaper one), diffrax's default ``RecursiveCheckpointAdjoint()`` for the others.
+
+    For ``kvaerno5chord``, [`StageSensitivities`][] (opt-in) gives derivatives closer to
+    the exact ones at rtol 1e-7 (``flexjax/_sensitivity.py``, benchmarks/README.md)."""
     if SOLVERS[config.solver] is Kvaerno5Chord:
         return diffrax.ForwardMode()
     return diffrax.RecursiveCheckpointAdjoint()
@@ -303,12 +313,19 @@ def default_adjoint(config: SolverConfig) -> diffrax.AbstractAdjoint:
 
 def _check_adjoint(config: SolverConfig, adjoint) -> None:
     # Reverse mode through Kvaerno5Chord gives wrong gradients (flexjax/_esdirk.py, module
-    # docstring); forward mode is right.
-    if SOLVERS[config.solver] is Kvaerno5Chord and not isinstance(adjoint, diffrax.ForwardMode):
+    # docstring); forward mode is right. StageSensitivities is written for Kvaerno5Chord.
+    chord = SOLVERS[config.solver] is Kvaerno5Chord
+    if chord and not isinstance(adjoint, diffrax.ForwardMode):
         raise ValueError(
             f"solver 'kvaerno5chord' is differentiated in forward mode only "
-            f"(adjoint=diffrax.ForwardMode(), the default; use jax.jvp / jax.jacfwd), got "
-            f"adjoint={type(adjoint).__name__}; for reverse mode use solver 'kvaerno5'"
+            f"(adjoint=diffrax.ForwardMode(), the default, or flexjax.StageSensitivities(); "
+            f"use jax.jvp / jax.jacfwd), got adjoint={type(adjoint).__name__}; for reverse "
+            "mode use solver 'kvaerno5'"
+        )
+    if not chord and isinstance(adjoint, StageSensitivities):
+        raise ValueError(
+            f"StageSensitivities is the adjoint of solver 'kvaerno5chord', not of "
+            f"{config.solver!r}; use diffrax.ForwardMode() or diffrax's reverse-mode adjoints"
         )
 
 
@@ -323,4 +340,12 @@ def _failure_message(sim: Simulation, config: SolverConfig) -> str:
     return f"the integrator failed ({diffrax.RESULTS[res] if hasattr(diffrax.RESULTS, '__getitem__') else res}) with solver {config.solver}"
 
 
-__all__ = ["SOLVERS", "SolverConfig", "Simulation", "SimulationError", "simulate", "sample_times"]
+__all__ = [
+    "SOLVERS",
+    "SolverConfig",
+    "Simulation",
+    "SimulationError",
+    "default_adjoint",
+    "simulate",
+    "sample_times",
+]

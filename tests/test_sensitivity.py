@@ -1,0 +1,94 @@
+"""Stage sensitivities of Kvaerno5Chord (flexjax/_sensitivity.py) against an independent
+solver's derivatives: forward mode through the explicit dopri8 at a tight tolerance, which
+has no implicit stages, no kept matrix and no chord iterations."""
+
+import diffrax
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import flexjax as fj
+from identify.parameters import parameter_space
+from identify.spacecraft import load_model
+
+DURATION = 12.0
+FREE = ("alpha_T1.y", "h_T1.y", "f_T1_hz")
+"""Three parameters whose columns ``diffrax.ForwardMode`` through kvaerno5chord gets worst
+(alpha_T1.y, h_T1.y: 6 % and 12 % at 20 s) and best (f_T1: 4e-6)."""
+
+
+@pytest.fixture(scope="module")
+def jacobians():
+    sc = load_model("nominal", 0.0)
+    space = parameter_space(sc, FREE)
+    u0 = jnp.zeros(len(FREE))
+
+    def attitude(u, config=None, adjoint=None):
+        return fj.simulate(
+            space.spacecraft(u),
+            0.0,
+            duration_s=DURATION,
+            fs_hz=100.0,
+            config=config,
+            adjoint=adjoint,
+            throw=False,
+        ).attitude_urad
+
+    tight = fj.SolverConfig(solver="dopri8", rtol=1e-11, atol=1e-17)
+    exact = jax.jit(jax.jacfwd(lambda u: attitude(u, tight, diffrax.ForwardMode())))(u0)
+    stage = jax.jit(jax.jacfwd(lambda u: attitude(u, adjoint=fj.StageSensitivities())))(u0)
+    plain = jax.jit(attitude)(u0)
+    stage_primal = jax.jit(lambda u: attitude(u, adjoint=fj.StageSensitivities()))(u0)
+    return (
+        np.asarray(exact).reshape(-1, len(FREE)),
+        np.asarray(stage).reshape(-1, len(FREE)),
+        np.asarray(plain),
+        np.asarray(stage_primal),
+    )
+
+
+def test_stage_sensitivities_match_an_independent_solver(jacobians):
+    exact, stage, _, _ = jacobians
+    assert np.all(np.isfinite(stage))
+    err = np.abs(stage - exact).max(0) / np.abs(exact).max(0)
+    # Measured at 12 s: about 1e-4 per column or less; ForwardMode through the same
+    # solver is off by percents in the first two columns.
+    assert err.max() < 1e-3, err
+
+
+def test_stage_sensitivities_leave_the_simulation_unchanged(jacobians):
+    _, _, plain, stage_primal = jacobians
+    np.testing.assert_array_equal(plain, stage_primal)
+
+
+def test_stage_sensitivities_refuse_a_phase_tangent():
+    sc = load_model("nominal", 0.0)
+
+    def f(phase):
+        return fj.simulate(
+            sc,
+            0.0,
+            duration_s=1.0,
+            fs_hz=50.0,
+            phase_s=phase,
+            adjoint=fj.StageSensitivities(),
+            throw=False,
+        ).attitude
+
+    with pytest.raises(ValueError, match="step times"):
+        jax.jvp(f, (jnp.asarray(0.3),), (jnp.asarray(1.0),))
+
+
+def test_stage_sensitivities_only_for_kvaerno5chord():
+    sc = load_model("nominal", 0.0)
+    with pytest.raises(ValueError, match="kvaerno5chord"):
+        fj.simulate(
+            sc,
+            0.0,
+            duration_s=1.0,
+            fs_hz=50.0,
+            config=fj.SolverConfig(solver="tsit5"),
+            adjoint=fj.StageSensitivities(),
+        )
+
