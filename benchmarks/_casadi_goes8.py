@@ -123,8 +123,13 @@ def _mass_pair_sx(p, theta):
     return M, dM
 
 
-def build_rhs(p, theta0, motor=True, damping=True):
-    """SX state, parameter (theta_hat - theta0) and ode expression; state as in the reference."""
+def build_rhs(p, theta0, motor=True, damping=True, schur=False):
+    """SX state, parameter (theta_hat - theta0) and ode expression; state as in the reference.
+
+    ``schur``: solve ``M vdot = f`` as flexjax's field does (``flexjax._eom.solve_mass_matrix``):
+    the modal block of ``M`` is the identity, so only the 7 x 7 Schur complement
+    ``A - B B^T`` of ``M = [[A, B], [B^T, I]]`` is factorised; otherwise the whole 14 x 14
+    ``M`` is (``ca.solve``)."""
     N1, N2 = p["N1"], p["N2"]
     npos = 8 + N1 + N2
     n = 7 + N1 + N2
@@ -149,7 +154,14 @@ def build_rhs(p, theta0, motor=True, damping=True):
     if damping:
         f_flex -= _dm(p["D"]) * etad
     f = -thd * dMv + ca.vertcat(f_rigid, f_flex)
-    vdot = ca.solve(M, f)
+    if schur:
+        r = 7
+        A, B = M[:r, :r], M[:r, r:]
+        f_r, f_f = f[:r], f[r:]
+        x_r = ca.solve(A - ca.mtimes(B, B.T), f_r - ca.mtimes(B, f_f))
+        vdot = ca.vertcat(x_r, f_f - ca.mtimes(B.T, x_r))
+    else:
+        vdot = ca.solve(M, f)
     s, qx, qy, qz = q[0], q[1], q[2], q[3]
     Cs0 = ca.vertcat(
         ca.horzcat(1 - 2 * (qy**2 + qz**2), 2 * (qx * qy - s * qz), 2 * (qx * qz + s * qy)),
@@ -181,13 +193,14 @@ class CasadiGoes8:
         motor=True,
         damping=True,
         opts=None,
+        schur=False,
     ):
         self.p = p
         self.theta0 = math.radians(theta0_deg)
         self.fs = float(fs_hz)
         self.motor = motor
         self.T = p["step_period_s"]
-        x, dhat, ode = build_rhs(p, self.theta0, motor=motor, damping=damping)
+        x, dhat, ode = build_rhs(p, self.theta0, motor=motor, damping=damping, schur=schur)
         self.dae = {"x": x, "p": dhat, "ode": ode}
         self.n_state = x.shape[0]
         self.opts = {

@@ -161,11 +161,11 @@ def run_scipy(p, duration, method, rtol=RTOL, atol=ATOL, repeats=1):
     }
 
 
-def run_casadi(p, duration, method, rtol=RTOL, atol=ATOL, repeats=2):
+def run_casadi(p, duration, method, rtol=RTOL, atol=ATOL, repeats=2, schur=False):
     from benchmarks import _casadi_goes8 as cg
 
     t0 = time.perf_counter()
-    obj = cg.build(p, THETA_DEG, FS_HZ, method=method, rtol=rtol, atol=atol)
+    obj = cg.build(p, THETA_DEG, FS_HZ, method=method, rtol=rtol, atol=atol, schur=schur)
     build_s = time.perf_counter() - t0
     runs = []
     for _ in range(max(repeats, 1)):
@@ -338,6 +338,14 @@ def main_benchmark(args) -> dict:
         plan += [
             ("CasADi CVODES BDF", lambda: run_casadi(p, duration, "bdf", repeats=args.repeats)),
             ("CasADi CVODES Adams", lambda: run_casadi(p, duration, "adams", repeats=args.repeats)),
+            (
+                "CasADi CVODES BDF, Schur complement",
+                lambda: run_casadi(p, duration, "bdf", repeats=args.repeats, schur=True),
+            ),
+            (
+                "CasADi CVODES Adams, Schur complement",
+                lambda: run_casadi(p, duration, "adams", repeats=args.repeats, schur=True),
+            ),
         ]
     except ImportError:
         print("note: casadi is not installed (pip install '.[bench]'): CasADi/SUNDIALS skipped")
