@@ -52,8 +52,8 @@ def test_stage_sensitivities_match_an_independent_solver(jacobians):
     exact, stage, _, _ = jacobians
     assert np.all(np.isfinite(stage))
     err = np.abs(stage - exact).max(0) / np.abs(exact).max(0)
-    # Measured at 12 s: about 1e-4 per column or less; ForwardMode through the same
-    # solver is off by percents in the first two columns.
+    # Measured at 12 s: 3.0e-4, 2.1e-4 and 1.6e-6; diffrax.ForwardMode through the same
+    # solver: 2.4e-2, 4.2e-2 and 4.5e-6 (so this bound fails for it).
     assert err.max() < 1e-3, err
 
 
