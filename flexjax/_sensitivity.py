@@ -55,9 +55,10 @@ from ._esdirk import Kvaerno5Chord
 
 
 class StageSensitivities(diffrax.ForwardMode):
-    """The adjoint of [`flexjax.simulate`][] for ``kvaerno5chord`` (its default): forward
-    sensitivities from the linearised stage equations (module docstring). A subclass of
-    ``diffrax.ForwardMode``: it is differentiated with ``jax.jvp``/``jax.jacfwd``."""
+    """An adjoint of [`flexjax.simulate`][] for ``kvaerno5chord`` (opt-in; the default is
+    ``diffrax.ForwardMode``): forward sensitivities from the linearised stage equations,
+    taken at the stage iterate (module docstring). A subclass of ``diffrax.ForwardMode``:
+    differentiate with ``jax.jvp``/``jax.jacfwd``."""
 
 
 class TangentField(eqx.Module):

@@ -91,4 +91,3 @@ def test_stage_sensitivities_only_for_kvaerno5chord():
             config=fj.SolverConfig(solver="tsit5"),
             adjoint=fj.StageSensitivities(),
         )
-
