@@ -147,6 +147,17 @@ def _iteration_inverse(jac, h, W_old):
     return jax.lax.stop_gradient(jax.lax.cond(small, update, lambda: _inverse(jac, h)))
 
 
+def _stage_table(dtype):
+    """What the stage scan runs over: stage index, ``A`` row, predictor row and ``c`` of
+    each implicit stage (1-6)."""
+    return (
+        jnp.arange(1, 7),
+        jnp.asarray(_A[1:], dtype=dtype),
+        jnp.asarray(_P[1:], dtype=dtype),
+        jnp.asarray(_C[1:], dtype=dtype),
+    )
+
+
 class Kvaerno5Chord(diffrax.AbstractImplicitSolver, diffrax.AbstractAdaptiveSolver):
     """Kvaerno's 5(4) ESDIRK with chord iterations on a kept Jacobian (see module doc).
 
@@ -303,12 +314,7 @@ class Kvaerno5Chord(diffrax.AbstractImplicitSolver, diffrax.AbstractAdaptiveSolv
             return carry, None
 
         zero = jnp.zeros((), x0.dtype)
-        xs = (
-            jnp.arange(1, 7),
-            jnp.asarray(_A[1:], dtype=x0.dtype),
-            jnp.asarray(_P[1:], dtype=x0.dtype),
-            jnp.asarray(_C[1:], dtype=x0.dtype),
-        )
+        xs = _stage_table(x0.dtype)
         init = (kx0, ks0, zero, zero, f0)
         (kxs, kss, rate, biggest, f_last), _ = jax.lax.scan(stage, init, xs)
         left = biggest * rate / (1 - rate)
@@ -366,12 +372,7 @@ class Kvaerno5Chord(diffrax.AbstractImplicitSolver, diffrax.AbstractAdaptiveSolv
             return carry, None
 
         zero = jnp.zeros((), y0.dtype)
-        xs = (
-            jnp.arange(1, 7),
-            jnp.asarray(_A[1:], dtype=y0.dtype),
-            jnp.asarray(_P[1:], dtype=y0.dtype),
-            jnp.asarray(_C[1:], dtype=y0.dtype),
-        )
+        xs = _stage_table(y0.dtype)
         (ks, rate, biggest, f_last), _ = jax.lax.scan(stage, (ks0, zero, zero, f0), xs)
         # The error left in a stage after its last iteration is about
         # size * rate / (1 - rate), with the contraction rate measured where a stage made
