@@ -12,6 +12,8 @@ from ._eom import make_schedule as make_schedule
 from ._eom import periodic_schedule as periodic_schedule
 from ._eom import rest_state as rest_state
 from ._esdirk import Kvaerno5Chord as Kvaerno5Chord
+from ._extended import compose_small_rotations as compose_small_rotations
+from ._extended import extended_response as extended_response
 from ._kinematics import rotation_vector as rotation_vector
 from ._linear_response import frequency_response as frequency_response
 from ._linear_response import linear_steady_response as linear_steady_response
