@@ -247,7 +247,10 @@ def resume(records, model) -> dict:
     }
     res["passed"] = (first["returncode"] == 130 and p.returncode == 0 and res["rows_ok"] == len(records)
                      and not twice)  # fmt: skip
-    print(f"resume: {res['rows_ok']}/{len(records)} ok, started twice: {list(twice)}; passed {res['passed']}", flush=True)
+    print(
+        f"resume: {res['rows_ok']}/{len(records)} ok, started twice: {list(twice)}; passed {res['passed']}",
+        flush=True,
+    )
     return res
 
 
@@ -313,10 +316,16 @@ def joint_check(d: Path) -> dict:
         "coefficients_rms_z": rms(zc),
         "coefficients_chi2": sum(z * z for z in zc),
         "coefficients_n": len(zc),
-        "per_record_fits_identifiable": {"n": len(z_rec), "rms_z": rms(z_rec),
-                                         "max_abs_z": max(map(abs, z_rec))},  # fmt: skip
-        "joint_at_each_record_all": {"n": len(z_joint), "rms_z": rms(z_joint),
-                                     "max_abs_z": max(map(abs, z_joint))},  # fmt: skip
+        "per_record_fits_identifiable": {
+            "n": len(z_rec),
+            "rms_z": rms(z_rec),
+            "max_abs_z": max(map(abs, z_rec)),
+        },  # fmt: skip
+        "joint_at_each_record_all": {
+            "n": len(z_joint),
+            "rms_z": rms(z_joint),
+            "max_abs_z": max(map(abs, z_joint)),
+        },  # fmt: skip
     }
     res = {
         "joint_wall_s": doc["wall_s"],

@@ -59,7 +59,9 @@ def test_a_survey_fits_each_record_at_its_angle_and_a_failure_stops_nothing(surv
         assert fit["theta_deg"] == theta and fit["model"] == "frozen"
         assert math.isclose(float(row["misfit"]), fit["final_loss"], rel_tol=1e-12)
         assert math.isclose(float(row["h_T1.y"]), fit["parameters"]["h_T1"][1], rel_tol=1e-12)
-        assert math.isclose(float(row["h_T1.y_se"]), fit["standard_errors"]["h_T1"][1], rel_tol=1e-12)
+        assert math.isclose(
+            float(row["h_T1.y_se"]), fit["standard_errors"]["h_T1"][1], rel_tol=1e-12
+        )
         assert float(row["misfit"]) <= fit["initial_loss"]
     doc = json.loads((out / "survey.json").read_text())
     assert doc["records"] == 3 and doc["failed"] == 1 and doc["units"]["f_T1_hz"] == "Hz"

@@ -102,7 +102,11 @@ TRUTHS = {
 # first harmonics are of the size of Table 5's drift with the angle.
 FOURIER_TRUTH = {
     "alpha_IP1": {"mean": (-0.0004, 0.0611, 7.0), "cos": (0.0, 0.0, 0.5), "sin": (0.0, 0.0, -0.3)},
-    "alpha_T1": {"mean": (-0.30, -0.0079, -0.25), "cos": (-0.06, 0.0, 0.05), "sin": (0.04, 0.0, 0.0)},
+    "alpha_T1": {
+        "mean": (-0.30, -0.0079, -0.25),
+        "cos": (-0.06, 0.0, 0.05),
+        "sin": (0.04, 0.0, 0.0),
+    },
     "h_IP1": {"mean": (31.5, 0.55, 0.9), "cos": (-1.5, 0.0, 0.3), "sin": (1.0, 0.0, -0.2)},
     "h_T1": {"mean": (-1.40, 4.60, 1.20), "cos": (0.2, 0.2, -0.15), "sin": (-0.15, 0.0, 0.1)},
     "f_T1_hz": {"mean": 1.81, "cos": 0.0, "sin": 0.0},
@@ -146,9 +150,7 @@ def fourier_truth(theta_deg: float) -> dict:
     out = {}
     for name, t in FOURIER_TRUTH.items():
         v = np.asarray(t["mean"]) + c * np.asarray(t["cos"]) + s * np.asarray(t["sin"])
-        out[name] = (
-            round(float(v), 9) if v.ndim == 0 else tuple(round(float(x), 9) for x in v)
-        )
+        out[name] = round(float(v), 9) if v.ndim == 0 else tuple(round(float(x), 9) for x in v)
     return out
 
 
