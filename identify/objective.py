@@ -69,6 +69,9 @@ class Objective(eqx.Module):
     fs_hz: float = eqx.field(static=True)
     model: str = eqx.field(static=True, default="nonlinear")
     config: fj.SolverConfig = eqx.field(static=True, default_factory=fj.SolverConfig)
+    nonlinear_window_s: float | None = eqx.field(static=True, default=None)
+    """Integrate the nonlinear model over this window [s] only and extend it over a longer
+    ``duration_s`` (:func:`flexjax.extended_response`); ``None``: the whole duration."""
     lines: RecordLines | None = None
     """The record's lines at the step harmonics (:mod:`identify.lines`): the data of the
     line-spectrum loss, and of the global search whichever loss is fitted."""
@@ -92,21 +95,34 @@ class Objective(eqx.Module):
             ).attitude_urad
             ok = valid
         else:
-            # None: the solver's default (forward mode for kvaerno5chord, reverse for others).
-            adjoint = diffrax.ForwardMode() if forward_mode else None
-            sim = fj.simulate(
-                sc,
-                self.theta0,
-                duration_s=self.duration_s,
-                fs_hz=self.fs_hz,
-                config=self.config,
-                adjoint=adjoint,
-                throw=False,
-            )
+            # None: the solver's default (the stage sensitivities, forward mode, for
+            # kvaerno5chord; reverse mode for the others).
+            adjoint = None
+            if forward_mode:
+                adjoint = fj.default_adjoint(self.config)
+                if not isinstance(adjoint, diffrax.ForwardMode):
+                    adjoint = diffrax.ForwardMode()
+            kw = dict(fs_hz=self.fs_hz, config=self.config, adjoint=adjoint, throw=False)
+            if self.extended:
+                sim = fj.extended_response(
+                    sc,
+                    self.theta0,
+                    duration_s=self.duration_s,
+                    window_s=self.nonlinear_window_s,
+                    **kw,
+                )
+            else:
+                sim = fj.simulate(sc, self.theta0, duration_s=self.duration_s, **kw)
             att = sim.attitude_urad
             ok = valid & sim.ok
         ok = ok & jnp.all(jnp.isfinite(att))
         return jnp.where(ok, att, 0.0), ok
+
+    @property
+    def extended(self) -> bool:
+        """Whether the nonlinear model is integrated over a window and extended."""
+        w = self.nonlinear_window_s
+        return self.model == "nonlinear" and w is not None and self.duration_s > w
 
     @property
     def reverse_mode(self) -> bool:

@@ -32,6 +32,7 @@ def simulate_record(
     config: fj.SolverConfig | None = None,
     params_label: str = "",
     max_memory_gb: float | None = None,
+    nonlinear_window_s: float | None = None,
 ) -> tuple[Record, fj.Simulation, float]:
     """Simulate the stepping response of `sc` with every joint starting at `theta_deg`.
 
@@ -43,6 +44,9 @@ def simulate_record(
     - `config`: the integrator (default ``fj.SolverConfig()``).
     - `params_label`: what the record's ``params`` header says the model was.
     - `max_memory_gb`: memory limit of the run (default: 80 % of what is available).
+    - `nonlinear_window_s`: integrate only this window [s] and extend it over
+      `duration_s` (:func:`flexjax.extended_response`; steady start only); ``None``: the
+      whole record.
 
     **Returns:** the record (attitude [microrad], sensor ``corrected``), the simulation
     and its wall time [s].
@@ -51,7 +55,14 @@ def simulate_record(
     that would not fit in memory ([`identify.ResourceError`][]).
     """
     config = config or fj.SolverConfig()
-    n = int(duration_s * fs_hz) + 1
+    extend = nonlinear_window_s is not None and duration_s > nonlinear_window_s
+    if extend and start != "steady":
+        raise UserError(
+            f"--nonlinear-window extends the periodic steady state; it needs --start steady, "
+            f"got --start {start}",
+            field="--nonlinear-window",
+        )
+    n = int((nonlinear_window_s if extend else duration_s) * fs_hz) + 1
     check_memory(
         simulation_bytes(n, state_size(sc)),
         f"simulating {duration_s:g} s at {fs_hz:g} Hz ({n} samples)",
@@ -59,16 +70,13 @@ def simulate_record(
         hint="lower --fs or --duration",
     )
     t0 = time.perf_counter()
+    theta0 = [math.radians(theta_deg)] * sc.n_joints
+    kw = dict(duration_s=duration_s, fs_hz=fs_hz, phase_s=phase_s, config=config)
     try:
-        sim = fj.simulate(
-            sc,
-            [math.radians(theta_deg)] * sc.n_joints,
-            duration_s=duration_s,
-            fs_hz=fs_hz,
-            start=start,
-            phase_s=phase_s,
-            config=config,
-        )
+        if extend:
+            sim = fj.extended_response(sc, theta0, window_s=nonlinear_window_s, **kw)
+        else:
+            sim = fj.simulate(sc, theta0, start=start, **kw)
     except (ValueError, fj.SimulationError) as e:
         raise UserError(str(e)) from None
     att = np.asarray(sim.attitude_urad)
@@ -84,6 +92,8 @@ def simulate_record(
         "modes": ",".join(f"{a.name}={a.n_modes}" for a in sc.appendages),
         "num_steps": str(int(sim.num_steps)),
     }
+    if extend:
+        meta["nonlinear_window_s"] = repr(float(nonlinear_window_s))
     rec = Record(
         t_s=np.asarray(sim.t),
         attitude_urad=att,
@@ -108,6 +118,7 @@ def synthesize(
     config: fj.SolverConfig | None = None,
     params_label: str = "",
     max_memory_gb: float | None = None,
+    nonlinear_window_s: float | None = None,
 ) -> tuple[Record, float]:
     """A synthetic steady-state record: the simulation, through the ADS sensor model when
     `sensor` is ``raw-ads``, plus white noise of RMS `noise_urad` [microrad] per axis.
@@ -133,6 +144,7 @@ def synthesize(
         config=config,
         params_label=params_label,
         max_memory_gb=max_memory_gb,
+        nonlinear_window_s=nonlinear_window_s,
     )
     att = np.asarray(prepare_model_output(rec.attitude_urad, sensor, fs_hz, ADSModel()))
     if noise_urad > 0:

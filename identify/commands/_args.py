@@ -194,6 +194,17 @@ def add_simulation_arguments(
         p.add_argument(
             flag, type=positive, default=default, help=f"{text} tolerance (default {default:g})"
         )
+    p.add_argument(
+        "--nonlinear-window",
+        type=non_negative,
+        default=0.0,
+        metavar="S",
+        help="integrate the nonlinear model over the first S seconds only and extend it over "
+        "--duration by the linear angle-tracking response with the nonlinear correction "
+        "fitted in the window (flexjax.extended_response; within 4e-5 of the full "
+        "integration over 10 min, at a cost that hardly grows with --duration); needs "
+        "the steady start (default 0: integrate the whole record)",
+    )
     add_memory_argument(p)
     p.add_argument(
         "--out",
@@ -236,6 +247,7 @@ def simulation_settings(args) -> dict:
         config=config,
         params_label=args.params,
         max_memory_gb=args.max_memory_gb,
+        nonlinear_window_s=args.nonlinear_window or None,
     )
 
 

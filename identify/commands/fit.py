@@ -115,6 +115,17 @@ def add_fit_options(p) -> None:
     )
     p.add_argument("--window", metavar="START:END", help="use only this part of the record [s]")
     p.add_argument(
+        "--nonlinear-window",
+        type=_args.non_negative,
+        default=FitOptions.__dataclass_fields__["nonlinear_window_s"].default,
+        metavar="S",
+        help="a record longer than S seconds has the nonlinear model integrated over its "
+        "first S seconds only and extended over the rest by the linear angle-tracking "
+        "response with the nonlinear correction fitted in the window, so that its cost does "
+        "not grow with the record (within 4e-5 of the full integration over 10 min); 0 "
+        "integrates the whole record (default %(default)g)",
+    )
+    p.add_argument(
         "--fs-model",
         type=_args.positive,
         default=100.0,
@@ -164,6 +175,8 @@ def check_fit_memory(raw, args, opts: FitOptions, *, share: int = 1, label: str 
     if limit is None and share > 1:
         limit = 0.8 * available_memory_bytes() / share / 1e9
     duration = args.sim_duration or span
+    if opts.model == "nonlinear" and opts.nonlinear_window_s:
+        duration = min(duration, opts.nonlinear_window_s)  # the part integrated
     n_samples = int(duration * args.fs_model) + 1
     where = f"{label}: " if label else ""
     check_memory(
@@ -207,6 +220,7 @@ def options_from_args(args, theta_deg: float | None = None) -> FitOptions:
         model=args.model,
         prior_width=args.prior_width,
         sim_duration_s=args.sim_duration,
+        nonlinear_window_s=args.nonlinear_window or None,
         stopping=Stopping(max_iter=args.max_iter, ftol=args.ftol, gtol=args.gtol),
         warm_start=WarmStart(enabled=args.warm_start == "linear", max_iter=args.warm_max_iter),
         loss=args.loss,

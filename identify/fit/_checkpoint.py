@@ -64,6 +64,8 @@ def identity(problem: FitProblem, opts: FitOptions) -> dict[str, Any]:
         "fs_hz": float(obj.fs_hz),
         "nperseg": int(obj.settings.nperseg),
         "solver": [obj.config.solver, float(obj.config.rtol), float(obj.config.atol)],
+        # Only where it acts, so that a checkpoint of a short record stays valid.
+        **({"nonlinear_window_s": float(obj.nonlinear_window_s)} if obj.extended else {}),
     }
 
 

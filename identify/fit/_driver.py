@@ -116,6 +116,13 @@ class _Fit:
     # ---- the whole fit
 
     def run(self) -> FitResult:
+        obj = self.problem.objective
+        say = getattr(self.progress, "message", None)
+        if say is not None and obj.extended:
+            say(
+                f"nonlinear model: the first {obj.nonlinear_window_s:g} s integrated, extended "
+                f"over {obj.duration_s:g} s (flexjax.extended_response; --nonlinear-window)"
+            )
         try:
             reason, converged = self._run_stages()
         except KeyboardInterrupt as e:
@@ -337,6 +344,9 @@ class _Fit:
             wall_s=time.perf_counter() - self.t0,
             prior_width=float(opts.prior_width),
             sim_duration_s=float(p.objective.duration_s),
+            nonlinear_window_s=(
+                float(p.objective.nonlinear_window_s) if p.objective.extended else None
+            ),
             history=list(self.history),
             warm_start=self.warm,
             global_search=self.glob,

@@ -159,6 +159,11 @@ class FitOptions(eqx.Module):
       default 3 holds Tadikonda's flight values (Table 5) within 1.2 widths of the
       finite-element ones (Table 2) at every angle (docs/fit.md).
     - `sim_duration_s`: simulated length [s] (default: the record's).
+    - `nonlinear_window_s`: a nonlinear model longer than this [s] is integrated over this
+      window only and extended over the rest (:func:`flexjax.extended_response`: the
+      linear angle-tracking response, the second-order attitude kinematics and the
+      window's nonlinear correction; within 4e-5 of the full integration over 10 minutes,
+      benchmarks/README.md); ``None`` integrates the whole length.
     - `stopping`, `warm_start`, `global_search`, `lm`, `optax`: see those Modules.
     - `solver`: the integrator of the nonlinear model.
     """
@@ -170,6 +175,7 @@ class FitOptions(eqx.Module):
     loss: str = "lines"
     prior_width: float = 3.0
     sim_duration_s: float | None = None
+    nonlinear_window_s: float | None = 90.0
     stopping: Stopping = eqx.field(default_factory=Stopping)
     warm_start: WarmStart = eqx.field(default_factory=WarmStart)
     global_search: GlobalSearch = eqx.field(default_factory=GlobalSearch)
@@ -197,6 +203,13 @@ class FitOptions(eqx.Module):
             "sim_duration_s",
             "a positive duration [s] or None",
             self.sim_duration_s,
+        )
+        _check(
+            self.nonlinear_window_s is None
+            or (_finite(self.nonlinear_window_s) and self.nonlinear_window_s >= 15.0),
+            "nonlinear_window_s",
+            "a window of at least 15 s (8 step periods) or None",
+            self.nonlinear_window_s,
         )
 
     @property

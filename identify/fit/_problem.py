@@ -128,6 +128,7 @@ def build_problem(
         fs_hz=float(fs),
         model=opts.model,
         config=opts.solver,
+        nonlinear_window_s=opts.nonlinear_window_s,
         lines=lines,
         line_settings=line_settings,
         loss=opts.loss,

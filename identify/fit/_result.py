@@ -76,6 +76,9 @@ class FitResult:
     """The rate the model stepped at [Hz] (the record's where they differ measurably)."""
     resumed: bool = False
     """This run continued from a checkpoint."""
+    nonlinear_window_s: float | None = None
+    """The window [s] over which the nonlinear model was integrated and then extended over
+    ``sim_duration_s`` (:func:`flexjax.extended_response`); ``None``: integrated whole."""
 
     @property
     def loss_reduction(self) -> float:
@@ -151,6 +154,7 @@ class FitResult:
             "model_step_rate_hz": self.model_step_rate_hz,
             "models": models,
             "sim_duration_s": self.sim_duration_s,
+            "nonlinear_window_s": self.nonlinear_window_s,
             "nulls": NULLS,
             "history": self.history,
         }
