@@ -190,6 +190,10 @@ class Kvaerno5Chord(diffrax.AbstractImplicitSolver, diffrax.AbstractAdaptiveSolv
     they measure the contraction rate)."""
     slow_rate: float = eqx.field(static=True, default=0.2)
     """Re-evaluate the Jacobian after a step whose contraction rate exceeds this."""
+    tangent_iterations: int = eqx.field(static=True, default=1)
+    """Iterations of each tangent stage with a ``(state, tangent)`` state (1 or more):
+    each further one is one more tangent-field evaluation per stage and multiplies the
+    tangent's stage error by the contraction factor of the kept ``W`` again."""
     clip_stage_times: bool = eqx.field(static=True, default=False)
     """Evaluate every stage at a time in ``[t0, t1]``: ``min(t0 + c_i h, t1)``. Kvaerno5's
     second stage lies beyond the step (``c_2 = 1.23``); when the field jumps at ``t1`` (a
@@ -287,7 +291,8 @@ class Kvaerno5Chord(diffrax.AbstractImplicitSolver, diffrax.AbstractAdaptiveSolv
             delta = W @ (kx - h * fk)
             kx = kx - delta
             size1 = wnorm(delta)
-            f1, tf = terms.vf(ti, (x_partial + _G * kx, s_partial + _G * ks), args)
+            x_iterate = x_partial + _G * kx
+            f1, tf = terms.vf(ti, (x_iterate, s_partial + _G * ks), args)
             ks = ks - W @ (ks - h * tf)
 
             def second(kx):
@@ -301,6 +306,11 @@ class Kvaerno5Chord(diffrax.AbstractImplicitSolver, diffrax.AbstractAdaptiveSolv
                 kx, size, r = jax.lax.cond(
                     i == 6, second, lambda kx: (kx, size1, jnp.zeros_like(size1)), kx
                 )
+            # Further tangent iterations, linearised at the same state iterate (its field
+            # f1 stays the one the state's second iteration used).
+            for _ in range(self.tangent_iterations - 1):
+                _, tf = terms.vf(ti, (x_iterate, s_partial + _G * ks), args)
+                ks = ks - W @ (ks - h * tf)
             carry = (
                 kxs.at[i].set(kx),
                 kss.at[i].set(ks),

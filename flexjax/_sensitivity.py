@@ -10,9 +10,9 @@ corrector of CVODES's forward sensitivities (Hindmarsh et al. 2005), the tangent
 it: [`Kvaerno5Chord`][] integrates the sensitivity-augmented field of [`TangentField`][],
 ``(x, s) -> (f(x), f_x s + f_p dp)`` (one ``jax.jvp`` of the vector field; under
 ``jax.jacfwd``, a ``vmap`` over the tangents, the state part is computed once and the
-tangent part for all columns at once), and makes one iteration of each tangent stage with
-the kept inverse iteration matrix ``W``, from the stage predictor
-(``Kvaerno5Chord._attempt_tangent``).
+tangent part for all columns at once), and iterates each tangent stage with the kept
+inverse iteration matrix ``W``, from the stage predictor (``tangent_iterations`` times,
+``Kvaerno5Chord._attempt_tangent``).
 
 What differs from ``jax.jvp`` through the solver (``diffrax.ForwardMode``), which also
 iterates the tangents with ``W`` (its gradient is stopped) but evaluates ``f_x`` and
@@ -22,9 +22,12 @@ proportional to the state (the parameters scale inertial and elastic forces), so
 predictor's error, which the state's own iteration removes, would stay in the tangent at
 first order. Measured on the 20-s stepping response at rtol 1e-7 (benchmarks/README.md):
 ``diffrax.ForwardMode`` through ``Kvaerno5Chord`` is off the exact Jacobian by 1-12 % of
-each coefficient's column; these sensitivities by 4.8e-4 of the largest entry (4.3e-5
-with a fresh Jacobian every step: the kept ``W`` is the remaining error), at the cost of
-one field evaluation more per stage.
+each coefficient's column; these sensitivities with one tangent iteration by 4.8e-4 of
+the largest entry (4.3e-5 with a fresh Jacobian every step: the kept ``W`` is the
+remaining error), with two by 2.0e-7 (worst column 1.6e-6), as close as diffrax's
+Kvaerno5 with its full Newton iterations (1.8e-7: the discretisation error). Cost of the
+13-column Jacobian there: 7.5 simulations for ``diffrax.ForwardMode``, 6.2 with one tangent
+iteration, 9.6 with two.
 
 - The step-size control is not differentiated (diffrax stops the gradient through the
   controller's factor); the derivative is that of the solution for the step sequence the
@@ -33,9 +36,10 @@ one field evaluation more per stage.
   they were.
 - The tangent of the result is returned through an ``equinox.filter_custom_jvp`` on the
   whole solve ([`solve_with_sensitivities`][]), so that ``jax.jvp`` and ``jax.jacfwd`` of
-  [`flexjax.simulate`][] use it with ``adjoint=flexjax.StageSensitivities()`` (opt-in
-  for ``kvaerno5chord``; the default is still ``diffrax.ForwardMode``). Its jvp rule is itself a ``diffeqsolve`` (a loop JAX cannot
-  transpose): reverse mode is refused, as for ``diffrax.ForwardMode``.
+  [`flexjax.simulate`][] use it (the default adjoint of ``kvaerno5chord``, with two
+  tangent iterations per stage; ``adjoint=diffrax.ForwardMode()`` gives the old
+  derivatives). Its jvp rule is itself a ``diffeqsolve`` (a loop JAX cannot transpose):
+  reverse mode is refused, as for ``diffrax.ForwardMode``.
 - Not differentiated (a ``ValueError`` says so if a tangent arrives): the motor step
   times and the start time, which move the field's discontinuities (the stepping phase).
   ``diffrax.ForwardMode`` differentiates those.
@@ -55,10 +59,20 @@ from ._esdirk import Kvaerno5Chord
 
 
 class StageSensitivities(diffrax.ForwardMode):
-    """An adjoint of [`flexjax.simulate`][] for ``kvaerno5chord`` (opt-in; the default is
-    ``diffrax.ForwardMode``): forward sensitivities from the linearised stage equations,
+    """The default adjoint of [`flexjax.simulate`][] for ``kvaerno5chord``: forward sensitivities from the linearised stage equations,
     taken at the stage iterate (module docstring). A subclass of ``diffrax.ForwardMode``:
-    differentiate with ``jax.jvp``/``jax.jacfwd``."""
+    differentiate with ``jax.jvp``/``jax.jacfwd``.
+
+    **Arguments:**
+
+    - `tangent_iterations`: iterations of each tangent stage with the kept matrix (default
+      2; each further one costs one more tangent-field evaluation per stage). On the 20-s
+      stepping response at rtol 1e-7 the Jacobian of the 13 parameters is off the exact
+      one by 4.8e-4 of its largest entry with 1, by 2.0e-7 with 2 (as diffrax's Kvaerno5:
+      the discretisation error), and no closer with 3.
+    """
+
+    tangent_iterations: int = eqx.field(static=True, default=2)
 
 
 class TangentField(eqx.Module):
@@ -106,10 +120,10 @@ def _controller(config, jumps, norm):
     return controller
 
 
-def _diffeqsolve(term, y0, t_start, t_end, ts, *, config, jumps, norm, adjoint):
+def _diffeqsolve(term, y0, t_start, t_end, ts, *, config, jumps, norm, adjoint, iterations=1):
     return diffrax.diffeqsolve(
         term,
-        Kvaerno5Chord(clip_stage_times=True),
+        Kvaerno5Chord(clip_stage_times=True, tangent_iterations=iterations),
         t0=t_start,
         t1=t_end,
         dt0=config.dt0,
@@ -133,11 +147,12 @@ def result_from_code(code) -> diffrax.RESULTS:
 
 
 @eqx.filter_custom_jvp
-def solve_with_sensitivities(field, y0, t_start, ts, *, t_end, config, motor):
+def solve_with_sensitivities(field, y0, t_start, ts, *, t_end, config, motor, iterations=1):
     """``(ys, result code, num_steps, num_rejected)`` of ``field`` from ``y0`` at ``t_start``
     to ``t_end`` [s], saved at ``ts``, by ``Kvaerno5Chord(clip_stage_times=True)`` with
     the PID controller of ``config`` (clipped to the motor steps when ``motor``);
-    differentiated by the stage sensitivities of the module docstring."""
+    differentiated by the stage sensitivities of the module docstring, with ``iterations``
+    tangent iterations per stage."""
     jumps = field.schedule.all_times() if motor else None
     sol = _diffeqsolve(
         diffrax.ODETerm(field),
@@ -154,7 +169,7 @@ def solve_with_sensitivities(field, y0, t_start, ts, *, t_end, config, motor):
 
 
 @solve_with_sensitivities.def_jvp
-def _solve_jvp(primals, tangents, *, t_end, config, motor):
+def _solve_jvp(primals, tangents, *, t_end, config, motor, iterations=1):
     field, y0, t_start, ts = primals
     d_field, d_y0, d_t_start, d_ts = tangents
     d_times = getattr(d_field, "schedule", None)
@@ -175,6 +190,7 @@ def _solve_jvp(primals, tangents, *, t_end, config, motor):
         jumps=jumps,
         norm=state_norm,
         adjoint=diffrax.ForwardMode(),
+        iterations=iterations,
     )
     ys, d_ys = sol.ys
     return (ys,) + _outputs(sol), (d_ys, None, None, None)

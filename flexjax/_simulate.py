@@ -124,7 +124,14 @@ def _solve(sc, theta0, y0, t_start, t_end, ts, *, first_step, config, motor, dam
     motor_steps = schedule.all_times() is not None and motor
     if isinstance(adjoint, StageSensitivities):
         ys, code, num_steps, num_rejected = solve_with_sensitivities(
-            dyn, y0, t_start, ts, t_end=t_end, config=config, motor=motor_steps
+            dyn,
+            y0,
+            t_start,
+            ts,
+            t_end=t_end,
+            config=config,
+            motor=motor_steps,
+            iterations=adjoint.tangent_iterations,
         )
         return ys, result_from_code(code), num_steps, num_rejected
     controller = diffrax.PIDController(
@@ -300,14 +307,18 @@ def simulate(
 
 
 def default_adjoint(config: SolverConfig) -> diffrax.AbstractAdjoint:
-    """The adjoint [`simulate`][] uses: ``diffrax.ForwardMode()`` for ``kvaerno5chord``
-    (``jax.jvp``, ``jax.jacfwd``; with a handful of parameters forward mode is also the
-    cheaper one), diffrax's default ``RecursiveCheckpointAdjoint()`` for the others.
+    """The adjoint [`simulate`][] uses: for ``kvaerno5chord``
+    ``StageSensitivities(tangent_iterations=2)``, forward mode (``jax.jvp``,
+    ``jax.jacfwd``; with a handful of parameters forward mode is also the cheaper one);
+    diffrax's default ``RecursiveCheckpointAdjoint()`` for the others.
 
-    For ``kvaerno5chord``, [`StageSensitivities`][] (opt-in) gives derivatives closer to
-    the exact ones at rtol 1e-7 (``flexjax/_sensitivity.py``, benchmarks/README.md)."""
+    ``diffrax.ForwardMode()`` through ``kvaerno5chord`` is also allowed, and is the one
+    that differentiates the stepping phase, but at rtol 1e-7 its Jacobian is off the exact
+    one by 1e-2 of its largest entry (up to 12 % of a column); the stage sensitivities
+    with two tangent iterations by 2e-7, at 1.3x its cost (``flexjax/_sensitivity.py``,
+    benchmarks/README.md)."""
     if SOLVERS[config.solver] is Kvaerno5Chord:
-        return diffrax.ForwardMode()
+        return StageSensitivities(tangent_iterations=2)
     return diffrax.RecursiveCheckpointAdjoint()
 
 
@@ -318,7 +329,7 @@ def _check_adjoint(config: SolverConfig, adjoint) -> None:
     if chord and not isinstance(adjoint, diffrax.ForwardMode):
         raise ValueError(
             f"solver 'kvaerno5chord' is differentiated in forward mode only "
-            f"(adjoint=diffrax.ForwardMode(), the default, or flexjax.StageSensitivities(); "
+            f"(adjoint=flexjax.StageSensitivities(), the default, or diffrax.ForwardMode(); "
             f"use jax.jvp / jax.jacfwd), got adjoint={type(adjoint).__name__}; for reverse "
             "mode use solver 'kvaerno5'"
         )

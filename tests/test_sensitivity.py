@@ -37,7 +37,7 @@ def jacobians():
 
     tight = fj.SolverConfig(solver="dopri8", rtol=1e-11, atol=1e-17)
     exact = jax.jit(jax.jacfwd(lambda u: attitude(u, tight, diffrax.ForwardMode())))(u0)
-    stage = jax.jit(jax.jacfwd(lambda u: attitude(u, adjoint=fj.StageSensitivities())))(u0)
+    stage = jax.jit(jax.jacfwd(attitude))(u0)  # the default adjoint
     plain = jax.jit(attitude)(u0)
     stage_primal = jax.jit(lambda u: attitude(u, adjoint=fj.StageSensitivities()))(u0)
     return (
@@ -52,9 +52,12 @@ def test_stage_sensitivities_match_an_independent_solver(jacobians):
     exact, stage, _, _ = jacobians
     assert np.all(np.isfinite(stage))
     err = np.abs(stage - exact).max(0) / np.abs(exact).max(0)
-    # Measured at 12 s: 3.0e-4, 2.1e-4 and 1.6e-6; diffrax.ForwardMode through the same
-    # solver: 2.4e-2, 4.2e-2 and 4.5e-6 (so this bound fails for it).
-    assert err.max() < 1e-3, err
+    print("stage sensitivities against dopri8, per column:", err)
+    # The default, two tangent iterations per stage: measured 9.0e-7, 1.5e-6 and 1.6e-6
+    # (the discretisation error at rtol 1e-7). Measured at 12 s with one:
+    # 3.0e-4, 2.1e-4 and 1.6e-6; diffrax.ForwardMode through the same solver: 2.4e-2,
+    # 4.2e-2 and 4.5e-6 (so this bound fails for both).
+    assert err.max() < 1e-5, err
 
 
 def test_stage_sensitivities_leave_the_simulation_unchanged(jacobians):
