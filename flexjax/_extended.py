@@ -25,10 +25,10 @@ record from three parts whose cost is small or does not grow with the record:
    model, extrapolated as it decays; (c) a quadratic in time over the window only (the
    slow drift difference, below every loss band; not extended).
 
-Measured against the full integration of the GOES-8 model at theta = 0 over 600 s
-(benchmarks/long_record.py, benchmarks/README.md): per axis, relative to that axis's
-largest oscillation after removing a quadratic trend, at most 4e-5 (roll, pitch and yaw),
-where the linear response alone is off by 3e-3 in yaw.
+Measured against the full integration of the GOES-8 model at theta = 0 over 600 s with a
+90-s window (benchmarks/long_record.py, benchmarks/README.md): per axis, relative to that
+axis's largest oscillation after removing a quadratic trend, at most 3.5e-5 (nominal) and
+6.2e-5 (Table 5), where the linear response alone is off by 3.2e-3 and 1.3e-3 in yaw.
 
 The basis of the least squares (the modes' eigenvalues) is held out of differentiation:
 derivatives are those of the fitted coefficients, with the basis fixed, which changes the

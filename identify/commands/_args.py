@@ -201,7 +201,7 @@ def add_simulation_arguments(
         metavar="S",
         help="integrate the nonlinear model over the first S seconds only and extend it over "
         "--duration by the linear angle-tracking response with the nonlinear correction "
-        "fitted in the window (flexjax.extended_response; within 4e-5 of the full "
+        "fitted in the window (flexjax.extended_response; within 6e-5 of the full "
         "integration over 10 min, at a cost that hardly grows with --duration); needs "
         "the steady start (default 0: integrate the whole record)",
     )

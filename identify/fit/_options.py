@@ -162,7 +162,7 @@ class FitOptions(eqx.Module):
     - `nonlinear_window_s`: a nonlinear model longer than this [s] is integrated over this
       window only and extended over the rest (:func:`flexjax.extended_response`: the
       linear angle-tracking response, the second-order attitude kinematics and the
-      window's nonlinear correction; within 4e-5 of the full integration over 10 minutes,
+      window's nonlinear correction; within 6e-5 of the full integration over 10 minutes,
       benchmarks/README.md); ``None`` integrates the whole length.
     - `stopping`, `warm_start`, `global_search`, `lm`, `optax`: see those Modules.
     - `solver`: the integrator of the nonlinear model.
