@@ -208,7 +208,7 @@ class FitOptions(eqx.Module):
             self.nonlinear_window_s is None
             or (_finite(self.nonlinear_window_s) and self.nonlinear_window_s >= 15.0),
             "nonlinear_window_s",
-            "a window of at least 15 s (8 step periods) or None",
+            "a window of at least 15 s (8 step periods; --nonlinear-window S, 0 for none) or None",
             self.nonlinear_window_s,
         )
 
