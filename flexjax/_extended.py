@@ -37,6 +37,7 @@ derivatives of the correction (itself ~1e-4 of the response) at second order onl
 
 from __future__ import annotations
 
+import equinox as eqx
 import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Float
@@ -100,6 +101,37 @@ def correction_basis(
     return B, extend
 
 
+@eqx.filter_jit
+def _extend(spacecraft, theta0, window_attitude, lin, *, period_s, harmonics, fs_hz):
+    """The record (n, 3) [rad] from the window's attitude and the linear response ``lin``
+    (module docstring, parts 2 and 3), compiled as one program."""
+    base = compose_small_rotations(lin)
+    n_w = window_attitude.shape[0]
+    t = jnp.arange(lin.shape[0], dtype=lin.dtype) / fs_hz  # k / fs, as sample_times
+    window_span = (n_w - 1) / float(fs_hz)  # static: the last window sample's time [s]
+    B, extend = correction_basis(
+        t,
+        period_s=period_s,
+        harmonics=harmonics,
+        eigenvalues=_mode_eigenvalues(spacecraft, theta0),
+        fs_hz=fs_hz,
+        window_s=window_span,
+        min_decay_s=5.0 / fs_hz,
+    )
+    B = jax.lax.stop_gradient(B)
+    Bw = B[:n_w]
+    scale = jnp.sqrt(jnp.mean(Bw**2, axis=0))
+    live = scale > 0
+    Bw = Bw / jnp.where(live, scale, 1.0)
+    # Ridge-regularised normal equations: the unused (zero) columns get zero weight, and
+    # nearly collinear ones (a mode close to a harmonic) stay bounded.
+    G = Bw.T @ Bw + 1e-10 * n_w * jnp.eye(B.shape[1])
+    r = window_attitude - base[:n_w]
+    coef = jnp.linalg.solve(G, Bw.T @ r) / jnp.where(live, scale, 1.0)[:, None]
+    correction = B @ jnp.where(extend[:, None], coef, 0.0)
+    return base + correction
+
+
 def extended_response(
     spacecraft,
     theta0_rad,
@@ -151,33 +183,12 @@ def extended_response(
     lin = linear_steady_response(
         spacecraft, theta0, duration_s=duration_s, fs_hz=fs_hz, phase_s=phase_s
     ).attitude
-    base = compose_small_rotations(lin)
-    n_w = window.attitude.shape[0]
-    t = sample_times(duration_s, fs_hz)
-    window_span = (n_w - 1) / float(fs_hz)  # static: the last window sample's time [s]
-    B, extend = correction_basis(
-        t,
-        period_s=T,
-        harmonics=harmonics,
-        eigenvalues=_mode_eigenvalues(spacecraft, theta0),
-        fs_hz=fs_hz,
-        window_s=window_span,
-        min_decay_s=5.0 / fs_hz,
+    att = _extend(
+        spacecraft, theta0, window.attitude, lin, period_s=T, harmonics=harmonics, fs_hz=fs_hz
     )
-    B = jax.lax.stop_gradient(B)
-    Bw = B[:n_w]
-    scale = jnp.sqrt(jnp.mean(Bw**2, axis=0))
-    live = scale > 0
-    Bw = Bw / jnp.where(live, scale, 1.0)
-    # Ridge-regularised normal equations: the unused (zero) columns get zero weight, and
-    # nearly collinear ones (a mode close to a harmonic) stay bounded.
-    G = Bw.T @ Bw + 1e-10 * n_w * jnp.eye(B.shape[1])
-    r = window.attitude - base[:n_w]
-    coef = jnp.linalg.solve(G, Bw.T @ r) / jnp.where(live, scale, 1.0)[:, None]
-    correction = B @ jnp.where(extend[:, None], coef, 0.0)
     return Simulation(
-        t=t,
-        attitude=base + correction,
+        t=sample_times(duration_s, fs_hz),
+        attitude=att,
         states=None,
         result=window.result,
         num_steps=window.num_steps,
