@@ -210,6 +210,13 @@ class Dynamics(eqx.Module):
         self.damping = damping
 
     def __call__(self, t, y, args=None):
+        # One trace of the field for all its uses in a program (the solver's stages, its
+        # Jacobian, the steady state): a nested jit is traced once per argument shapes and
+        # its jaxpr reused, and the lowering emits one function for all its calls.
+        return _vector_field(self, jnp.asarray(t, dtype=y.dtype), y)
+
+    def field(self, t, y):
+        """The vector field itself (what ``__call__`` evaluates, not wrapped in a jit)."""
         sc = self.spacecraft
         lay = StateLayout.of(sc)
         R, q, dtheta, eta, v = lay.unpack(y)
@@ -264,6 +271,11 @@ class Dynamics(eqx.Module):
         f = generalised_forces(sc, theta, v, eta, e, motor=self.motor, damping=self.damping)
         vdot = jnp.linalg.solve(mass_matrix(sc, theta), f)
         return jnp.concatenate([quat_to_matrix(q) @ v[0:3], quat_rate(q, v[3:6]), v[6:], vdot])
+
+
+@eqx.filter_jit
+def _vector_field(dyn: Dynamics, t, y):
+    return dyn.field(t, y)
 
 
 def invariants(sc: Spacecraft, theta0, y, K_on: bool = True):

@@ -81,8 +81,13 @@ def kinetic_energy(
     return T
 
 
+@eqx.filter_jit
 def mass_matrix(sc: Spacecraft, theta: Float[Array, " J"]) -> Float[Array, "n_v n_v"]:
-    """M(theta) = d^2 T / dv^2 (Tadikonda Eq. 3, corrected; see module docstring)."""
+    """M(theta) = d^2 T / dv^2 (Tadikonda Eq. 3, corrected; see module docstring).
+
+    Jit-compiled: called eagerly it is one program, not the fifty-odd small ones of its
+    autodiff Hessian op by op, and inside a program ([`mass_matrix_series`][] evaluates it
+    at five angles per joint) it is traced once."""
     v0 = jnp.zeros(sc.n_v, dtype=jnp.result_type(float, theta))
     M = jax.jacfwd(jax.grad(kinetic_energy, argnums=2), argnums=2)(sc, theta, v0)
     return 0.5 * (M + M.T)
