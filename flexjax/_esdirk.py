@@ -237,10 +237,15 @@ class Kvaerno5Chord(diffrax.AbstractImplicitSolver, diffrax.AbstractAdaptiveSolv
         return jax.lax.stop_gradient(jax.jacfwd(lambda yy: terms.vf(t, yy, args))(y))
 
     def init(self, terms, t0, t1, y0, args):
+        # The first step evaluates the Jacobian (`refresh`), so that the compiled program
+        # holds one copy fewer of its code. From the identity `W`, `_iteration_inverse`
+        # inverts afresh unless |h gamma J| < 0.05, where its update of the identity is
+        # accurate to |h gamma J|^4.
         f0 = terms.vf(t0, y0, args)
-        jac = self._jac(terms, t0, y0, args)
-        W = _inverse(jac, t1 - t0)
-        return _State(f0=f0, jac=jac, W=W, refresh=jnp.array(False))
+        x0 = y0[0] if isinstance(y0, tuple) else y0
+        n = x0.shape[0]
+        jac = jnp.zeros((n, n), x0.dtype)
+        return _State(f0=f0, jac=jac, W=jnp.eye(n, dtype=x0.dtype), refresh=jnp.array(True))
 
     def func(self, terms, t0, y0, args):
         return terms.vf(t0, y0, args)
