@@ -88,7 +88,12 @@ def is_positive_definite(M, rtol: float = 1e-9):
         a = np.asarray(M, dtype=float)
         a = 0.5 * (a + np.swapaxes(a, -1, -2))
         return np.linalg.eigvalsh(a)[..., 0] > rtol * np.trace(a, axis1=-2, axis2=-1)
-    a = jnp.asarray(M)
+    return _is_positive_definite_jax(jnp.asarray(M), rtol)
+
+
+@jax.jit
+def _is_positive_definite_jax(a, rtol):
+    # One program, not a compilation per operation when called eagerly.
     a = 0.5 * (a + jnp.swapaxes(a, -1, -2))
     return jnp.linalg.eigvalsh(a)[..., 0] > rtol * jnp.trace(a, axis1=-2, axis2=-1)
 
