@@ -16,7 +16,10 @@ The public API, by module (each one concept):
 - :mod:`identify.spacecraft`: choosing the model (``load_model``, ``check_physical``);
 - :mod:`identify.resources`: memory estimates made before a run;
 - :mod:`identify.plots`, :mod:`identify.plot_fit`, :mod:`identify.plot_bode`: figures;
-- :mod:`identify.cli` and :mod:`identify.commands`: the ``identify`` command line.
+- :mod:`identify.cli` and :mod:`identify.commands`: the ``identify`` command line;
+- ``setup_jax``: what the CLI sets up in a process, for notebooks and scripts (float64
+  and JAX's persistent compilation cache in ``~/.cache/flexjax/jax``, or the folder
+  ``FLEXJAX_CACHE_DIR`` names).
 
 Errors: the library raises :class:`UserError` (a ``ValueError`` naming the file, field or
 flag; :class:`ResourceError` for a run too large for the machine) and :class:`FitFailed`;
@@ -27,3 +30,4 @@ from ._errors import FitFailed as FitFailed
 from ._errors import ResourceError as ResourceError
 from ._errors import Terminated as Terminated
 from ._errors import UserError as UserError
+from ._runtime import setup_jax as setup_jax

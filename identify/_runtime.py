@@ -22,7 +22,9 @@ def setup_jax() -> None:
     try:
         d.mkdir(parents=True, exist_ok=True)
         jax.config.update("jax_compilation_cache_dir", str(d))
-        jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
+        # Every program, however small: a warm run then compiles nothing (with 0.5 s, the
+        # dozens of small eager programs around a simulation cost seconds each run).
+        jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
         jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
     except OSError:
         pass  # a read-only home: run without the cache

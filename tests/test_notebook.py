@@ -11,7 +11,12 @@ nbclient = pytest.importorskip("nbclient")
 
 def test_loss_landscape_notebook_runs(tmp_path):
     nb = nbformat.read(ROOT / "notebooks" / "loss_landscape.ipynb", as_version=4)
-    env = {"LANDSCAPE_N": "5", "LANDSCAPE_PROFILES": "2", "FLEXJAX_ROOT": str(ROOT)}
+    env = {
+        "LANDSCAPE_N": "5",
+        "LANDSCAPE_PROFILES": "2",
+        "FLEXJAX_ROOT": str(ROOT),
+        "FLEXJAX_CACHE_DIR": str(tmp_path / "cache"),
+    }
     old = {k: os.environ.get(k) for k in env}
     os.environ.update(env)
     try:
