@@ -15,7 +15,7 @@ from ``diffrax.Kvaerno5.tableau``: stages, stage predictors, solution and error 
 and the same Hermite dense output. It solves each implicit stage by chord (modified
 Newton) iterations, as CVODES does:
 
-- the Jacobian ``J`` is kept in the solver state: evaluated (forward mode) at the start,
+- the Jacobian ``J`` is kept in the solver state: evaluated (forward mode) in the first step,
   and again only when the iterations converge slowly (contraction rate above
   ``slow_rate``) or fail;
 - the inverse iteration matrix ``W = (I - h gamma J)^{-1}`` is kept too and updated to
