@@ -127,7 +127,12 @@ def run_process(tree: Path, argv: list[str], cache: Path, log: Path | None) -> d
             key=lambda kv: -(kv[1].get("compile", 0.0) + kv[1].get("trace", 0.0)),
         )
         out["by_function"] = dict(top[:12])
+        # JAX reports a persistent-cache hit inside a compile event (its duration is then
+        # the cache read), so the compile events count hits too.
         out["compilations"] = sum(d["count"] for d in doc["by_function"].values())
+        out["cache_hits"] = sum(1 for e in doc["events"] if e[1] == "cache_read")
+        # (function, stage, seconds, at_s) in order: when each was compiled.
+        out["events"] = [e for e in doc["events"] if e[2] >= 0.05]
     return out
 
 
@@ -145,7 +150,8 @@ def identify_runs(tree: Path, argv: list[str], tmp: Path, tag: str, extra_out=No
         print(
             f"  {label}: wall {r['wall_s']:6.1f} s (exit {r['returncode']}); trace "
             f"{c.get('trace', 0):5.1f} s, lower {c.get('lower', 0):4.1f} s, XLA compile "
-            f"{c.get('compile', 0):5.1f} s in {r.get('compilations', 0)} programs",
+            f"{c.get('compile', 0):5.1f} s in {r.get('compilations', 0)} programs "
+            f"({r.get('cache_hits', 0)} from the cache)",
             flush=True,
         )
     return res
