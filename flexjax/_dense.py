@@ -4,9 +4,10 @@ On the CPU a LAPACK custom call has a fixed cost (and allocations) that dominate
 small systems of the vector field: ``jnp.linalg.solve`` of the 14 x 14 mass matrix takes
 about 3.4 us of a 4.5-us field evaluation (benchmarks/README.md). So the field solves only
 the 7 x 7 positive definite Schur complement of the mass matrix
-([`flexjax._eom.solve_mass_matrix`][]) with [`spd_solve`][]: Gauss-Jordan elimination
-without pivoting (stable for positive definite matrices, as Cholesky is), unrolled into a
-few fused XLA loops.
+([`flexjax._eom.solve_mass_matrix`][]), inverting it with [`spd_inverse`][]: Gauss-Jordan
+elimination without pivoting (stable for positive definite matrices, as Cholesky is),
+unrolled into a few fused XLA loops. The inverse, not a solve, so that the tangents of a
+Jacobian (13 right-hand sides under ``vmap``) are one matrix product with it.
 """
 
 from __future__ import annotations
@@ -47,4 +48,18 @@ def _spd_solve_jvp(primals, tangents):
     return x, spd_solve(A, db - dA @ x)
 
 
-__all__ = ["spd_solve"]
+@jax.custom_jvp
+def spd_inverse(A: jax.Array) -> jax.Array:
+    """``A^{-1}`` of a symmetric positive definite ``A`` (n x n), by the same elimination
+    as [`spd_solve`][] applied to the identity. Derivative ``-A^{-1} dA A^{-1}``."""
+    return _gauss_jordan(A, jnp.eye(A.shape[0], dtype=A.dtype))
+
+
+@spd_inverse.defjvp
+def _spd_inverse_jvp(primals, tangents):
+    (A,), (dA,) = primals, tangents
+    A_inv = spd_inverse(A)
+    return A_inv, -A_inv @ dA @ A_inv
+
+
+__all__ = ["spd_inverse", "spd_solve"]

@@ -20,12 +20,14 @@ so that relative tolerances act on the microradian motion); modal amplitudes
 
 from __future__ import annotations
 
+import functools
+
 import equinox as eqx
 import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Float
 
-from ._dense import spd_solve
+from ._dense import spd_inverse
 from ._kinematics import quat_rate, quat_to_matrix
 from ._mass_matrix import MassMatrixSeries, kinetic_energy, mass_matrix, mass_matrix_series
 from ._spacecraft import Spacecraft
@@ -158,6 +160,22 @@ def make_schedule(sc: Spacecraft, t0: float, t1: float, first_step: float = 0.0)
     return periodic_schedule(sc, first_step, n)
 
 
+def _schur_inverse(M: Float[Array, "n n"], n_rigid: int):
+    """``(S^{-1}, B)`` of ``M = [[A, B], [B^T, I]]``: ``S = A - B B^T`` inverted by
+    unrolled Gauss-Jordan ([`spd_inverse`][])."""
+    A, B = M[:n_rigid, :n_rigid], M[:n_rigid, n_rigid:]
+    return spd_inverse(A - B @ B.T), B
+
+
+def _apply_schur(S_inv, B, f):
+    """``M^{-1} f`` from [`_schur_inverse`][] for ``f`` of shape ``(n,)`` or ``(k, n)``."""
+    n_rigid = S_inv.shape[0]
+    f_r, f_f = f[..., :n_rigid], f[..., n_rigid:]
+    x_r = (f_r - f_f @ B.T) @ S_inv.T
+    return jnp.concatenate([x_r, f_f - x_r @ B], axis=-1)
+
+
+@functools.partial(jax.custom_jvp, nondiff_argnums=(2,))
 def solve_mass_matrix(M: Float[Array, "n n"], f: Float[Array, " n"], n_rigid: int):
     """``M^{-1} f`` using the structure of the mass matrix: its modal block is the identity
     (mass-normalised component modes, the ``etadot @ etadot / 2`` of
@@ -167,16 +185,27 @@ def solve_mass_matrix(M: Float[Array, "n n"], f: Float[Array, " n"], n_rigid: in
         x_r = S^{-1} (f_r - B f_f),   x_f = f_f - B^T x_r,   S = A - B B^T,
 
     and only the ``n_rigid x n_rigid`` positive definite Schur complement ``S`` (7 x 7 for
-    GOES-8) is eliminated, by unrolled Gauss-Jordan ([`spd_solve`][]): fused XLA loops
+    GOES-8) is inverted, by unrolled Gauss-Jordan ([`spd_inverse`][]): fused XLA loops
     instead of LAPACK calls, whose fixed cost (and allocations) is large for such small
     systems (with a 14 x 14 LU in the field, OpenBLAS takes a quarter of a simulation's
-    run time: ``perf``, benchmarks/README.md). Equal to
-    ``jnp.linalg.solve(M, f)`` to rounding (tests/test_mass_matrix.py).
+    run time: ``perf``, benchmarks/README.md). Equal to ``jnp.linalg.solve(M, f)`` to
+    rounding (tests/test_mass_matrix.py).
+
+    Differentiated by ``d(M^{-1} f) = M^{-1} (df - dM M^{-1} f)`` with the same ``S^{-1}``:
+    under ``vmap`` (the 13 parameter tangents of a Jacobian) the tangents are one matrix
+    product with it, not 13 eliminations.
     """
-    A, B = M[:n_rigid, :n_rigid], M[:n_rigid, n_rigid:]
-    f_r, f_f = f[:n_rigid], f[n_rigid:]
-    x_r = spd_solve(A - B @ B.T, f_r - B @ f_f)
-    return jnp.concatenate([x_r, f_f - B.T @ x_r])
+    S_inv, B = _schur_inverse(M, n_rigid)
+    return _apply_schur(S_inv, B, f)
+
+
+@solve_mass_matrix.defjvp
+def _solve_mass_matrix_jvp(n_rigid, primals, tangents):
+    M, f = primals
+    dM, df = tangents
+    S_inv, B = _schur_inverse(M, n_rigid)
+    x = _apply_schur(S_inv, B, f)
+    return x, _apply_schur(S_inv, B, df - dM @ x)
 
 
 class Dynamics(eqx.Module):
@@ -229,7 +258,7 @@ class Dynamics(eqx.Module):
         pV, pw = p[0:3], p[3:6]
         if J:
             dM = self.series.derivative(theta)  # (J, n, n)
-            dMv = jnp.einsum("jab,b->ja", dM, v)
+            dMv = dM @ v
             Mdot_v = thetadot @ dMv
             dT_dtheta = 0.5 * (dMv @ v)
         else:

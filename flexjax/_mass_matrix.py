@@ -117,14 +117,24 @@ class MassMatrixSeries(eqx.Module):
     """Per joint: cos, sin, cos 2, sin 2 coefficient matrices."""
 
     def __call__(self, theta: Float[Array, " J"]) -> Float[Array, "n n"]:
-        return self.base + jnp.einsum("jk,jkab->ab", _harmonics(theta), self.coef)
+        return self.base + sum(_weighted(_harmonics(theta), self.coef))
 
     def derivative(self, theta: Float[Array, " J"]) -> Float[Array, "J n n"]:
         """``dM/dtheta_j`` for every joint."""
         c, s = jnp.cos(theta), jnp.sin(theta)
         c2, s2 = jnp.cos(2 * theta), jnp.sin(2 * theta)
         d = jnp.stack([-s, c, -2 * s2, 2 * c2], axis=1)
-        return jnp.einsum("jk,jkab->jab", d, self.coef)
+        return jnp.stack(_weighted(d, self.coef))
+
+
+def _weighted(weights, coef):
+    """``[sum_k weights[j, k] coef[j, k] for each joint j]``, as elementwise products and
+    sums. XLA fuses them into one loop; the equivalent ``einsum`` becomes a ``dot_general``
+    that the CPU backend runs far slower for these shapes, most of all under ``vmap``: 46 us
+    against 7 us for the 13 parameter tangents of ``M(theta)`` (benchmarks/README.md)."""
+    return [
+        sum(weights[j, k] * coef[j, k] for k in range(coef.shape[1])) for j in range(coef.shape[0])
+    ]
 
 
 def _harmonics(theta):
