@@ -147,6 +147,16 @@ def _iteration_inverse(jac, h, W_old):
     return jax.lax.stop_gradient(jax.lax.cond(small, update, lambda: _inverse(jac, h)))
 
 
+def _combine(weights, ks):
+    """``weights @ ks`` for the tangent's stages ``ks`` (7, n), as elementwise products
+    and a sum. Under ``vmap`` over the tangents (``jax.jacfwd``) the product becomes a
+    ``dot_general`` contracting the middle axis of (13, 7, n), which XLA's CPU backend runs
+    about 5x slower than this fused loop (15 us against 3 us; benchmarks/README.md). The
+    state's stages keep ``@``: the state must be the same to the bit with and without
+    tangents."""
+    return jnp.sum(weights[:, None] * ks, axis=0)
+
+
 def _stage_table(dtype):
     """What the stage scan runs over: stage index, ``A`` row, predictor row and ``c`` of
     each implicit stage (1-6)."""
@@ -286,9 +296,9 @@ class Kvaerno5Chord(diffrax.AbstractImplicitSolver, diffrax.AbstractAdaptiveSolv
             kxs, kss, rate, biggest, _ = carry
             i, a_row, p_row, c_i = inp
             x_partial = x0 + a_row @ kxs
-            s_partial = s0 + a_row @ kss
+            s_partial = s0 + _combine(a_row, kss)
             kx = p_row @ kxs
-            ks = p_row @ kss
+            ks = _combine(p_row, kss)
             ti = jnp.where(c_i == 1.0, t1, t0 + c_i * h)
             if self.clip_stage_times:
                 ti = jnp.minimum(ti, t1)
@@ -336,8 +346,8 @@ class Kvaerno5Chord(diffrax.AbstractImplicitSolver, diffrax.AbstractAdaptiveSolv
         ok = (rate < 1) & (left < kappa)
         b_sol = jnp.asarray(_B_SOL, dtype=x0.dtype)
         b_err = jnp.asarray(_B_ERR, dtype=x0.dtype)
-        y1 = (x0 + b_sol @ kxs, s0 + b_sol @ kss)
-        y_error = (b_err @ kxs, b_err @ kss)
+        y1 = (x0 + b_sol @ kxs, s0 + _combine(b_sol, kss))
+        y_error = (b_err @ kxs, _combine(b_err, kss))
         ok = ok & jnp.all(jnp.isfinite(y1[0]))
         return y1, y_error, (kxs[0], kss[0]), (kxs[6], kss[6]), f_last, ok, rate
 
