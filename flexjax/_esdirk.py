@@ -202,8 +202,9 @@ class Kvaerno5Chord(diffrax.AbstractImplicitSolver, diffrax.AbstractAdaptiveSolv
     """Re-evaluate the Jacobian after a step whose contraction rate exceeds this."""
     tangent_iterations: int = eqx.field(static=True, default=1)
     """Iterations of each tangent stage with a ``(state, tangent)`` state (1 or more):
-    each further one is one more tangent-field evaluation per stage and multiplies the
-    tangent's stage error by the contraction factor of the kept ``W`` again."""
+    each further one is one more jvp of the field along the state per stage (the
+    ``(x, ds, None)`` call of [`flexjax.TangentField`][]) and multiplies the tangent's
+    stage error by the contraction factor of the kept ``W`` again."""
     clip_stage_times: bool = eqx.field(static=True, default=False)
     """Evaluate every stage at a time in ``[t0, t1]``: ``min(t0 + c_i h, t1)``. Kvaerno5's
     second stage lies beyond the step (``c_2 = 1.23``); when the field jumps at ``t1`` (a
@@ -307,6 +308,7 @@ class Kvaerno5Chord(diffrax.AbstractImplicitSolver, diffrax.AbstractAdaptiveSolv
             kx = kx - delta
             size1 = wnorm(delta)
             x_iterate = x_partial + _G * kx
+            ks_at = ks
             f1, tf = terms.vf(ti, (x_iterate, s_partial + _G * ks), args)
             ks = ks - W @ (ks - h * tf)
 
@@ -322,9 +324,14 @@ class Kvaerno5Chord(diffrax.AbstractImplicitSolver, diffrax.AbstractAdaptiveSolv
                     i == 6, second, lambda kx: (kx, size1, jnp.zeros_like(size1)), kx
                 )
             # Further tangent iterations, linearised at the same state iterate (its field
-            # f1 stays the one the state's second iteration used).
+            # f1 stays the one the state's second iteration used). The field's tangent is
+            # affine in the state's tangent, so each is the last one plus f_x times the
+            # change of the stage tangent: a jvp along the state alone, which leaves out
+            # the parameters' part (the costlier half of the field's tangent).
             for _ in range(self.tangent_iterations - 1):
-                _, tf = terms.vf(ti, (x_iterate, s_partial + _G * ks), args)
+                _, dtf, _ = terms.vf(ti, (x_iterate, _G * (ks - ks_at), None), args)
+                tf = tf + dtf
+                ks_at = ks
                 ks = ks - W @ (ks - h * tf)
             carry = (
                 kxs.at[i].set(kx),

@@ -23,11 +23,15 @@ predictor's error, which the state's own iteration removes, would stay in the ta
 first order. Measured on the 20-s stepping response at rtol 1e-7 (benchmarks/README.md):
 ``diffrax.ForwardMode`` through ``Kvaerno5Chord`` is off the exact Jacobian by 1-12 % of
 each coefficient's column; these sensitivities with one tangent iteration by 4.8e-4 of
-the largest entry (4.3e-5 with a fresh Jacobian every step: the kept ``W`` is the
-remaining error), with two by 2.0e-7 (worst column 1.6e-6), as close as diffrax's
-Kvaerno5 with its full Newton iterations (1.8e-7: the discretisation error). Cost of the
-13-column Jacobian there: 7.5 simulations for ``diffrax.ForwardMode``, 6.2 with one tangent
-iteration, 9.6 with two.
+the largest entry (4.2e-5 with a fresh Jacobian every step), with two by 2.0e-7 (worst
+column 1.6e-6), as close as diffrax's Kvaerno5 with its full Newton iterations (1.8e-7:
+the discretisation error). What the second iteration supplies is ``f_x`` at the stage:
+the kept Jacobian lacks the terms of the field that are quadratic in the speeds (the
+gyroscopic ``omega x p``), whose entries change by percents within 10 ms (the modal
+accelerations' dependence on ``omega_z``: 7 %). Correcting with the kept Jacobian instead
+(matrix products only) leaves the error where it was, 4.3e-4 (4.2e-5 with a fresh one).
+So the second iteration is a jvp of the field along the state alone, the cheaper half of
+its tangent. Costs: benchmarks/README.md, "field_cost.py".
 
 - The step-size control is not differentiated (diffrax stops the gradient through the
   controller's factor); the derivative is that of the solution for the step sequence the
@@ -66,7 +70,7 @@ class StageSensitivities(diffrax.ForwardMode):
     **Arguments:**
 
     - `tangent_iterations`: iterations of each tangent stage with the kept matrix (default
-      2; each further one costs one more tangent-field evaluation per stage). On the 20-s
+      2; each further one costs one more jvp of the field along the state per stage). On the 20-s
       stepping response at rtol 1e-7 the Jacobian of the 13 parameters is off the exact
       one by 4.8e-4 of its largest entry with 1, by 2.0e-7 with 2 (as diffrax's Kvaerno5:
       the discretisation error), and no closer with 3.
@@ -78,7 +82,9 @@ class StageSensitivities(diffrax.ForwardMode):
 class TangentField(eqx.Module):
     """``(t, (x, s), args) -> (f(t, x), d f)``: a vector field and its tangent along ``s``
     (state) and ``tangent`` (the field's own arrays: the parameters); ``(t, (x, None),
-    args) -> (f(t, x), None)``.
+    args) -> (f(t, x), None)``; ``(t, (x, ds, None), args) -> (x, f_x(x) ds, None)``, the
+    tangent along the state alone (the solver's further tangent iterations: the tangent
+    is affine in ``s``, and this part of it is the cheaper one).
 
     **Arguments:**
 
@@ -91,6 +97,9 @@ class TangentField(eqx.Module):
     tangent: object
 
     def __call__(self, t, y, args):
+        if len(y) == 3:  # (x, ds, None): f_x ds alone; x comes back for the tree structure
+            x, ds, _ = y
+            return x, eqx.filter_jvp(lambda xx: self.field(t, xx, args), (x,), (ds,))[1], None
         x, s = y
         if s is None:  # the state's field alone (the stages' own iterations)
             return self.field(t, x, args), None
