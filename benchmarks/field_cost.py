@@ -9,9 +9,11 @@ Each tree is measured in its own process (``--tree``), alternating, ``--rounds``
   them); the 29-column state Jacobian (what the solver evaluates when it refreshes its
   iteration matrix);
 * one simulation of ``--duration`` s at 100 Hz (``flexjax.simulate``, default solver and
-  adjoint), compiled, best of 3;
-* the 13-column Jacobian of its attitude (``jax.jacfwd``, default adjoint), second call,
-  as a multiple of that simulation, and its compile time (first call minus second).
+  adjoint), compiled;
+* the 13-column Jacobian of its attitude (``jax.jacfwd``, default adjoint), three times,
+  each timed between two simulations and divided by their mean (the median of the three
+  is ``jacobian_simulations``: the VM's speed drifts within minutes), and the compile
+  times (first call minus the best later one).
 
     python benchmarks/field_cost.py --baseline f283f0c [--duration 80] [--rounds 2] [--json OUT]
 """
@@ -31,7 +33,7 @@ ROOT = Path(__file__).resolve().parents[1]
 N_EVAL = 20000
 
 
-def measure(duration: float) -> dict:
+def measure(duration: float, repeats: int = 3) -> dict:
     """The measurements above, in the tree first on ``sys.path``."""
     os.environ.setdefault("EQX_ON_ERROR", "nan")
     from flexjax.xla import apply_xla_workarounds
@@ -104,18 +106,32 @@ def measure(duration: float) -> dict:
             space.spacecraft(u), 0.0, duration_s=duration, fs_hz=100.0, throw=False
         ).attitude_urad
 
+    def seconds(fn):
+        t0 = time.perf_counter()
+        result = jax.block_until_ready(fn(u0))
+        return time.perf_counter() - t0, result
+
     sim = jax.jit(attitude)
-    out["simulation_s"] = per_call(sim, u0)
+    sim_first, _ = seconds(sim)
     jac = jax.jit(jax.jacfwd(attitude))
-    t0 = time.perf_counter()
-    J = jax.block_until_ready(jac(u0))
-    first = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    J = jax.block_until_ready(jac(u0))
-    second = time.perf_counter() - t0
-    out["jacobian_s"] = second
-    out["jacobian_simulations"] = second / out["simulation_s"]
-    out["jacobian_compile_s"] = first - second
+    jac_first, J = seconds(jac)
+    # The VM's speed drifts by tens of percent within minutes: each Jacobian is timed
+    # between two simulations and compared with their mean.
+    sims, jacs, ratios = [], [], []
+    t_sim, _ = seconds(sim)
+    for _ in range(repeats):
+        t_jac, J = seconds(jac)
+        t_next, _ = seconds(sim)
+        sims.append(t_sim)
+        jacs.append(t_jac)
+        ratios.append(t_jac / (0.5 * (t_sim + t_next)))
+        t_sim = t_next
+    out["simulation_s"] = min(sims + [t_sim])
+    out["simulation_compile_s"] = sim_first - out["simulation_s"]
+    out["jacobian_s"] = min(jacs)
+    out["jacobian_simulations"] = sorted(ratios)[len(ratios) // 2]
+    out["jacobian_simulations_each"] = ratios
+    out["jacobian_compile_s"] = jac_first - out["jacobian_s"]
     out["jacobian_max_abs"] = float(jnp.abs(J).max())
     out["flexjax"] = fj.__file__
     return out
@@ -178,10 +194,15 @@ def main() -> None:
                 subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force", str(wt)])
     best = {
         name: {
-            k: min(r[k] for r in runs) for k in runs[0] if k not in ("jacobian_max_abs", "flexjax")
+            k: min(r[k] for r in runs)
+            for k in runs[0]
+            if k not in ("jacobian_max_abs", "flexjax", "jacobian_simulations_each")
         }
         for name, runs in results.items()
     }
+    for name, runs in results.items():
+        ratios = sorted(x for r in runs for x in r["jacobian_simulations_each"])
+        best[name]["jacobian_simulations"] = ratios[len(ratios) // 2]  # median of all
     for name, b in best.items():
         print(f"{name}: " + ", ".join(f"{k} {v:.4g}" for k, v in b.items()))
     if args.json:
