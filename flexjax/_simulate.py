@@ -315,8 +315,8 @@ def default_adjoint(config: SolverConfig) -> diffrax.AbstractAdjoint:
     ``diffrax.ForwardMode()`` through ``kvaerno5chord`` is also allowed, and is the one
     that differentiates the stepping phase, but at rtol 1e-7 its Jacobian is off the exact
     one by 1e-2 of its largest entry (up to 12 % of a column); the stage sensitivities
-    with two tangent iterations by 2e-7, at 1.3x its cost (``flexjax/_sensitivity.py``,
-    benchmarks/README.md)."""
+    with two tangent iterations by 2e-7 (``flexjax/_sensitivity.py``; costs in
+    benchmarks/README.md, ``field_cost.py``)."""
     if SOLVERS[config.solver] is Kvaerno5Chord:
         return StageSensitivities(tangent_iterations=2)
     return diffrax.RecursiveCheckpointAdjoint()
