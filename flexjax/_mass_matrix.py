@@ -124,7 +124,8 @@ class MassMatrixSeries(eqx.Module):
         c, s = jnp.cos(theta), jnp.sin(theta)
         c2, s2 = jnp.cos(2 * theta), jnp.sin(2 * theta)
         d = jnp.stack([-s, c, -2 * s2, 2 * c2], axis=1)
-        return jnp.stack(_weighted(d, self.coef))
+        terms = _weighted(d, self.coef)
+        return jnp.stack(terms) if terms else jnp.zeros((0,) + self.base.shape, self.base.dtype)
 
 
 def _weighted(weights, coef):
