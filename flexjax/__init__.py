@@ -24,6 +24,7 @@ from ._linearise import flexible_model as flexible_model
 from ._linearise import system_modes as system_modes
 from ._mass_matrix import kinetic_energy as kinetic_energy
 from ._mass_matrix import mass_matrix as mass_matrix
+from ._replay import ReplayAdjoint as ReplayAdjoint
 from ._schema import SchemaError as SchemaError
 from ._schema import SchemaReader as SchemaReader
 from ._schema import is_positive_definite as is_positive_definite

@@ -23,6 +23,7 @@ from jaxtyping import Array, Float, Int
 from ._eom import Dynamics, periodic_schedule, rest_state
 from ._esdirk import Kvaerno5Chord
 from ._kinematics import quat_conjugate, quat_multiply, rotation_vector
+from ._replay import ReplayAdjoint, solve_with_adjoint
 from ._sensitivity import StageSensitivities, result_from_code, solve_with_sensitivities
 from ._spacecraft import Spacecraft
 from ._steady import periodic_state, step_period
@@ -132,6 +133,17 @@ def _solve(sc, theta0, y0, t_start, t_end, ts, *, first_step, config, motor, dam
             config=config,
             motor=motor_steps,
             iterations=adjoint.tangent_iterations,
+        )
+        return ys, result_from_code(code), num_steps, num_rejected
+    if isinstance(adjoint, ReplayAdjoint):
+        ys, code, num_steps, num_rejected = solve_with_adjoint(
+            (dyn, y0, t_start),
+            ts,
+            t_end=t_end,
+            config=config,
+            motor=motor_steps,
+            every=adjoint.checkpoint_every,
+            iterations=adjoint.adjoint_iterations,
         )
         return ys, result_from_code(code), num_steps, num_rejected
     controller = diffrax.PIDController(
@@ -326,7 +338,12 @@ def _check_adjoint(config: SolverConfig, adjoint) -> None:
     # Reverse mode through Kvaerno5Chord gives wrong gradients (flexjax/_esdirk.py, module
     # docstring); forward mode is right. StageSensitivities is written for Kvaerno5Chord.
     chord = SOLVERS[config.solver] is Kvaerno5Chord
-    if chord and not isinstance(adjoint, diffrax.ForwardMode):
+    if not chord and isinstance(adjoint, ReplayAdjoint):
+        raise ValueError(
+            f"ReplayAdjoint is the reverse-mode adjoint of solver 'kvaerno5chord', not of "
+            f"{config.solver!r}; use diffrax's RecursiveCheckpointAdjoint()"
+        )
+    if chord and not isinstance(adjoint, (diffrax.ForwardMode, ReplayAdjoint)):
         raise ValueError(
             f"solver 'kvaerno5chord' is differentiated in forward mode only "
             f"(adjoint=flexjax.StageSensitivities(), the default, or diffrax.ForwardMode(); "
