@@ -14,7 +14,10 @@ scaled units ``u``, :mod:`identify.parameters`), all in one process:
   parameters) in forward mode through the default solver, and in reverse mode through
   diffrax's ``Kvaerno5`` (``RecursiveCheckpointAdjoint``), each as a multiple of its own
   solver's simulation;
-* the 13-column Jacobian with ``flexjax.StageSensitivities`` (opt-in);
+* the 13-column Jacobian with ``flexjax.StageSensitivities`` (the default adjoint);
+* the same gradient in reverse mode through the default solver, ``flexjax.ReplayAdjoint``
+  (the backward pass replays the recorded steps), for the 13 parameters and for every float
+  of the spacecraft model at once;
 * accuracy: that gradient against the reverse-mode one, and both Jacobians against the
   exact one: forward mode through an independent explicit solver at a tight tolerance
   (``dopri8``, rtol 1e-11), itself checked against central differences of the same
@@ -51,6 +54,7 @@ import jax  # noqa: E402
 jax.config.update("jax_enable_x64", True)
 
 import diffrax  # noqa: E402
+import equinox as eqx  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
@@ -107,6 +111,17 @@ def main(argv=None) -> int:
     ap.add_argument("--skip-reverse", action="store_true", help="no diffrax Kvaerno5 reverse mode")
     ap.add_argument("--skip-fd", action="store_true", help="no central differences")
     ap.add_argument(
+        "--skip-forwardmode",
+        action="store_true",
+        help="no diffrax.ForwardMode Jacobians (1, 3, 13 tangents: the session-10 baseline)",
+    )
+    ap.add_argument(
+        "--rounds",
+        type=int,
+        default=3,
+        help="rounds of (simulation, derivative, simulation) for the cost ratios (default 3)",
+    )
+    ap.add_argument(
         "--fd-step", type=float, default=1e-3, help="central-difference step in u (default 1e-3)"
     )
     ap.add_argument("--json", metavar="OUT.json")
@@ -159,8 +174,22 @@ def main(argv=None) -> int:
     f_sim = jax.jit(attitude)
     first, sim_s, _ = timed(f_sim, u0, repeats=args.repeats)
     report("simulation (kvaerno5chord)", first, sim_s)
+
+    def ratio(name, fn):
+        """Median over rounds of the derivative's time over the mean of the simulations
+        timed just before and after it (this VM's speed drifts within minutes)."""
+        rs = []
+        for _ in range(args.rounds):
+            a = timed(f_sim, u0, repeats=1)[1]
+            b = timed(fn, u0, repeats=1)[1]
+            c = timed(f_sim, u0, repeats=1)[1]
+            rs.append(2 * b / (a + c))
+        out[name]["simulations_adjacent"] = rs
+        out[name]["simulations_median"] = float(np.median(rs))
+        print(f"    adjacent ratios {np.round(rs, 2)}: median {np.median(rs):.2f}", flush=True)
+
     jac = {}
-    for p in (1, 3, 13):
+    for p in () if args.skip_forwardmode else (1, 3, 13):
 
         def jac_p(u, p=p):
             return jax.jacfwd(lambda x: attitude(u.at[:p].set(x)))(u[:p])
@@ -168,17 +197,59 @@ def main(argv=None) -> int:
         first, best, J = timed(jax.jit(jac_p), u0, repeats=args.repeats)
         report(f"jacfwd, {p} tangents (kvaerno5chord, ForwardMode)", first, best, sim_s)
         jac[p] = np.asarray(J)
-    J13 = jac[13].reshape(-1, 13)
-    first, best, J_stage = timed(
-        jax.jit(jax.jacfwd(lambda u: attitude(u, adjoint=fj.StageSensitivities()))),
-        u0,
-        repeats=args.repeats,
-    )
+    J13 = None if args.skip_forwardmode else jac[13].reshape(-1, 13)
+    f_jac = jax.jit(jax.jacfwd(lambda u: attitude(u, adjoint=fj.StageSensitivities())))
+    first, best, J_stage = timed(f_jac, u0, repeats=args.repeats)
     report("jacfwd, 13 tangents (kvaerno5chord, StageSensitivities)", first, best, sim_s)
+    ratio("jacfwd, 13 tangents (kvaerno5chord, StageSensitivities)", f_jac)
     J_stage = np.asarray(J_stage).reshape(-1, 13)
-    first, best, g_fwd = timed(jax.jit(jax.jacfwd(scalar)), u0, repeats=args.repeats)
+    if J13 is None:
+        J13 = J_stage
+    f_gfwd = jax.jit(jax.jacfwd(scalar))
+    first, best, g_fwd = timed(f_gfwd, u0, repeats=args.repeats)
     report("gradient, forward mode (kvaerno5chord)", first, best, sim_s)
+    ratio("gradient, forward mode (kvaerno5chord)", f_gfwd)
     g_fwd = np.asarray(g_fwd)
+    replay = fj.ReplayAdjoint()
+    f_grev = jax.jit(jax.grad(lambda u: scalar(u, adjoint=replay)))
+    first, best, g_rep = timed(f_grev, u0, repeats=args.repeats)
+    name_rep = "gradient, reverse mode (kvaerno5chord, ReplayAdjoint)"
+    report(name_rep, first, best, sim_s)
+    ratio(name_rep, f_grev)
+    g_rep = np.asarray(g_rep)
+    out["gradient_replay"] = g_rep.tolist()
+    out["gradient_replay_vs_forward_rel"] = float(np.abs(g_rep - g_fwd).max() / np.abs(g_fwd).max())
+    print(
+        f"  gradient: reverse (ReplayAdjoint) vs forward (StageSensitivities): max rel "
+        f"{out['gradient_replay_vs_forward_rel']:.2e}",
+        flush=True,
+    )
+
+    # Every float of the spacecraft model at once: one backward pass, as for 13.
+    sc_u0 = space.spacecraft(u0)
+    n_floats = sum(
+        x.size for x in jax.tree_util.tree_leaves(eqx.filter(sc_u0, eqx.is_inexact_array))
+    )
+
+    def scalar_sc(s):
+        sim = fj.simulate(
+            s, 0.0, duration_s=args.duration, fs_hz=FS_HZ, adjoint=replay, throw=False
+        )
+        return 0.5 * jnp.sum((sim.attitude_urad - rec) ** 2)
+
+    f_gall = jax.jit(jax.grad(scalar_sc))
+    t0 = time.perf_counter()
+    jax.block_until_ready(f_gall(sc_u0))
+    first = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    g_all = jax.block_until_ready(f_gall(sc_u0))
+    best = time.perf_counter() - t0
+    name_all = f"gradient of all {n_floats} spacecraft floats, reverse mode (ReplayAdjoint)"
+    report(name_all, first, best, sim_s)
+    out["spacecraft_floats"] = n_floats
+    out["gradient_all_finite"] = bool(
+        all(np.all(np.isfinite(x)) for x in jax.tree_util.tree_leaves(g_all))
+    )
     print(
         f"  gradient forward finite: {bool(np.all(np.isfinite(g_fwd)))}; Jacobian finite: {bool(np.all(np.isfinite(J13)))}",
         flush=True,
@@ -210,6 +281,12 @@ def main(argv=None) -> int:
             f"  gradient: forward (kvaerno5chord) vs reverse (Kvaerno5): max rel {rel.max():.2e} (of max |g|)",
             flush=True,
         )
+        rel = np.abs(g_rep - g_rev) / np.abs(g_rev).max()
+        out["gradient_replay_vs_reverse_kvaerno5_rel"] = float(rel.max())
+        print(
+            f"  gradient: reverse (ReplayAdjoint) vs reverse (Kvaerno5): max rel {rel.max():.2e} (of max |g|)",
+            flush=True,
+        )
 
     tight = fj.SolverConfig(solver="dopri8", rtol=1e-11, atol=1e-17)
     # The exact Jacobian: forward mode through an explicit solver at a tight tolerance
@@ -229,6 +306,21 @@ def main(argv=None) -> int:
             flush=True,
         )
     if not args.skip_fd:
+        # The gradient against central differences of the scalar through the same tight,
+        # independent solve.
+        s_tight = jax.jit(lambda u: scalar(u, tight))
+        h = args.fd_step
+        for step in (h, h / 2):
+            g_fd = np.array(
+                [(s_tight(u0 + step * e) - s_tight(u0 - step * e)) / (2 * step) for e in np.eye(13)]
+            )
+            for name, g in (("replay", g_rep), ("forward", g_fwd)):
+                rel = float(np.abs(g - g_fd).max() / np.abs(g_fd).max())
+                out[f"gradient_{name}_vs_fd_step{step:g}_rel"] = rel
+                print(
+                    f"  gradient ({name}) vs central differences of dopri8 rtol 1e-11, step {step:g}: max rel {rel:.2e}",
+                    flush=True,
+                )
         f_tight = jax.jit(lambda u: attitude(u, tight))
         t0 = time.perf_counter()
         h = args.fd_step
@@ -263,14 +355,13 @@ def main(argv=None) -> int:
 
     info["load_after"] = load()
     info["results"] = out
-    j13 = min(
-        out["jacfwd, 13 tangents (kvaerno5chord, ForwardMode)"]["simulations"],
-        out["jacfwd, 13 tangents (kvaerno5chord, StageSensitivities)"]["simulations"],
-    )
-    gf = out["gradient, forward mode (kvaerno5chord)"]["simulations"]
+    j13 = out["jacfwd, 13 tangents (kvaerno5chord, StageSensitivities)"]["simulations_median"]
+    gf = out["gradient, forward mode (kvaerno5chord)"]["simulations_median"]
+    gr = out[name_rep]["simulations_median"]
     print(f"target: Jacobian <= 3 simulations: {j13:.2f} ({'met' if j13 <= 3 else 'NOT met'})")
+    g = min(gf, gr)
     print(
-        f"target: gradient <= 4 simulations: forward {gf:.2f} ({'met' if gf <= 4 else 'NOT met'})"
+        f"target: gradient <= 4 simulations: forward {gf:.2f}, reverse {gr:.2f} ({'met' if g <= 4 else 'NOT met'})"
     )
     if args.json:
         Path(args.json).write_text(json.dumps(info, indent=1))
