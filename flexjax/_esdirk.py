@@ -48,11 +48,14 @@ Two more things matter for the stepping problem and for derivatives:
   lies at ``t0 + 1.23 h``. A step ending on a motor step would see the next interval's
   field and be rejected over and over. [`flexjax.simulate`][] sets it: its field is
   autonomous between steps.
-- Differentiate it in forward mode (``diffrax.ForwardMode``; [`flexjax.simulate`][]
-  refuses other adjoints for it). Reverse mode through it is wrong by up to ~25 %:
-  ``RecursiveCheckpointAdjoint`` recomputes the steps from checkpoints in its backward
-  pass, some error estimates there differ from the forward pass's in their last bits,
-  and the recomputed step sequence differs from the forward one. Forward mode recomputes
+- Differentiate it with ``flexjax.StageSensitivities`` (forward mode, the default),
+  ``flexjax.ReplayAdjoint`` (reverse mode, ``flexjax/_replay.py``) or
+  ``diffrax.ForwardMode``; [`flexjax.simulate`][] refuses diffrax's reverse-mode adjoints
+  for it. Through them it is wrong by up to ~25 %: ``RecursiveCheckpointAdjoint``
+  recomputes the steps from checkpoints in its backward pass, some error estimates there
+  differ from the forward pass's in their last bits, and the recomputed step sequence
+  differs from the forward one. ``ReplayAdjoint`` replays the recorded steps instead, so
+  its backward pass cannot take other steps. Forward mode recomputes
   nothing and agrees with diffrax's ``Kvaerno5`` in reverse mode to ~5e-8
   (``tests/test_esdirk.py``). But forward mode differentiates the chord iteration where
   it evaluates the field, at the stage predictor, and the predictor's error stays in the

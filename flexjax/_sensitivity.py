@@ -42,8 +42,10 @@ its tangent. Costs: benchmarks/README.md, "field_cost.py".
   whole solve ([`solve_with_sensitivities`][]), so that ``jax.jvp`` and ``jax.jacfwd`` of
   [`flexjax.simulate`][] use it (the default adjoint of ``kvaerno5chord``, with two
   tangent iterations per stage; ``adjoint=diffrax.ForwardMode()`` gives the old
-  derivatives). Its jvp rule is itself a ``diffeqsolve`` (a loop JAX cannot transpose):
-  reverse mode is refused, as for ``diffrax.ForwardMode``.
+  derivatives). Its jvp rule is itself a ``diffeqsolve`` (a loop JAX cannot transpose),
+  so reverse mode goes through [`flexjax.ReplayAdjoint`][] instead
+  (``flexjax/_replay.py``: the transposed stage equations, backwards over the recorded
+  steps).
 - Not differentiated (a ``ValueError`` says so if a tangent arrives): the motor step
   times and the start time, which move the field's discontinuities (the stepping phase).
   ``diffrax.ForwardMode`` differentiates those.

@@ -48,8 +48,9 @@ class SolverConfig(eqx.Module):
     solver: str = eqx.field(static=True, default="kvaerno5chord")
     """One of ``SOLVERS``: implicit ``kvaerno5chord`` (default, [`Kvaerno5Chord`][]:
     Kvaerno's 5(4) ESDIRK with chord iterations on a kept Jacobian, differentiated in
-    forward mode), ``kvaerno5`` (``diffrax.Kvaerno5``, the same tableau with a Jacobian and
-    LU every step: about 7x slower, but differentiable in reverse mode too), ``kvaerno4``,
+    forward mode by [`StageSensitivities`][] and in reverse mode by [`ReplayAdjoint`][]),
+    ``kvaerno5`` (``diffrax.Kvaerno5``, the same tableau with a Jacobian and LU every
+    step: about 7x slower, with diffrax's own adjoints), ``kvaerno4``,
     ``kvaerno3``; explicit ``tsit5``, ``dopri5``, ``dopri8`` for comparison."""
     rtol: float = eqx.field(static=True, default=1e-7)
     """Relative tolerance of the step-size controller (and of the implicit solvers' stage
@@ -267,8 +268,9 @@ def simulate(
     - `save_states`: also return the full states at the samples.
     - `motor`, `damping`: the motor torque and the modal damping (both on by default;
       off for conservation checks).
-    - `adjoint`: how diffrax differentiates the solve; default [`default_adjoint`][]
-      (forward mode for the default solver, which refuses reverse-mode adjoints).
+    - `adjoint`: how the solve is differentiated; default [`default_adjoint`][]
+      (forward mode for the default solver; [`ReplayAdjoint`][] for reverse mode, the
+      only reverse-mode adjoint it accepts).
     - `throw`: raise [`SimulationError`][] on solver failure (outside jit); with False,
       check ``Simulation.ok`` yourself (for vmapped sweeps).
 
@@ -335,8 +337,9 @@ def default_adjoint(config: SolverConfig) -> diffrax.AbstractAdjoint:
 
 
 def _check_adjoint(config: SolverConfig, adjoint) -> None:
-    # Reverse mode through Kvaerno5Chord gives wrong gradients (flexjax/_esdirk.py, module
-    # docstring); forward mode is right. StageSensitivities is written for Kvaerno5Chord.
+    # diffrax's reverse mode through Kvaerno5Chord gives wrong gradients (flexjax/_esdirk.py,
+    # module docstring); ReplayAdjoint replays the forward steps instead. StageSensitivities
+    # and ReplayAdjoint are written for Kvaerno5Chord.
     chord = SOLVERS[config.solver] is Kvaerno5Chord
     if not chord and isinstance(adjoint, ReplayAdjoint):
         raise ValueError(
@@ -345,10 +348,11 @@ def _check_adjoint(config: SolverConfig, adjoint) -> None:
         )
     if chord and not isinstance(adjoint, (diffrax.ForwardMode, ReplayAdjoint)):
         raise ValueError(
-            f"solver 'kvaerno5chord' is differentiated in forward mode only "
-            f"(adjoint=flexjax.StageSensitivities(), the default, or diffrax.ForwardMode(); "
-            f"use jax.jvp / jax.jacfwd), got adjoint={type(adjoint).__name__}; for reverse "
-            "mode use solver 'kvaerno5'"
+            f"solver 'kvaerno5chord' is differentiated by adjoint=flexjax.StageSensitivities() "
+            f"(forward mode, jax.jvp / jax.jacfwd: the default), flexjax.ReplayAdjoint() "
+            f"(reverse mode, jax.grad) or diffrax.ForwardMode(), got "
+            f"adjoint={type(adjoint).__name__}: diffrax's reverse-mode adjoints recompute "
+            "the steps and take other step sizes than the forward pass"
         )
     if not chord and isinstance(adjoint, StageSensitivities):
         raise ValueError(

@@ -95,13 +95,14 @@ class Objective(eqx.Module):
             ).attitude_urad
             ok = valid
         else:
-            # None: the solver's default (the stage sensitivities, forward mode, for
-            # kvaerno5chord; reverse mode for the others).
-            adjoint = None
-            if forward_mode:
-                adjoint = fj.default_adjoint(self.config)
-                if not isinstance(adjoint, diffrax.ForwardMode):
-                    adjoint = diffrax.ForwardMode()
+            # Forward mode: the solver's forward adjoint (the stage sensitivities for
+            # kvaerno5chord). Reverse mode: the replaying adjoint for kvaerno5chord,
+            # diffrax's checkpointed one for the others.
+            adjoint = fj.default_adjoint(self.config)
+            if forward_mode and not isinstance(adjoint, diffrax.ForwardMode):
+                adjoint = diffrax.ForwardMode()
+            elif not forward_mode and isinstance(adjoint, diffrax.ForwardMode):
+                adjoint = fj.ReplayAdjoint()
             kw = dict(fs_hz=self.fs_hz, config=self.config, adjoint=adjoint, throw=False)
             if self.extended:
                 sim = fj.extended_response(
@@ -126,11 +127,11 @@ class Objective(eqx.Module):
 
     @property
     def reverse_mode(self) -> bool:
-        """Whether the model can be differentiated in reverse mode (the linear path and
-        diffrax's solvers; the default nonlinear solver, kvaerno5chord, is forward only)."""
-        return self.model != "nonlinear" or not isinstance(
-            fj.default_adjoint(self.config), diffrax.ForwardMode
-        )
+        """Whether the model can be differentiated in reverse mode: every model can (the
+        default nonlinear solver, kvaerno5chord, through ``flexjax.ReplayAdjoint``, whose
+        gradient costs about 4.5 simulations against 6 for the 13 forward tangents,
+        benchmarks/README.md)."""
+        return True
 
     @property
     def theta_mean(self) -> jnp.ndarray:
@@ -194,9 +195,8 @@ class Objective(eqx.Module):
 
 def value_and_grad(obj: Objective, make_f, *, has_aux: bool = False):
     """``jax.value_and_grad`` of the scalar ``make_f(forward_mode)`` in reverse mode where
-    ``obj``'s model allows it, else in forward mode (``jax.jacfwd``: one tangent per free
-    parameter, at most 13; through kvaerno5chord a gradient then costs about 10 forward
-    simulations, benchmarks/README.md)."""
+    ``obj``'s model allows it (every model: ``Objective.reverse_mode``), else in forward
+    mode (``jax.jacfwd``: one tangent per free parameter, at most 13)."""
     if obj.reverse_mode:
         return jax.value_and_grad(make_f(False), has_aux=has_aux)
     f = make_f(True)

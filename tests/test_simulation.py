@@ -196,9 +196,9 @@ def test_gradients_match_finite_differences(solver, mode):
         assert grads[k] == pytest.approx(fd, rel=2e-4, abs=1e-6 * abs(fd) + 1e-12), k
 
 
-def test_reverse_mode_through_the_default_solver_is_refused():
+def test_diffrax_reverse_mode_through_the_default_solver_is_refused():
     sc = goes8()
-    with pytest.raises(ValueError, match="forward mode only"):
+    with pytest.raises(ValueError, match="ReplayAdjoint"):
         fj.simulate(
             sc, 0.0, duration_s=1.0, fs_hz=50.0, adjoint=diffrax.RecursiveCheckpointAdjoint()
         )
