@@ -364,24 +364,7 @@ class Kvaerno5Chord(diffrax.AbstractImplicitSolver, diffrax.AbstractAdaptiveSolv
     def _attempt_state(self, terms, t0, t1, y0, args, f0, W, iterations, kappa):
         """One try at the step with the inverse iteration matrix ``W``: ``(y1, y_error,
         k0, k6, f1, ok, rate)``, ``f1`` the field at the last stage's previous iterate,
-        ``ok`` False if the iterations did not converge."""
-        ks, rate, biggest, f_last = self.stages(terms, t0, t1, y0, args, f0, W, iterations)
-        # The error left in a stage after its last iteration is about
-        # size * rate / (1 - rate), with the contraction rate measured where a stage made
-        # two iterations (the same matrix and step for every stage).
-        left = biggest * rate / (1 - rate)
-        ok = (rate < 1) & (left < kappa)
-        y1 = y0 + jnp.asarray(_B_SOL, dtype=y0.dtype) @ ks
-        y_error = jnp.asarray(_B_ERR, dtype=y0.dtype) @ ks
-        ok = ok & jnp.all(jnp.isfinite(y1))
-        return y1, y_error, ks[0], ks[6], f_last, ok, rate
-
-    def stages(self, terms, t0, t1, y0, args, f0, W, iterations):
-        """The seven stage increments ``k_i = h f(t_i, Y_i)`` of the step from ``(t0, y0)``
-        to ``t1`` by chord iterations with ``W``, from ``f0 = f(t0, y0)``: ``(ks (7, n),
-        rate, biggest, f1)``, ``rate`` the contraction rate, ``biggest`` the largest last
-        correction in the controller's weighted norm, ``f1`` the field at the last stage's
-        previous iterate.
+        ``ok`` False if the iterations did not converge.
 
         The six implicit stages are one ``lax.scan`` (one copy of the vector field in the
         compiled program, as diffrax's own stage loop); ``iterations`` is 1 (the second
@@ -426,7 +409,15 @@ class Kvaerno5Chord(diffrax.AbstractImplicitSolver, diffrax.AbstractAdaptiveSolv
         zero = jnp.zeros((), y0.dtype)
         xs = _stage_table(y0.dtype)
         (ks, rate, biggest, f_last), _ = jax.lax.scan(stage, (ks0, zero, zero, f0), xs)
-        return ks, rate, biggest, f_last
+        # The error left in a stage after its last iteration is about
+        # size * rate / (1 - rate), with the contraction rate measured where a stage made
+        # two iterations (the same matrix and step for every stage).
+        left = biggest * rate / (1 - rate)
+        ok = (rate < 1) & (left < kappa)
+        y1 = y0 + jnp.asarray(_B_SOL, dtype=y0.dtype) @ ks
+        y_error = jnp.asarray(_B_ERR, dtype=y0.dtype) @ ks
+        ok = ok & jnp.all(jnp.isfinite(y1))
+        return y1, y_error, ks[0], ks[6], f_last, ok, rate
 
     def step(self, terms, t0, t1, y0, args, solver_state, made_jump):
         f0 = jax.lax.cond(made_jump, lambda: terms.vf(t0, y0, args), lambda: solver_state.f0)

@@ -12,8 +12,8 @@ time of every accepted step (8 bytes a step) and the state after every
 ``checkpoint_every``-th one (the checkpoints: ``n`` floats each).
 
 **Backward pass**, segment by segment from the end. A segment's steps are replayed from its
-checkpoint at their recorded times: the stages by the same chord iterations as the forward
-pass, with a Jacobian evaluated at the segment's start and the iteration matrix
+checkpoint at their recorded times: each stage by one chord iteration from its predictor,
+with a Jacobian evaluated at the segment's start and the iteration matrix
 ``W = (I - h gamma J)^{-1}`` updated to each step size (``checkpoint_every`` states, stages
 and matrices are held at a time). Then the adjoint of each step, from the last one back:
 the discrete adjoint of the converged stage equations, not of the iterations. Stage ``i``
@@ -88,13 +88,6 @@ class ReplayAdjoint(eqx.Module):
                 "ReplayAdjoint needs checkpoint_every >= 1 and adjoint_iterations >= 1, got "
                 f"{self.checkpoint_every} and {self.adjoint_iterations}"
             )
-
-
-def _solver(config):
-    return Kvaerno5Chord(
-        root_finder=diffrax.VeryChord(rtol=config.rtol, atol=config.atol, norm=optx.rms_norm),
-        clip_stage_times=True,
-    )
 
 
 def _zero(t, y, args):
@@ -195,10 +188,8 @@ def _solve_bwd(
         return eqx.combine(unravel(p), static)(t, y, None)
 
     jumps = field.schedule.all_times() if motor else None
-    solver = _solver(config)
-    terms = diffrax.ODETerm(lambda t, y, args: f(t, y, flat))
     b_sol = jnp.asarray(_B_SOL, dtype=y0.dtype)
-    stage_index, a_rows, _, c_rows = _stage_table(y0.dtype)
+    stage_index, a_rows, p_rows, c_rows = _stage_table(y0.dtype)
     n_ts = ts.shape[0]
     last = n_accepted  # starts[last] is t_end
 
@@ -210,32 +201,50 @@ def _solve_bwd(
         t1 = jnp.where(valid, _step_end(starts[jnp.minimum(n + 1, last)], jumps), t0)
         return t0, t1, valid
 
+    def stages(t0, t1, y, W):
+        # One chord iteration per stage from the stage predictor, with no convergence
+        # test: the forward pass accepted this step, and its contraction rate (~1e-5 on
+        # the stepping problem) leaves the stages within that rate times the predictor's
+        # error of the converged ones.
+        h = t1 - t0
+        ks = jnp.zeros((7,) + y.shape, y.dtype).at[0].set(h * f(t0, y, flat))
+
+        def stage(ks, row):
+            i, a_row, p_row, c_i = row
+            ti = jnp.minimum(jnp.where(c_i == 1.0, t1, t0 + c_i * h), t1)
+            y_partial = y + a_row @ ks
+            k = p_row @ ks
+            k = k - W @ (k - h * f(ti, y_partial + _G * k, flat))
+            return ks.at[i].set(k), None
+
+        ks, _ = jax.lax.scan(stage, ks, (stage_index, a_rows, p_rows, c_rows))
+        return ks
+
     def replay(s):
-        """The states, stages and iteration matrices of the steps of segment ``s``."""
+        """The states, stages, iteration matrices and times of the steps of segment
+        ``s``."""
         n0 = s * every
         y_start = jnp.where(s == 0, y0, checkpoints[jnp.maximum(s - 1, 0)])
-        t_first = times(n0)[0]
+        t_first, t1_first, _ = times(n0)
         jac = jax.jacfwd(lambda y: f(t_first, y, flat))(y_start)
-        h_first = times(n0)[1] - t_first
-        W_first = _inverse(jac, h_first)
+        W_first = _inverse(jac, t1_first - t_first)
+        t_before = jnp.where(n0 == 0, -jnp.inf, times(jnp.maximum(n0 - 1, 0))[1])
 
         def one(carry, k):
-            y, W = carry
+            y, W, t_prev_end = carry
             t0, t1, valid = times(n0 + k)
-            h = t1 - t0
-            W = _iteration_inverse(jac, h, W)
-            f0 = f(t0, y, flat)
-            ks, _, _, _ = solver.stages(terms, t0, t1, y, None, f0, W, 1)
+            W = _iteration_inverse(jac, t1 - t0, W)
+            ks = stages(t0, t1, y, W)
             y1 = jnp.where(valid, y + b_sol @ ks, y)
-            return (y1, W), (y, ks, W)
+            return (y1, W, t1), (y, ks, W, t0, t1, t_prev_end, valid)
 
-        _, rec = jax.lax.scan(one, (y_start, W_first), jnp.arange(every))
+        _, rec = jax.lax.scan(one, (y_start, W_first, t_before), jnp.arange(every))
         return rec
 
-    def samples(n, t0, t1, j):
-        """Cotangents of ``y_n, y_{n+1}, k_0, k_6`` from the samples saved in step ``n``:
-        ``ts[j], ts[j-1], ...`` down to the end of step ``n - 1``."""
-        t_before = jnp.where(n == 0, -jnp.inf, times(jnp.maximum(n - 1, 0))[1])
+    def samples(t_before, t0, t1, j):
+        """Cotangents of ``y_n, y_{n+1}, k_0, k_6`` from the samples saved in the step
+        ``(t0, t1]``: ``ts[j], ts[j-1], ...`` down to the end of the step before,
+        ``t_before``."""
         zero = jnp.zeros_like(y0)
 
         def cond(c):
@@ -253,10 +262,9 @@ def _solve_bwd(
 
     def adjoint_step(carry, inp):
         lam, pbar, j = carry
-        n, y, ks, W = inp
-        t0, t1, valid = times(n)
+        y, ks, W, t0, t1, t_before, valid = inp
         h = t1 - t0
-        j_new, a0, a1, b0, b1 = samples(n, t0, t1, j)
+        j_new, a0, a1, b0, b1 = samples(t_before, t0, t1, j)
         lam_end = lam + a1
         kappa = b_sol[:, None] * lam_end[None, :]
         kappa = kappa.at[0].add(b0).at[6].add(b1)
@@ -289,11 +297,7 @@ def _solve_bwd(
 
     def segment(carry):
         s, lam, pbar, j = carry
-        ys_seg, ks_seg, W_seg = replay(s)
-        n = s * every + jnp.arange(every)
-        (lam, pbar, j), _ = jax.lax.scan(
-            adjoint_step, (lam, pbar, j), (n, ys_seg, ks_seg, W_seg), reverse=True
-        )
+        (lam, pbar, j), _ = jax.lax.scan(adjoint_step, (lam, pbar, j), replay(s), reverse=True)
         return s - 1, lam, pbar, j
 
     n_segments = (n_accepted + every - 1) // every
