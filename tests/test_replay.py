@@ -133,13 +133,19 @@ def test_objective_gradient_in_reverse_mode_matches_forward_mode():
     from helpers import goes8
     from test_fit import _linear_record
 
-    from identify.fit import FitOptions, build_problem
+    from identify.fit import FitOptions, GlobalSearch, build_problem
     from identify.loss import LossSettings
     from identify.objective import value_and_grad
 
     sc = goes8(variant="table5", theta_deg=0.0)
     _, rec = _linear_record(sc, 0.0, 10.24, 50.0, 0.0, seed=1)
-    opts = FitOptions(theta_deg=0.0, free=FREE, model="nonlinear")
+    opts = FitOptions(
+        theta_deg=0.0,
+        free=FREE,
+        model="nonlinear",
+        loss="welch",
+        global_search=GlobalSearch(enabled=False),
+    )
     obj = build_problem(rec, sc, opts, settings=LossSettings(nperseg=256)).objective
     assert obj.reverse_mode
 
