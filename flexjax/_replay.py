@@ -8,8 +8,8 @@ pass cannot drift: it differentiates the sequence of accepted steps that the for
 recorded, and nothing decides a step size again.
 
 **Forward pass.** One ``diffeqsolve``, as without derivatives, which also saves the start
-time of every accepted step (8 bytes a step) and the state after every
-``checkpoint_every``-th one (the checkpoints: ``n`` floats each).
+time of every accepted step and the state after every ``checkpoint_every``-th one (the
+checkpoints).
 
 **Backward pass**, segment by segment from the end. A segment's steps are replayed from its
 checkpoint at their recorded times: each stage by one chord iteration from its predictor,
@@ -72,9 +72,11 @@ class ReplayAdjoint(eqx.Module):
 
     **Arguments:**
 
-    - `checkpoint_every`: accepted steps between two saved states. Memory: ``n`` floats per
-      checkpoint and 8 bytes per step in the forward pass, and ``checkpoint_every`` times
-      ``n (n + 8)`` floats in the backward pass (``n = 29`` for GOES-8: 5 kB a step).
+    - `checkpoint_every`: accepted steps between two saved states. Memory: in the forward
+      pass ``n`` floats per checkpoint and one float per step, in buffers sized for
+      ``SolverConfig.max_steps`` (8 MB at the default 500 000); in the backward pass
+      ``checkpoint_every`` times ``n (n + 8)`` floats (``n = 29`` for GOES-8: 8.6 kB a
+      step, 0.55 MB for the default 64).
     - `adjoint_iterations`: iterations of each stage's cotangent equation with the state's
       iteration matrix (default 2; each is one vector-Jacobian product of the field).
     """
