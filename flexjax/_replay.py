@@ -60,8 +60,8 @@ import jax.numpy as jnp
 import jax.tree_util as jtu
 import optimistix as optx
 
-from ._esdirk import _B_SOL, _G, Kvaerno5Chord, _inverse, _iteration_inverse, _stage_table
-from ._sensitivity import _controller
+from ._esdirk import _B_SOL, _G, _inverse, _iteration_inverse, _stage_table
+from ._sensitivity import _diffeqsolve
 
 
 class ReplayAdjoint(eqx.Module):
@@ -107,18 +107,17 @@ def _forward(field, y0, t_start, ts, *, t_end, config, motor, every):
             diffrax.SubSaveAt(steps=every),
         ]
     )
-    sol = diffrax.diffeqsolve(
+    sol = _diffeqsolve(
         diffrax.ODETerm(field),
-        Kvaerno5Chord(clip_stage_times=True),
-        t0=t_start,
-        t1=t_end,
-        dt0=config.dt0,
-        y0=y0,
-        saveat=saveat,
-        stepsize_controller=_controller(config, jumps, optx.rms_norm),
-        max_steps=config.max_steps,
+        y0,
+        t_start,
+        t_end,
+        ts,
+        config=config,
+        jumps=jumps,
+        norm=optx.rms_norm,
         adjoint=diffrax.ForwardMode(),
-        throw=False,
+        saveat=saveat,
     )
     outputs = (
         sol.ys[0],

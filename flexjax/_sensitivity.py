@@ -131,7 +131,11 @@ def _controller(config, jumps, norm):
     return controller
 
 
-def _diffeqsolve(term, y0, t_start, t_end, ts, *, config, jumps, norm, adjoint, iterations=1):
+def _diffeqsolve(
+    term, y0, t_start, t_end, ts, *, config, jumps, norm, adjoint, iterations=1, saveat=None
+):
+    """``Kvaerno5Chord(clip_stage_times=True)`` with the PID controller of ``config``,
+    saved at ``ts`` (or as ``saveat`` says)."""
     return diffrax.diffeqsolve(
         term,
         Kvaerno5Chord(clip_stage_times=True, tangent_iterations=iterations),
@@ -139,7 +143,7 @@ def _diffeqsolve(term, y0, t_start, t_end, ts, *, config, jumps, norm, adjoint, 
         t1=t_end,
         dt0=config.dt0,
         y0=y0,
-        saveat=diffrax.SaveAt(ts=ts),
+        saveat=diffrax.SaveAt(ts=ts) if saveat is None else saveat,
         stepsize_controller=_controller(config, jumps, norm),
         max_steps=config.max_steps,
         adjoint=adjoint,
