@@ -126,14 +126,6 @@ class Objective(eqx.Module):
         return self.model == "nonlinear" and w is not None and self.duration_s > w
 
     @property
-    def reverse_mode(self) -> bool:
-        """Whether the model can be differentiated in reverse mode: every model can (the
-        default nonlinear solver, kvaerno5chord, through ``flexjax.ReplayAdjoint``, whose
-        gradient costs about 4.5 simulations against 6 for the 13 forward tangents,
-        benchmarks/README.md)."""
-        return True
-
-    @property
     def theta_mean(self) -> jnp.ndarray:
         """The commanded array angle at the middle of the simulated record [rad], (1,)."""
         sc = self.space.base
@@ -194,22 +186,12 @@ class Objective(eqx.Module):
 
 
 def value_and_grad(obj: Objective, make_f, *, has_aux: bool = False):
-    """``jax.value_and_grad`` of the scalar ``make_f(forward_mode)`` in reverse mode where
-    ``obj``'s model allows it (every model: ``Objective.reverse_mode``), else in forward
-    mode (``jax.jacfwd``: one tangent per free parameter, at most 13)."""
-    if obj.reverse_mode:
-        return jax.value_and_grad(make_f(False), has_aux=has_aux)
-    f = make_f(True)
-
-    def vg(u):
-        def with_value(u):
-            out = f(u)
-            return (out[0], out) if has_aux else (out, out)
-
-        grad, out = jax.jacfwd(with_value, has_aux=True)(u)
-        return out, grad
-
-    return vg
+    """``jax.value_and_grad`` of the scalar ``make_f(forward_mode=False)``: reverse mode,
+    which every model allows (the default nonlinear solver, kvaerno5chord, through
+    ``flexjax.ReplayAdjoint``: a gradient in 4.8 simulations on 80 s against 6.2 for the
+    13 forward tangents, benchmarks/README.md)."""
+    del obj  # every model of an Objective is differentiable in reverse mode
+    return jax.value_and_grad(make_f(False), has_aux=has_aux)
 
 
 def mass_matrix_ok(sc: fj.Spacecraft, theta0) -> jnp.ndarray:

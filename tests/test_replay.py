@@ -147,7 +147,6 @@ def test_objective_gradient_in_reverse_mode_matches_forward_mode():
         global_search=GlobalSearch(enabled=False),
     )
     obj = build_problem(rec, sc, opts, settings=LossSettings(nperseg=256)).objective
-    assert obj.reverse_mode
 
     def make_f(forward_mode):
         def f(u):
