@@ -86,3 +86,50 @@ def test_step_compiled_ahead_reports_a_failed_compilation_and_falls_back():
     assert isinstance(ahead.error, ValueError)
     with pytest.raises(ValueError, match="no model"):
         ahead(blank_state(jnp.zeros(2), 2))
+
+
+def test_value_and_jacobian_is_the_residual_and_the_analytic_jacobian():
+    from identify.fit._lm import value_and_jacobian
+
+    u = jnp.array([-1.2, 1.0])
+    r, J, ok = value_and_jacobian(rosenbrock, u)
+    np.testing.assert_allclose(np.asarray(r), [10.0 * (1.0 - 1.44), 2.2], rtol=1e-15)
+    np.testing.assert_allclose(np.asarray(J), [[-20.0 * -1.2, 10.0], [-1.0, 0.0]], rtol=1e-15)
+    assert bool(ok)
+
+
+def test_jacobian_with_the_proposal_takes_the_same_steps():
+    """Residual and Jacobian from one pass at every proposal: the same path as the
+    Jacobian after an accepted step, rejected steps included, and the same minimum."""
+    s_a = lm_init(rosenbrock, jnp.array([-1.2, 1.0]), 1e-3, 2.0, 0.5, jacobian_with_proposal=True)
+    s_b = lm_init(rosenbrock, jnp.array([-1.2, 1.0]), 1e-3, 2.0, 0.5)
+    rejected = 0
+    for _ in range(60):
+        s_a = lm_step(rosenbrock, s_a, 0.5, True)
+        s_b = lm_step(rosenbrock, s_b, 0.5)
+        rejected += not bool(s_b.accepted)
+        assert bool(s_a.accepted) == bool(s_b.accepted)
+        for a, b in zip(jax.tree_util.tree_leaves(s_a), jax.tree_util.tree_leaves(s_b)):
+            np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-12, atol=1e-14)
+    assert rejected > 0  # the comparison covered rejected steps
+    np.testing.assert_allclose(np.asarray(s_a.u), [1.0, 1.0], atol=1e-8)
+    # A proposal into the invalid half plane keeps the Jacobian of the current point.
+    s = lm_init(half_plane, jnp.array([0.3, 0.0]), 1e-6, 2.0, 1.0, jacobian_with_proposal=True)
+    s2 = lm_step(half_plane, s, 1.0, True)  # the Gauss-Newton step goes to u[0] = 1.0
+    assert not bool(s2.accepted)
+    np.testing.assert_array_equal(np.asarray(s2.J), np.asarray(s.J))
+    np.testing.assert_array_equal(np.asarray(s2.u), np.asarray(s.u))
+
+
+def test_steps_compiled_ahead_one_after_the_other():
+    from identify.fit._lm import StepAhead
+
+    first = StepAhead(rosenbrock, 2, 0.5)
+    second = StepAhead(rosenbrock, 2, 0.5, True, after=first)
+    s = lm_init(rosenbrock, jnp.array([-1.2, 1.0]), 1e-3, 2.0, 0.5, second)
+    assert first.ready and second.ready and second.error is None
+    s_b = lm_init(rosenbrock, jnp.array([-1.2, 1.0]), 1e-3, 2.0, 0.5, jacobian_with_proposal=True)
+    for _ in range(10):
+        s, s_b = second(s), lm_step(rosenbrock, s_b, 0.5, True)
+    for a, b in zip(jax.tree_util.tree_leaves(s), jax.tree_util.tree_leaves(s_b)):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))

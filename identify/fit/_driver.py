@@ -156,10 +156,16 @@ class _Fit:
         n = self.problem.space.n_free
         u = jnp.asarray(ck.u) if ck else jnp.zeros(n)
         main = stepper_for(obj, opts, opts.method)
+        stages = (["warm"] if opts.uses_warm_start else []) + ["main"]
+        if ck and ck.stage == "main":
+            stages = ["main"]
+        warm = stepper_for(with_model(obj, "linear"), opts, "lm") if "warm" in stages else None
+        # The steps of the warm stage, then of the main stage, compile on the second core
+        # while the start misfit and the global stage run on the first.
+        if warm is not None:
+            warm.compile_ahead()
         if hasattr(main, "compile_ahead"):
-            # The main stage's step compiles on the second core while the start misfit,
-            # the global stage and the warm stage run on the first.
-            main.compile_ahead()
+            main.compile_ahead(after=warm)
         if not ck:
             m0, ok0 = obj.data_misfit(u)
             if not bool(ok0):
@@ -193,17 +199,13 @@ class _Fit:
                         else ""
                     ),
                 )
-        stages = (["warm"] if opts.uses_warm_start else []) + ["main"]
-        if ck and ck.stage == "main":
-            stages = ["main"]
         reason = "iteration limit"
         for stage in stages:
             resume = ck if ck and ck.stage == stage else None
             if stage == "warm":
-                lin = with_model(obj, "linear")
                 state, info, reason = self._stage(
-                    stepper_for(lin, opts, "lm"),
-                    lin,
+                    warm,
+                    warm.obj,
                     "warm",
                     u,
                     opts.warm_start.max_iter,

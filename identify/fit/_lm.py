@@ -60,6 +60,20 @@ def jacobian(fun, u):
     return jax.jacfwd(f)(u)
 
 
+def value_and_jacobian(fun, u):
+    """``(r, J, ok)`` of ``fun(u)`` with its forward-mode Jacobian, from one pass: the
+    tangents' simulation carries the state, so the residual comes with the Jacobian for
+    the cost of the Jacobian alone (:func:`jacobian` and a separate ``fun(u)`` simulate
+    the state twice)."""
+
+    def f(x):
+        r, ok = fun(x, forward_mode=True)
+        return r, (r, ok)
+
+    J, (r, ok) = jax.jacfwd(f, has_aux=True)(u)
+    return r, J, ok
+
+
 def blank_state(u, m: int, mu0=1e-3, nu0=2.0) -> LMState:
     """The state :func:`lm_step` turns into the state at ``u`` (:func:`lm_init`): zero
     Jacobian and infinite cost, so that the step is zero and accepted. ``u`` is (..., n)
@@ -88,33 +102,57 @@ def started(s: LMState, blank: LMState) -> LMState:
     return eqx.tree_at(lambda t: (t.mu, t.nu, t.accepted), s, (blank.mu, blank.nu, blank.accepted))
 
 
-def lm_init(fun, u, mu0=1e-3, nu0=2.0, max_step: float = 1.0, step: Callable | None = None):
+def lm_init(
+    fun,
+    u,
+    mu0=1e-3,
+    nu0=2.0,
+    max_step: float = 1.0,
+    step: Callable | None = None,
+    jacobian_with_proposal: bool = False,
+):
     """The state at ``u``: residual, Jacobian, damping ``mu0`` and growth factor ``nu0``
     (given when resuming from a checkpoint).
 
     Computed as one :func:`lm_step` from :func:`blank_state`, so that a stage compiles one
     function, not two: for the nonlinear model each is a simulation with its forward-mode
     Jacobian, tens of seconds of XLA compilation. Pass the ``max_step`` the stage's steps
-    use (a static argument of :func:`lm_step`), and as ``step`` the stage's own
-    ``state -> state`` (e.g. a :class:`StepAhead`) if it has one. An invalid start point
-    stays one: ``ok`` False, infinite cost, zero Jacobian."""
+    and ``jacobian_with_proposal`` the stage's steps use (static arguments of
+    :func:`lm_step`), and as ``step`` the stage's own ``state -> state`` (e.g. a
+    :class:`StepAhead`) if it has one. An invalid start point stays one: ``ok`` False,
+    infinite cost, zero Jacobian."""
     u = jnp.asarray(u)
     m = jax.eval_shape(lambda x: fun(x)[0], u).shape[0]
     blank = blank_state(u, m, mu0, nu0)
-    s = step(blank) if step is not None else lm_step(fun, blank, max_step)
+    if step is not None:
+        s = step(blank)
+    else:
+        s = lm_step(fun, blank, max_step, jacobian_with_proposal)
     return started(s, blank)
 
 
 @eqx.filter_jit
-def lm_step(fun, s: LMState, max_step: float = 1.0) -> LMState:
-    """One damped Gauss-Newton step from ``s``, accepted or rejected (module docstring)."""
+def lm_step(
+    fun, s: LMState, max_step: float = 1.0, jacobian_with_proposal: bool = False
+) -> LMState:
+    """One damped Gauss-Newton step from ``s``, accepted or rejected (module docstring).
+
+    With ``jacobian_with_proposal`` the proposal's residual and Jacobian come from one
+    forward-mode pass ([`value_and_jacobian`][]), kept if the step is accepted: the
+    compiled step holds one simulation instead of two (for the nonlinear model, seconds
+    of XLA compilation) and an accepted step costs the Jacobian alone, a rejected one the
+    Jacobian instead of a simulation. For a stage that rarely rejects (the main stage,
+    after the warm start); otherwise the Jacobian follows an accepted step."""
     g = s.J.T @ s.r
     H = s.J.T @ s.J
     scale = jnp.maximum(jnp.max(jnp.diag(H)), 1e-12)
     delta = jnp.linalg.solve(H + s.mu * scale * jnp.eye(H.shape[0]), -g)
     delta = delta * jnp.minimum(1.0, max_step / jnp.maximum(jnp.max(jnp.abs(delta)), 1e-300))
     u_new = s.u + delta
-    r_new, ok_new = fun(u_new)
+    if jacobian_with_proposal:
+        r_new, J_new, ok_new = value_and_jacobian(fun, u_new)
+    else:
+        r_new, ok_new = fun(u_new)
     cost_new = 0.5 * r_new @ r_new
     pred = -(g @ delta + 0.5 * delta @ H @ delta)
     rho = (s.cost - cost_new) / jnp.maximum(pred, 1e-300)
@@ -124,7 +162,10 @@ def lm_step(fun, s: LMState, max_step: float = 1.0) -> LMState:
     nu = jnp.where(accept, 2.0, 2.0 * s.nu)
     u = jnp.where(accept, u_new, s.u)
     r = jnp.where(accept, r_new, s.r)
-    J = jax.lax.cond(jnp.any(accept), lambda: jacobian(fun, u), lambda: s.J)
+    if jacobian_with_proposal:
+        J = jnp.where(accept, J_new, s.J)
+    else:
+        J = jax.lax.cond(jnp.any(accept), lambda: jacobian(fun, u), lambda: s.J)
     g_new = J.T @ r
     return LMState(
         u=u,
@@ -138,6 +179,9 @@ def lm_step(fun, s: LMState, max_step: float = 1.0) -> LMState:
         invalid_proposal=~ok_new,
         grad_norm=jnp.max(jnp.abs(g_new)),
     )
+
+
+AHEAD_THREAD_NAME = "identify-lm-step-ahead"
 
 
 class StepAhead:
@@ -155,31 +199,49 @@ class StepAhead:
     Calling it waits for the compilation (and is interruptible: Ctrl-C reaches the
     caller). If the compilation failed, or a state of other shapes or dtypes comes, the
     call falls back to :func:`lm_step`, which compiles (or raises) as it always would.
-    The thread is a daemon: an interrupted fit does not wait for it.
+    The thread is a daemon: an interrupted fit does not wait for it (and the command line
+    ends the process without the interpreter's shutdown while one is alive, which XLA's
+    frames in the thread would abort: ``identify.cli.main``).
 
     **Arguments:**
 
     - `fun`: ``fun(u) -> (r, ok)``, as for :func:`lm_step`.
     - `n`: the length of ``u``.
-    - `max_step`: the stage's step cap (static in :func:`lm_step`).
+    - `max_step`, `jacobian_with_proposal`: the stage's static arguments of
+      :func:`lm_step`.
+    - `after`: another ``StepAhead`` to wait for before compiling (one compilation at a
+      time beside the caller's work: the stage needed first is compiled first).
     """
 
-    def __init__(self, fun, n: int, max_step: float = 1.0):
+    def __init__(
+        self,
+        fun,
+        n: int,
+        max_step: float = 1.0,
+        jacobian_with_proposal: bool = False,
+        after: StepAhead | None = None,
+    ):
         self.fun, self.max_step = fun, max_step
+        self.jacobian_with_proposal = jacobian_with_proposal
+        self.after = after
         self._compiled = None
         self.error: BaseException | None = None
         self._done = threading.Event()
         self._thread = threading.Thread(
-            target=self._compile, args=(n,), name="identify-lm-step-ahead", daemon=True
+            target=self._compile, args=(n,), name=AHEAD_THREAD_NAME, daemon=True
         )
         self._thread.start()
 
     def _compile(self, n: int) -> None:
+        if self.after is not None:
+            self.after._done.wait()
         try:
             u = jnp.zeros(n, dtype=jnp.float64)
             m = jax.eval_shape(lambda x: self.fun(x)[0], u).shape[0]
             blank = blank_state(u, m)
-            self._compiled = lm_step.lower(self.fun, blank, self.max_step).compile()
+            self._compiled = lm_step.lower(
+                self.fun, blank, self.max_step, self.jacobian_with_proposal
+            ).compile()
         except Exception as e:  # reported through `error`; the call falls back
             self.error = e
         finally:
@@ -195,7 +257,7 @@ class StepAhead:
             pass  # short waits, so that a signal reaches the main thread promptly
         if self._compiled is not None:
             try:
-                return self._compiled(self.fun, s, self.max_step)
+                return self._compiled(self.fun, s, self.max_step, self.jacobian_with_proposal)
             except TypeError:
                 pass  # a state of other shapes or dtypes than the blank one compiled for
-        return lm_step(self.fun, s, self.max_step)
+        return lm_step(self.fun, s, self.max_step, self.jacobian_with_proposal)

@@ -56,12 +56,22 @@ class LMStepper:
 
     def __init__(self, obj: Objective, opts: FitOptions):
         self.obj, self.max_step = obj, opts.lm.max_step
+        # The nonlinear model's proposals are rarely rejected once the warm stage has run,
+        # and its simulation is the dear part of a step: residual and Jacobian in one pass.
+        self.jacobian_with_proposal = obj.model == "nonlinear"
         self._ahead: StepAhead | None = None
 
-    def compile_ahead(self) -> None:
+    def compile_ahead(self, after: LMStepper | None = None) -> None:
         """Start compiling this stage's step in a background thread (:class:`StepAhead`),
-        for a stage that runs after other work."""
-        self._ahead = StepAhead(self.obj.stacked, self.obj.space.n_free, self.max_step)
+        for a stage that runs after other work; with `after`, once that stepper's
+        compilation has ended."""
+        self._ahead = StepAhead(
+            self.obj.stacked,
+            self.obj.space.n_free,
+            self.max_step,
+            self.jacobian_with_proposal,
+            after=None if after is None else after._ahead,
+        )
 
     def init(self, u, optimiser: dict[str, Any]) -> LMState:
         saved = optimiser.get("state")
@@ -86,12 +96,20 @@ class LMStepper:
         # recompile for every value.
         mu0 = jnp.asarray(optimiser["mu"], dtype=jnp.float64)
         nu0 = jnp.asarray(optimiser.get("nu", 2.0), dtype=jnp.float64)
-        return lm_init(self.obj.stacked, jnp.asarray(u), mu0, nu0, self.max_step, self._ahead)
+        return lm_init(
+            self.obj.stacked,
+            jnp.asarray(u),
+            mu0,
+            nu0,
+            self.max_step,
+            self._ahead,
+            self.jacobian_with_proposal,
+        )
 
     def step(self, s: LMState) -> LMState:
         if self._ahead is not None:
             return self._ahead(s)
-        return lm_step(self.obj.stacked, s, self.max_step)
+        return lm_step(self.obj.stacked, s, self.max_step, self.jacobian_with_proposal)
 
     def info(self, s: LMState, previous: StepInfo | None) -> StepInfo:
         acc = bool(s.accepted)
