@@ -50,6 +50,29 @@ def _raise_terminated(signum, frame):
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run one sub-command; returns its exit code (the process's, for ``argv=None``)."""
+    rc = _run(argv)
+    if argv is None and _compiling_in_background():
+        # An interrupted or failed fit can leave a step compiling in a daemon thread
+        # (identify.fit._lm.StepAhead). When XLA hands that thread back to Python during
+        # the interpreter's shutdown, Python ends it by unwinding its C++ frames, which
+        # aborts the process ("terminate called ..."). Everything is written by now:
+        # flush and end the process without the shutdown.
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(rc)
+    return rc
+
+
+def _compiling_in_background() -> bool:
+    import threading
+
+    lm = sys.modules.get("identify.fit._lm")
+    name = getattr(lm, "AHEAD_THREAD_NAME", None)
+    return name is not None and any(t.name == name and t.is_alive() for t in threading.enumerate())
+
+
+def _run(argv: list[str] | None) -> int:
     from identify._errors import FitFailed, ResourceError, Terminated, UserError
     from identify._runtime import setup_jax
     from identify.commands._args import join_dash_values

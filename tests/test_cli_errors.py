@@ -313,3 +313,42 @@ def test_resume_without_checkpoint_starts_afresh(T):
         assert fit["relative_standard_errors"][name] is None, name
     se = fit["standard_errors"]["f_T1_hz"]
     assert se is not None and np.isfinite(se) and se > 0
+
+
+_EXIT_WHILE_COMPILING = """
+import sys, time
+import identify.cli as cli
+from identify._runtime import setup_jax
+setup_jax()
+import jax.numpy as jnp
+from identify.fit._lm import StepAhead
+
+def slow(u, *, forward_mode=False):
+    x = u
+    for _ in range(400):  # a graph that takes seconds to compile
+        x = jnp.sin(x) * 1.0001 + jnp.cos(x[::-1])
+    return jnp.stack([x[0], x[1]]), jnp.asarray(True)
+
+def interrupted(argv):
+    StepAhead(slow, 2)
+    time.sleep(3.0)  # the compilation is in flight, and ends during the shutdown
+    print("written", flush=True)
+    return 130
+
+cli._run = interrupted
+sys.exit(cli.main())
+"""
+
+
+def test_exit_while_a_step_compiles_ahead_is_the_commands_exit_code(tmp_path):
+    """A fit interrupted while its next stage's step still compiles in the background
+    (identify.fit._lm.StepAhead) exits with its own code and output; ended by the
+    interpreter's shutdown instead, the thread aborts the process (SIGABRT, code 134)."""
+    script = tmp_path / "exit_while_compiling.py"
+    script.write_text(_EXIT_WHILE_COMPILING)
+    p = subprocess.run(
+        [sys.executable, str(script)], cwd=ROOT, capture_output=True, text=True, timeout=300
+    )
+    assert p.returncode == 130, p.stderr
+    assert p.stdout == "written\n"
+    assert "terminate called" not in p.stderr, p.stderr
