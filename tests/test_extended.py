@@ -150,7 +150,7 @@ def test_fit_uses_the_extension_only_beyond_its_window():
 
     with pytest.raises(UserError, match="nonlinear_window_s"):
         FitOptions(theta_deg=0.0, nonlinear_window_s=5.0)
-    assert FitOptions(theta_deg=0.0).nonlinear_window_s == 90.0
+    assert FitOptions(theta_deg=0.0).nonlinear_window_s == 20.0
     fields = {f.name: None for f in dataclasses.fields(Objective)}
     fields.update(model="nonlinear", duration_s=600.0, fs_hz=100.0, nonlinear_window_s=90.0)
     assert Objective(**fields).extended

@@ -175,7 +175,7 @@ class FitOptions(eqx.Module):
     loss: str = "lines"
     prior_width: float = 3.0
     sim_duration_s: float | None = None
-    nonlinear_window_s: float | None = 90.0
+    nonlinear_window_s: float | None = 20.0
     stopping: Stopping = eqx.field(default_factory=Stopping)
     warm_start: WarmStart = eqx.field(default_factory=WarmStart)
     global_search: GlobalSearch = eqx.field(default_factory=GlobalSearch)
