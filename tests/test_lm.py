@@ -133,3 +133,31 @@ def test_steps_compiled_ahead_one_after_the_other():
         s, s_b = second(s), lm_step(rosenbrock, s_b, 0.5, True)
     for a, b in zip(jax.tree_util.tree_leaves(s), jax.tree_util.tree_leaves(s_b)):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+
+
+def test_fits_in_chunks_are_the_fits_in_one_batch():
+    """The global stage and the profile check run their fits in chunks of one compiled
+    step (identify.fit._global._run_lm): each row's fit is the same whatever the chunk."""
+    import equinox as eqx
+
+    from identify.fit._global import _run_lm, chunk_rows
+
+    class Held(eqx.Module):
+        held: jnp.ndarray
+        free_mask: jnp.ndarray
+
+        def __call__(self, u, *, forward_mode=False):
+            return rosenbrock(jnp.where(self.free_mask, u, self.held))
+
+    U0 = jax.random.normal(jax.random.PRNGKey(3), (7, 2)) + jnp.array([-1.0, 1.0])
+    masks = jnp.ones((7, 2), dtype=bool).at[2, 1].set(False)
+    model = Held(jnp.zeros(2), jnp.ones(2, dtype=bool))
+    whole = _run_lm(model, U0, U0, masks, 8, 0.5)
+    for chunk in (3, 7, 1):
+        parts = _run_lm(model, U0, U0, masks, 8, 0.5, chunk)
+        for a, b in zip(parts, whole):
+            np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-13, atol=1e-15)
+    assert float(whole[0][2, 1]) == float(U0[2, 1])  # the held entry stayed
+    assert whole[3].shape == (7,) and bool(jnp.all(whole[3] > 0))  # each fit's damping
+    assert chunk_rows(164, 13) == 28 and chunk_rows(20, 13) == 20 and chunk_rows(4, 13) == 4
+    assert chunk_rows(53, 13) >= 26

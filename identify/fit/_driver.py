@@ -231,7 +231,11 @@ class _Fit:
                 self._checkpoint(u, 0, {"mu": 10 * self.warm["final_mu"]})
                 ck = None
             else:
-                mu0 = 10 * self.warm["final_mu"] if self.warm else opts.lm.mu0
+                mu0 = opts.lm.mu0
+                if self.warm:
+                    mu0 = 10 * self.warm["final_mu"]
+                elif (self.glob or {}).get("best_mu") is not None:
+                    mu0 = min(opts.lm.mu0, 10 * self.glob["best_mu"])
                 state, info, reason = self._stage(
                     main,
                     obj,

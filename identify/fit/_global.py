@@ -84,19 +84,56 @@ def start_points(obj: Objective, count: int, seed: int, spread=None) -> jnp.ndar
     return jnp.concatenate([fixed, draws])
 
 
-def _run_lm(model: HeldResiduals, U0, held, mask, iterations: int, max_step: float):
+def chunk_rows(rows: int, n_free: int) -> int:
+    """Rows of every batch of fits that the global stage of ``rows`` fits (grid points
+    times starts) and the profile check after it run (:func:`_run_lm`): a few equal
+    chunks of the global stage, each at least ``2 n_free`` rows, so that the profile
+    check's refits (two per parameter) are one chunk of the same compiled step. 28 for
+    the default 164 fits and 13 free parameters (6 chunks, 4 rows of padding)."""
+    m = 2 * n_free
+    if rows <= m:
+        return rows
+    return math.ceil(rows / (rows // m))
+
+
+def _run_lm(
+    model: HeldResiduals,
+    U0,
+    held,
+    mask,
+    iterations: int,
+    max_step: float,
+    chunk: int | None = None,
+):
     """``iterations`` LM steps from every row of ``U0``, one after another in one
-    executable; ``held`` and ``mask`` (the entries each fit may move) per row, (B, n), or
-    ``mask`` (n,) for all. Returns (u, cost, ok)."""
+    executable per ``chunk`` rows (default all; the last chunk is padded with copies of
+    the first row); ``held`` and ``mask`` (the entries each fit may move) per row, (B, n),
+    or ``mask`` (n,) for all. Each row's fit is the same whatever
+    the chunk: the rows run one after another (``lax.map``), not batched. Returns (u, cost,
+    ok, mu), ``mu`` each fit's final damping."""
+    U0 = jnp.asarray(U0)
+    rows = U0.shape[0]
+    held = jnp.broadcast_to(jnp.asarray(held), U0.shape)
     masks = jnp.broadcast_to(jnp.asarray(mask), U0.shape)
+    chunk = rows if chunk is None else chunk
+    pad = -rows % chunk
+    if pad:
+        U0, held, masks = (
+            jnp.concatenate([x, jnp.repeat(x[:1], pad, axis=0)]) for x in (U0, held, masks)
+        )
     # The start is one step from a blank state (:func:`identify.fit._lm.lm_init`): one
     # compiled function for the whole stage.
     m = jax.eval_shape(lambda u: model(u)[0], U0[0]).shape[0]
-    blank = blank_state(U0, m)
-    S = started(_step(model, blank, held, masks, max_step), blank)
-    for _ in range(iterations):
-        S = _step(model, S, held, masks, max_step)
-    return S.u, S.cost, S.ok
+    out = []
+    for k in range(0, rows + pad, chunk):
+        c = slice(k, k + chunk)
+        blank = blank_state(U0[c], m)
+        S = started(_step(model, blank, held[c], masks[c], max_step), blank)
+        for _ in range(iterations):
+            S = _step(model, S, held[c], masks[c], max_step)
+        out.append((S.u, S.cost, S.ok, S.mu))
+    u, cost, ok, mu = (jnp.concatenate(x)[:rows] for x in zip(*out))
+    return u, cost, ok, mu
 
 
 def _with(model, h, mask):
@@ -143,11 +180,12 @@ def global_search(obj: Objective, opts: FitOptions) -> tuple[jnp.ndarray, dict[s
         U0 = U0.at[:, jf].set(fcol)
         held = held.at[:, jf].set(fcol)
         mask = mask.at[jf].set(False)
-    u1, c1, ok1 = _run_lm(model, U0, held, mask, g.iterations, opts.lm.max_step)
+    chunk = chunk_rows(n_grid * n_starts, n)
+    u1, c1, ok1, _ = _run_lm(model, U0, held, mask, g.iterations, opts.lm.max_step, chunk)
     profile_cost = np.where(np.asarray(ok1), np.asarray(c1), np.inf).reshape(n_grid, n_starts)
     # Release: every profile end point, all parameters free.
     mask_all = jnp.ones(n, dtype=bool)
-    u2, c2, ok2 = _run_lm(model, u1, held, mask_all, g.iterations, opts.lm.max_step)
+    u2, c2, ok2, mu2 = _run_lm(model, u1, held, mask_all, g.iterations, opts.lm.max_step, chunk)
     cost = np.where(np.asarray(ok2), np.asarray(c2), np.inf)
     u2, cost, negated = canonical_signs(obj, np.asarray(u2), cost)
     if not np.any(np.isfinite(cost)):
@@ -185,6 +223,9 @@ def global_search(obj: Objective, opts: FitOptions) -> tuple[jnp.ndarray, dict[s
         "runner_up_objective": float(basins[1]["objective"]) if len(basins) > 1 else None,
         "reached_best": int(best["count"]),
         "best_values": {nm: float(x) for nm, x in zip(free, x_best)},
+        # The damping the best fit ended with: the main stage starts from it (times 10),
+        # as after a warm stage; from the default damping it crawls along weak directions.
+        "best_mu": float(np.asarray(mu2)[best["index"]]),
         "equivalent": _equivalent(space, u2, cost, best),
         "negated_modes": negated,
     }

@@ -32,7 +32,7 @@ import math
 import jax.numpy as jnp
 import numpy as np
 
-from ._global import HeldResiduals, _run_lm
+from ._global import HeldResiduals, _run_lm, chunk_rows
 from ._problem import FitProblem, with_model
 
 PROFILE_Z = 2.0
@@ -63,8 +63,9 @@ def profile_factors(
     - `posterior_var_u`: the diagonal of ``H^-1`` for the same parameters.
     - `model`: ``frozen`` (the surrogate, default) or ``own``: the fit's own model (the
       linear path for a nonlinear fit), for checking the surrogate; seconds a refit.
-    - `batch`: rows of every refit batch; the global stage's batch (grid points times
-      starts) reuses its compiled steps."""
+    - `batch`: the global stage's fits (grid points times starts): the refits run in
+      chunks of its chunk size ([`identify.fit._global.chunk_rows`][]), whose compiled
+      step they reuse, one chunk for the refits of a round."""
     if not se_u:
         return {}
     obj = problem.objective
@@ -77,18 +78,14 @@ def profile_factors(
         surrogate = with_model(obj, "linear" if obj.model == "nonlinear" else obj.model)
     base = HeldResiduals(surrogate, jnp.zeros(n), jnp.ones(n, dtype=bool))
     names = list(se_u)
-    # One batch of ``batch`` rows for every call: the global stage's shape, so that its
-    # compiled steps serve here too (rows beyond those needed repeat the first).
-    batch = max(batch, 2 * len(names))
+    # Chunks of the global stage's shape, so that its compiled step serves here too;
+    # without a global stage, one chunk for a round's refits.
+    chunk = chunk_rows(batch, n) if batch > 1 else 2 * len(names)
 
     def run(U0, masks):
-        rows = U0.shape[0]
-        U0 = np.concatenate([U0, np.repeat(U0[:1], batch - rows, axis=0)])
-        masks = np.concatenate([masks, np.repeat(masks[:1], batch - rows, axis=0)])
-        uu, cc, ok = _run_lm(
-            base, jnp.asarray(U0), jnp.asarray(U0), jnp.asarray(masks), ITERATIONS, max_step
-        )
-        return np.asarray(uu)[:rows], np.where(np.asarray(ok), np.asarray(cc), np.inf)[:rows]
+        U0, masks = jnp.asarray(U0), jnp.asarray(masks)
+        uu, cc, ok, _ = _run_lm(base, U0, U0, masks, ITERATIONS, max_step, chunk)
+        return np.asarray(uu), np.where(np.asarray(ok), np.asarray(cc), np.inf)
 
     # The surrogate's own optimum near the fit's.
     uc, cc = run(np.asarray(u, dtype=float)[None, :], np.ones((1, n), dtype=bool))
