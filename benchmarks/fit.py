@@ -1139,7 +1139,7 @@ def main(argv=None) -> int:
     opts = FitOptions(
         theta_deg=THETA_DEG,
         stopping=Stopping(max_iter=max_iter, ftol=FTOL, gtol=GTOL),
-        warm_start=WarmStart(max_iter=warm_max_iter),
+        warm_start=WarmStart(enabled=True, max_iter=warm_max_iter),
         sim_duration_s=sim_duration,
     )
     problem = build_problem(rec, base, opts)

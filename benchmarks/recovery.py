@@ -18,8 +18,10 @@ Two tiers:
   not know the truth, the stepping phase or the noise.
 - **reference** (``--reference`` per angle): records from the independent NumPy/SciPy
   implementation (``tests/reference/``: nonlinear, its own steady-state search, DOP853),
-  fitted with the default settings as they are (global stage, linear warm stage, the
-  nonlinear model): the whole of ``identify fit``.
+  fitted with the default settings as they are (global stage, the nonlinear model): the
+  whole of ``identify fit``. ``--compare-warm`` fits each of these records a second time
+  with the other warm-start setting (the linear warm stage, off by default after the
+  global stage), for a paired comparison (``reference_warm_on`` in the JSON).
 
 Per fit: whether it reached the global minimum (final data misfit at most 1.5x the misfit
 at the truth, both with the fit's own objective), ``adequate``, and for every parameter
@@ -60,11 +62,13 @@ import jax  # noqa: E402
 
 jax.config.update("jax_enable_x64", True)
 
+import equinox as eqx  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
 import flexjax as fj  # noqa: E402
 from identify.fit import FitOptions, GlobalSearch, build_problem, run_fit, silent  # noqa: E402
+from identify.fit._options import WarmStart  # noqa: E402
 from identify.objective import mass_matrix_ok  # noqa: E402
 from identify.parameters import GROUPS, NAMES, read_values, with_values  # noqa: E402
 from identify.records import Record  # noqa: E402
@@ -206,6 +210,17 @@ def summarise(fits: list[dict]) -> dict:
     }
 
 
+def _report(theta, tier, i, r, made) -> None:
+    print(
+        f"theta {theta:g} {tier} {i}: global {r['global']} adequate {r['adequate']} "
+        f"misfit {r['misfit']:.4g} (truth {r['misfit_at_truth']:.4g}), "
+        f"{len(r['identifiable'])} identifiable, max |z| "
+        f"{max(map(abs, r['z'].values()), default=0):.2f}, fit {r['wall_s']:.1f} s "
+        f"(record {made:.0f} s)",
+        flush=True,
+    )
+
+
 def run(args) -> dict:
     out: dict = {
         "machine": f"{platform.node()} {platform.processor() or platform.machine()}, {os.cpu_count()} cores",
@@ -254,14 +269,18 @@ def run(args) -> dict:
             r = fit_one(rec, nom, X[i], full, tmp / f"ref_{theta:g}_{i}")
             r["record_s"] = made
             res["reference"].append(r)
-            print(
-                f"theta {theta:g} reference {i}: global {r['global']} adequate {r['adequate']} "
-                f"misfit {r['misfit']:.4g} (truth {r['misfit_at_truth']:.4g}), "
-                f"{len(r['identifiable'])} identifiable, max |z| "
-                f"{max(map(abs, r['z'].values()), default=0):.2f}, fit {r['wall_s']:.1f} s "
-                f"(record {made:.0f} s)",
-                flush=True,
-            )
+            _report(theta, "reference", i, r, made)
+            if args.compare_warm:
+                # The same record, the other warm-start setting: a paired comparison.
+                other = eqx.tree_at(
+                    lambda o: o.warm_start,
+                    full,
+                    WarmStart(enabled=not full.uses_warm_start),
+                )
+                key = "reference_warm_" + ("on" if other.uses_warm_start else "off")
+                r2 = fit_one(rec, nom, X[i], other, tmp / f"ref2_{theta:g}_{i}")
+                res.setdefault(key, []).append(r2)
+                _report(theta, key, i, r2, made)
         out["angles"][f"{theta:g}"] = {
             "fits": res,
             "summary": {k: summarise(v) for k, v in res.items() if v},
@@ -312,6 +331,11 @@ def main(argv=None) -> None:
     ap.add_argument("--angles", type=float, nargs="+", default=[-90.0, 0.0, 45.0, 90.0])
     ap.add_argument("--truths", type=int, default=50, help="linear-tier truths per angle")
     ap.add_argument("--reference", type=int, default=2, help="reference-tier truths per angle")
+    ap.add_argument(
+        "--compare-warm",
+        action="store_true",
+        help="fit each reference record also with the other warm-start setting (paired)",
+    )
     ap.add_argument("--loss", choices=("lines", "welch"), default="lines")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--prior-width", type=float, default=None, help="default: the fit's")

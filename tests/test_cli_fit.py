@@ -90,18 +90,18 @@ def _interrupt_after(cmd, iteration: int, stage: str = "main", sig=signal.SIGINT
 )
 def test_ctrl_c_keeps_the_best_parameters(tmp_path, sig, code):
     """``identify fit --theta 0`` (the README's main job) interrupted by SIGINT (Ctrl-C)
-    or SIGTERM after the third iteration of its warm stage: exit 130 or 143, no
+    or SIGTERM after the first iteration of its main stage: exit 130 or 143, no
     traceback, the checkpoint at the last completed iteration, and fit.json with the best
     parameters found so far (not the start), in strict JSON. (The same compiled
     functions as the default fit above, from the persistent compilation cache.)"""
     out = tmp_path / "fit"
     cmd = [EXE, "fit", "--theta", "0", "--out", str(out), "--no-plots"]
-    rc, err = _interrupt_after(cmd, 3, stage="warm", sig=sig)
+    rc, err = _interrupt_after(cmd, 1, stage="main", sig=sig)
     assert rc == code, err
     assert "Traceback" not in err, err
     ck = _strict((out / "checkpoint.json").read_text())
     fit = _strict((out / "fit.json").read_text())
-    assert ck["stage"] == "main" or ck["iteration"] >= 3
+    assert ck["stage"] == "main" and ck["iteration"] >= 1
     assert fit["interrupted"]["signal"] == signal.Signals(sig).name
     assert _flat(fit["parameters"]) == pytest.approx(_flat(ck["best_parameters"]), rel=1e-12)
     assert any(abs(v) > 0 for v in ck["best_u"])
@@ -142,11 +142,10 @@ def test_sigint_then_resume_matches_the_uninterrupted_cli_fit(tmp_path, stage):
     SIGINT after the third iteration of the warm (linear) or the main (nonlinear) stage:
     the resumed fit ends at the uninterrupted fit's parameters to 1e-8."""
     # The issue's own case for the main stage (from the nominal values the nonlinear stage
-    # takes many iterations); the default warm start for the warm stage.
+    # takes many iterations); the linear warm start for the warm stage.
     args = ["fit", "--theta", "0", "--free", "f_T1_hz,h_T1", "--max-iter", "6"]
     args += ["--sim-duration", "30", "--no-plots"]
-    if stage == "main":
-        args += ["--warm-start", "none"]
+    args += ["--warm-start", "none" if stage == "main" else "linear"]
     _run(*args, "--out", str(tmp_path / "full"))
     full = _strict((tmp_path / "full" / "fit.json").read_text())
     rc, err = _interrupt_after([EXE, *args, "--out", str(tmp_path / "cut")], 3, stage)

@@ -104,6 +104,17 @@ def test_invalid_mass_matrix_is_detected():
     assert not bool(mass_matrix_ok(space.spacecraft(u), jnp.zeros(1)))
 
 
+def test_the_warm_stage_runs_by_default_only_without_the_global_stage():
+    off = GlobalSearch(enabled=False)
+    assert not FitOptions(theta_deg=0.0).uses_warm_start
+    assert FitOptions(theta_deg=0.0, global_search=off).uses_warm_start
+    assert FitOptions(theta_deg=0.0, warm_start=WarmStart(enabled=True)).uses_warm_start
+    no = WarmStart(enabled=False)
+    assert not FitOptions(theta_deg=0.0, global_search=off, warm_start=no).uses_warm_start
+    # the warm stage is the linear model's: a fit with another main model has none
+    assert not FitOptions(theta_deg=0.0, model="linear", global_search=off).uses_warm_start
+
+
 def test_parameter_space_round_trip():
     sc = goes8()
     space = parameter_space(sc)

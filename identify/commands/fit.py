@@ -83,9 +83,11 @@ def add_fit_options(p) -> None:
     )
     p.add_argument(
         "--warm-start",
-        choices=("linear", "none"),
-        default="linear",
-        help="first fit with the exact linear fast path, then refine with --model (default linear)",
+        choices=("auto", "linear", "none"),
+        default="auto",
+        help="first fit with the exact linear fast path, then refine with --model (default "
+        "auto: linear with --global none, none after the global stage, whose released fits "
+        "already end at the linear model's minimum)",
     )
     numbers = (
         ("--max-iter", _args.count, _STOP.max_iter, "iteration limit of the main fit"),
@@ -222,7 +224,10 @@ def options_from_args(args, theta_deg: float | None = None) -> FitOptions:
         sim_duration_s=args.sim_duration,
         nonlinear_window_s=args.nonlinear_window or None,
         stopping=Stopping(max_iter=args.max_iter, ftol=args.ftol, gtol=args.gtol),
-        warm_start=WarmStart(enabled=args.warm_start == "linear", max_iter=args.warm_max_iter),
+        warm_start=WarmStart(
+            enabled={"auto": None, "linear": True, "none": False}[args.warm_start],
+            max_iter=args.warm_max_iter,
+        ),
         loss=args.loss,
         global_search=GlobalSearch(
             enabled=args.global_search == "profile", starts=args.starts, seed=args.seed

@@ -153,7 +153,7 @@ def run(args) -> int:
             "model": opts.model,
             "loss": opts.loss,
             "global_search": opts.global_search.enabled,
-            "warm_start": opts.warm_start.enabled,
+            "warm_start": opts.uses_warm_start,
             "window": args.window,
             "fs_model_hz": args.fs_model,
         },

@@ -8,9 +8,9 @@ noise level, plus the prior toward the finite-element values) with
 - ``adam``: optax Adam (clipped).
 
 By default the global stage comes first (:mod:`._global`: the basin of the global minimum,
-found with the frozen linear model's line spectrum), then a Levenberg-Marquardt stage on
-the exact linear fast path (the warm start), then the main stage with the chosen method
-and model. The modules:
+found with the frozen linear model's line spectrum), then the main stage with the chosen
+method and model. Without the global stage a Levenberg-Marquardt stage on the exact
+linear fast path (the warm start) comes first. The modules:
 
 - ``_options``: :class:`FitOptions` and its parts;
 - ``_problem``: :func:`build_problem`, :class:`FitProblem`;

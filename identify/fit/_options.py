@@ -56,9 +56,16 @@ class Stopping(eqx.Module):
 
 class WarmStart(eqx.Module):
     """A first Levenberg-Marquardt stage on the exact linear fast path (milliseconds a
-    loss), whose end point starts the main stage."""
+    loss), whose end point starts the main stage.
 
-    enabled: bool = True
+    ``enabled=None`` (the default) runs it only where the global stage does not: the
+    global stage's released fits already end at the minimum of the frozen linear model,
+    which lies within a few hundredths of a standard error of the warm stage's, and on a
+    cold compilation cache the warm stage's step costs more to compile (the linear
+    angle-tracking model with 13 tangents) than the main stage's steps it saves
+    (docs/fit.md, benchmarks/README.md)."""
+
+    enabled: bool | None = None
     max_iter: int = 60
     """Iteration limit of the warm stage (and of each multi-start fit)."""
 
@@ -214,5 +221,9 @@ class FitOptions(eqx.Module):
 
     @property
     def uses_warm_start(self) -> bool:
-        """The warm stage runs: enabled, and the main model is the nonlinear one."""
-        return self.warm_start.enabled and self.model == "nonlinear"
+        """The warm stage runs: enabled (by default: where the global stage does not run),
+        and the main model is the nonlinear one."""
+        enabled = self.warm_start.enabled
+        if enabled is None:
+            enabled = not self.global_search.enabled
+        return bool(enabled) and self.model == "nonlinear"
