@@ -161,3 +161,37 @@ def test_fits_in_chunks_are_the_fits_in_one_batch():
     assert whole[3].shape == (7,) and bool(jnp.all(whole[3] > 0))  # each fit's damping
     assert chunk_rows(164, 13) == 28 and chunk_rows(20, 13) == 20 and chunk_rows(4, 13) == 4
     assert chunk_rows(53, 13) >= 26
+
+
+def test_a_rejected_step_where_gauss_newton_predicts_less_than_ftol_converges():
+    """MINPACK's test on the undamped step (identify.fit._steppers.LMStepper.terminate):
+    the Gauss-Newton decrease of a linear residual is exactly the cost above its
+    minimum, and a rejected step from a point that close to it ends the stage as
+    converged, where one from farther away does not."""
+    from identify.fit._options import Stopping
+    from identify.fit._steppers import INVALID, LMStepper, StepInfo, gauss_newton_decrease
+
+    rng = np.random.default_rng(0)
+    A, b = rng.normal(size=(9, 3)), rng.normal(size=9)
+    u_star = np.linalg.lstsq(A, b, rcond=None)[0]
+
+    def cost(u):
+        return 0.5 * float(np.sum((A @ u - b) ** 2))
+
+    u0 = u_star + np.array([0.3, -0.2, 0.1])
+    assert gauss_newton_decrease(A, A @ u0 - b) == pytest.approx(cost(u0) - cost(u_star), rel=1e-12)
+
+    def info(u, accepted=False, note="step rejected: no decrease"):
+        gn = gauss_newton_decrease(A, A @ u - b)
+        opt = {"mu": 1e-12, "gauss_newton_decrease": gn}
+        return StepInfo(np.asarray(u), cost(u), cost(u), accepted, True, note, 1.0, opt)
+
+    stop = Stopping(ftol=1e-4, gtol=0.0)
+    near = u_star + 1e-4 * np.array([1.0, 1.0, 1.0])
+    far = u0
+    reason = LMStepper.terminate(None, info(near), info(near), stop)
+    assert reason is not None and reason.startswith(LMStepper.converging)
+    assert "predicted" in reason
+    assert LMStepper.terminate(None, info(far), info(far), stop) is None
+    # an invalid proposal says nothing about the minimum
+    assert LMStepper.terminate(None, info(near, note=INVALID), info(near), stop) is None

@@ -52,7 +52,7 @@ def data_misfit_of(obj: Objective, r) -> float:
 class LMStepper:
     """Levenberg-Marquardt (:mod:`._lm`)."""
 
-    converging = ("relative", "gradient", "no further")
+    converging = ("relative", "gradient", "no further", "predicted")
 
     def __init__(self, obj: Objective, opts: FitOptions):
         self.obj, self.max_step = obj, opts.lm.max_step
@@ -122,6 +122,7 @@ class LMStepper:
         else:
             note = "step rejected: no decrease"
         misfit = data_misfit_of(self.obj, s.r) if acc or previous is None else previous.data_misfit
+        J, r = np.asarray(s.J), np.asarray(s.r)
         return StepInfo(
             u=np.asarray(s.u),
             objective=float(s.cost),
@@ -133,6 +134,7 @@ class LMStepper:
             optimiser={
                 "mu": float(s.mu),
                 "nu": float(s.nu),
+                "gauss_newton_decrease": gauss_newton_decrease(J, r) if bool(s.ok) else None,
                 **(
                     {}
                     if previous is None
@@ -162,7 +164,25 @@ class LMStepper:
             return f"gradient {info.grad_norm:.2e} <= gtol {stopping.gtol:g}"
         if info.optimiser["mu"] > 1e8:
             return "no further decrease possible (damping limit)"
+        # MINPACK's test, on the undamped step: a rejected step at a point from which
+        # Gauss-Newton itself predicts less than ftol is at the minimum to that tolerance
+        # (what is left is the rounding of the model, and growing the damping from a small
+        # value would take many iterations to say so).
+        gn = info.optimiser.get("gauss_newton_decrease")
+        rejected = not info.accepted and info.note != INVALID
+        if rejected and info.valid and gn is not None and gn <= stopping.ftol * prev:
+            return (
+                f"predicted relative decrease {gn / prev:.2e} <= ftol {stopping.ftol:g} "
+                "(Gauss-Newton; step rejected)"
+            )
         return None
+
+
+def gauss_newton_decrease(J: np.ndarray, r: np.ndarray) -> float:
+    """The decrease of ``0.5 |r|^2`` that the undamped Gauss-Newton step from (J, r)
+    predicts: ``0.5 |J d|^2`` with ``d`` the least-squares solution of ``J d = -r``."""
+    d = np.linalg.lstsq(J, -r, rcond=None)[0]
+    return float(0.5 * np.sum((J @ d) ** 2))
 
 
 @dataclasses.dataclass
