@@ -111,28 +111,31 @@ def _run_lm(
     or ``mask`` (n,) for all. Each row's fit is the same whatever
     the chunk: the rows run one after another (``lax.map``), not batched. Returns (u, cost,
     ok, mu), ``mu`` each fit's final damping."""
-    U0 = jnp.asarray(U0)
+    # Padding and chunks on the host (small arrays): eager device ops would each compile
+    # a program of their own, behind any compilation in flight.
+    U0 = np.asarray(U0, dtype=float)
     rows = U0.shape[0]
-    held = jnp.broadcast_to(jnp.asarray(held), U0.shape)
-    masks = jnp.broadcast_to(jnp.asarray(mask), U0.shape)
+    held = np.broadcast_to(np.asarray(held, dtype=float), U0.shape)
+    masks = np.broadcast_to(np.asarray(mask, dtype=bool), U0.shape)
     chunk = rows if chunk is None else chunk
     pad = -rows % chunk
     if pad:
         U0, held, masks = (
-            jnp.concatenate([x, jnp.repeat(x[:1], pad, axis=0)]) for x in (U0, held, masks)
+            np.concatenate([x, np.repeat(x[:1], pad, axis=0)]) for x in (U0, held, masks)
         )
     # The start is one step from a blank state (:func:`identify.fit._lm.lm_init`): one
     # compiled function for the whole stage.
-    m = jax.eval_shape(lambda u: model(u)[0], U0[0]).shape[0]
+    m = jax.eval_shape(lambda u: model(u)[0], jnp.asarray(U0[0])).shape[0]
     out = []
     for k in range(0, rows + pad, chunk):
         c = slice(k, k + chunk)
-        blank = blank_state(U0[c], m)
-        S = started(_step(model, blank, held[c], masks[c], max_step), blank)
+        h, mk = jnp.asarray(held[c]), jnp.asarray(masks[c])
+        blank = blank_state(jnp.asarray(U0[c]), m)
+        S = started(_step(model, blank, h, mk, max_step), blank)
         for _ in range(iterations):
-            S = _step(model, S, held[c], masks[c], max_step)
-        out.append((S.u, S.cost, S.ok, S.mu))
-    u, cost, ok, mu = (jnp.concatenate(x)[:rows] for x in zip(*out))
+            S = _step(model, S, h, mk, max_step)
+        out.append([np.asarray(x) for x in (S.u, S.cost, S.ok, S.mu)])
+    u, cost, ok, mu = (jnp.asarray(np.concatenate(x)[:rows]) for x in zip(*out))
     return u, cost, ok, mu
 
 
