@@ -141,10 +141,11 @@ def test_sigint_then_resume_matches_the_uninterrupted_cli_fit(tmp_path, stage):
     """The acceptance of the interruption issue, through the installed command and a real
     SIGINT after the third iteration of the warm (linear) or the main (nonlinear) stage:
     the resumed fit ends at the uninterrupted fit's parameters to 1e-8."""
-    # The issue's own case for the main stage (from the nominal values the nonlinear stage
-    # takes many iterations); the linear warm start for the warm stage.
+    # The issue's own case for the main stage (from the nominal values, without the global
+    # stage, the nonlinear stage takes many iterations); the linear warm start for the warm
+    # stage.
     args = ["fit", "--theta", "0", "--free", "f_T1_hz,h_T1", "--max-iter", "6"]
-    args += ["--sim-duration", "30", "--no-plots"]
+    args += ["--sim-duration", "30", "--no-plots", "--global", "none"]
     args += ["--warm-start", "none" if stage == "main" else "linear"]
     _run(*args, "--out", str(tmp_path / "full"))
     full = _strict((tmp_path / "full" / "fit.json").read_text())
