@@ -67,8 +67,14 @@ import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
 import flexjax as fj  # noqa: E402
-from identify.fit import FitOptions, GlobalSearch, build_problem, run_fit, silent  # noqa: E402
-from identify.fit._options import WarmStart  # noqa: E402
+from identify.fit import (  # noqa: E402
+    FitOptions,
+    GlobalSearch,
+    WarmStart,
+    build_problem,
+    run_fit,
+    silent,
+)
 from identify.objective import mass_matrix_ok  # noqa: E402
 from identify.parameters import GROUPS, NAMES, read_values, with_values  # noqa: E402
 from identify.records import Record  # noqa: E402

@@ -183,8 +183,9 @@ def test_a_rejected_step_where_gauss_newton_predicts_less_than_ftol_converges():
 
     def info(u, accepted=False, note="step rejected: no decrease"):
         gn = gauss_newton_decrease(A, A @ u - b)
-        opt = {"mu": 1e-12, "gauss_newton_decrease": gn}
-        return StepInfo(np.asarray(u), cost(u), cost(u), accepted, True, note, 1.0, opt)
+        return StepInfo(
+            np.asarray(u), cost(u), cost(u), accepted, True, note, 1.0, {"mu": 1e-12}, gn
+        )
 
     stop = Stopping(ftol=1e-4, gtol=0.0)
     near = u_star + 1e-4 * np.array([1.0, 1.0, 1.0])

@@ -108,9 +108,9 @@ def _run_lm(
     """``iterations`` LM steps from every row of ``U0``, one after another in one
     executable per ``chunk`` rows (default all; the last chunk is padded with copies of
     the first row); ``held`` and ``mask`` (the entries each fit may move) per row, (B, n),
-    or ``mask`` (n,) for all. Each row's fit is the same whatever
-    the chunk: the rows run one after another (``lax.map``), not batched. Returns (u, cost,
-    ok, mu), ``mu`` each fit's final damping."""
+    or ``mask`` (n,) for all. Each row's fit is the same whatever the chunk: the rows run
+    one after another (``lax.map``), not batched. Returns (u, cost, ok, mu), ``mu`` each
+    fit's final damping."""
     # Padding and chunks on the host (small arrays): eager device ops would each compile
     # a program of their own, behind any compilation in flight.
     U0 = np.asarray(U0, dtype=float)

@@ -142,7 +142,7 @@ def lm_step(
     compiled step holds one simulation instead of two (for the nonlinear model, seconds
     of XLA compilation) and an accepted step costs the Jacobian alone, a rejected one the
     Jacobian instead of a simulation. For a stage that rarely rejects (the main stage,
-    after the warm start); otherwise the Jacobian follows an accepted step."""
+    which starts near the optimum); otherwise the Jacobian follows an accepted step."""
     g = s.J.T @ s.r
     H = s.J.T @ s.J
     scale = jnp.maximum(jnp.max(jnp.diag(H)), 1e-12)

@@ -59,11 +59,11 @@ class WarmStart(eqx.Module):
     loss), whose end point starts the main stage.
 
     ``enabled=None`` (the default) runs it only where the global stage does not: the
-    global stage's released fits already end at the minimum of the frozen linear model,
-    which lies within a few hundredths of a standard error of the warm stage's, and on a
-    cold compilation cache the warm stage's step costs more to compile (the linear
-    angle-tracking model with 13 tangents) than the main stage's steps it saves
-    (docs/fit.md, benchmarks/README.md)."""
+    global stage's released fits already end at the minimum of the frozen linear model
+    (on 12 records of the independent implementation the fits without the warm stage
+    ended within 0.15 standard errors of those with it), and on a cold compilation cache
+    the warm stage's step (the linear angle-tracking model with 13 tangents) costs more to
+    compile than the main stage's steps it saves (docs/fit.md, benchmarks/README.md)."""
 
     enabled: bool | None = None
     max_iter: int = 60

@@ -83,7 +83,6 @@ def profile_factors(
     chunk = chunk_rows(batch, n) if batch > 1 else 2 * len(names)
 
     def run(U0, masks):
-        U0, masks = jnp.asarray(U0), jnp.asarray(masks)
         uu, cc, ok, _ = _run_lm(base, U0, U0, masks, ITERATIONS, max_step, chunk)
         return np.asarray(uu), np.where(np.asarray(ok), np.asarray(cc), np.inf)
 

@@ -41,6 +41,9 @@ class StepInfo:
     optimiser: dict[str, Any] = dataclasses.field(default_factory=dict)
     """What the checkpoint needs to continue exactly (LM: ``mu``, ``nu`` and, after a
     step, the whole state: residual, Jacobian, cost)."""
+    gauss_newton_decrease: float | None = None
+    """LM: the decrease of the objective that the undamped Gauss-Newton step from ``u``
+    predicts (:func:`gauss_newton_decrease`), for the stopping test; not checkpointed."""
 
 
 def data_misfit_of(obj: Objective, r) -> float:
@@ -56,8 +59,9 @@ class LMStepper:
 
     def __init__(self, obj: Objective, opts: FitOptions):
         self.obj, self.max_step = obj, opts.lm.max_step
-        # The nonlinear model's proposals are rarely rejected once the warm stage has run,
-        # and its simulation is the dear part of a step: residual and Jacobian in one pass.
+        # The nonlinear model's stage starts near the optimum (after the global or the warm
+        # stage), so its proposals are rarely rejected, and its simulation is the dear part
+        # of a step: residual and Jacobian in one pass.
         self.jacobian_with_proposal = obj.model == "nonlinear"
         self._ahead: StepAhead | None = None
 
@@ -131,17 +135,17 @@ class LMStepper:
             valid=bool(s.ok),
             note=note,
             grad_norm=float(s.grad_norm),
+            gauss_newton_decrease=gauss_newton_decrease(J, r) if bool(s.ok) else None,
             optimiser={
                 "mu": float(s.mu),
                 "nu": float(s.nu),
-                "gauss_newton_decrease": gauss_newton_decrease(J, r) if bool(s.ok) else None,
                 **(
                     {}
                     if previous is None
                     else {
                         "state": {
-                            "r": np.asarray(s.r).tolist(),
-                            "J": np.asarray(s.J).tolist(),
+                            "r": r.tolist(),
+                            "J": J.tolist(),
                             "cost": float(s.cost),
                             "ok": bool(s.ok),
                             "grad_norm": float(s.grad_norm),
@@ -168,7 +172,7 @@ class LMStepper:
         # Gauss-Newton itself predicts less than ftol is at the minimum to that tolerance
         # (what is left is the rounding of the model, and growing the damping from a small
         # value would take many iterations to say so).
-        gn = info.optimiser.get("gauss_newton_decrease")
+        gn = info.gauss_newton_decrease
         rejected = not info.accepted and info.note != INVALID
         if rejected and info.valid and gn is not None and gn <= stopping.ftol * prev:
             return (
