@@ -15,6 +15,13 @@ backend starts).
   a 16-record run here); single-threaded Eigen avoids it, as PyAutoFit found for their
   vmap graphs (github.com/PyAutoLabs/PyAutoFit issue 1530). The project's arrays are
   small (14 x 14, 43 x 13), so Eigen's threads bought nothing measurable.
+- ``--xla_cpu_use_fusion_emitters=false``: compile time, not a workaround. XLA's newer
+  CPU fusion emitters lower every fused kernel through MLIR before LLVM; the project's
+  programs are hundreds of small kernels (the 20-s simulation about 520), and the older
+  emitters, which generate LLVM IR directly, compile them faster: the 20-s simulation's
+  XLA compile 6.1-7.4 s against 9.1-9.6 s, and the cold ``identify fit --theta 0``
+  63.6 s against 76.9 s, with run times within this machine's noise and results equal
+  to rounding (benchmarks/README.md, ``compile.py``).
 """
 
 from __future__ import annotations
@@ -24,6 +31,7 @@ import os
 XLA_CPU_FLAGS = (
     "--xla_cpu_enable_concurrency_optimized_scheduler=false",
     "--xla_cpu_multi_thread_eigen=false",
+    "--xla_cpu_use_fusion_emitters=false",
 )
 
 
