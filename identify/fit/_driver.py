@@ -24,7 +24,7 @@ from .._errors import FitFailed, Terminated, UserError
 from ..lines import step_rate_of
 from ..parameters import values_to_nested
 from ._checkpoint import Checkpoint, identity
-from ._global import global_search
+from ._global import GlobalPlan, global_search
 from ._options import FitOptions
 from ._problem import FitProblem, with_model
 from ._progress import Progress
@@ -160,8 +160,11 @@ class _Fit:
         if ck and ck.stage == "main":
             stages = ["main"]
         warm = stepper_for(with_model(obj, "linear"), opts, "lm") if "warm" in stages else None
-        # The steps of the warm stage, then of the main stage, compile on the second core
-        # while the start misfit and the global stage run on the first.
+        # The global stage's start points first: small programs compiled while a large
+        # compilation is in flight wait behind it. Then the steps of the warm stage and
+        # of the main stage compile on the second core while the start misfit and the
+        # global stage run on the first.
+        plan = GlobalPlan(obj, opts) if not ck and opts.global_search.enabled else None
         if warm is not None:
             warm.compile_ahead()
         if hasattr(main, "compile_ahead"):
@@ -184,7 +187,7 @@ class _Fit:
                         "(frozen linear model, line spectrum)"
                     )
                 self.stage_name = "global"
-                u, self.glob = global_search(obj, opts)
+                u, self.glob = global_search(obj, opts, plan)
                 b = self.glob
                 runner = b.get("runner_up_objective")
                 self.progress(

@@ -155,36 +155,71 @@ def _step(model, S, held, masks, max_step):
     )
 
 
-def global_search(obj: Objective, opts: FitOptions) -> tuple[jnp.ndarray, dict[str, Any]]:
+class GlobalPlan:
+    """What the global stage fits, built before it runs: the frozen linear model, the
+    profile grid along ``f_T1`` and the start rows of every fit.
+
+    Built first thing in a fit, before the main stage's step starts compiling in a
+    background thread (:class:`identify.fit._lm.StepAhead`): the start points' draws and
+    validity checks are small eager programs, and a program compiled while a large
+    compilation is in flight waits behind it (7 s for one of them, measured:
+    benchmarks/README.md, ``compile.py``).
+
+    **Attributes:** ``model`` (:class:`HeldResiduals` of the frozen model with the line
+    residuals), ``jf`` (the index of ``f_T1_hz`` in the free vector, or None), ``grid``
+    (its profile values, u units), ``starts`` (the start points), ``U0``, ``held`` and
+    ``mask`` (the profile fits' rows, (B, n), held values and free entries), ``chunk``
+    (:func:`chunk_rows`).
+    """
+
+    def __init__(self, obj: Objective, opts: FitOptions):
+        g = opts.global_search
+        space = obj.space
+        n = space.n_free
+        free = list(space.free)
+        self.frozen = with_model(obj, "frozen", loss="lines")
+        self.model = HeldResiduals(self.frozen, jnp.zeros(n), jnp.ones(n, dtype=bool))
+        # Draws at half the prior's unit whatever its width: a wide prior leaves the weak
+        # directions free, and starts far out in them land in other basins.
+        starts = start_points(obj, g.starts, g.seed, 0.5 * obj.prior_width / opts.prior_width)
+        self.starts = np.asarray(starts)
+        if "f_T1_hz" in free:
+            jf = free.index("f_T1_hz")
+            half = math.log1p(g.span) / F_SCALE  # u units: f_T1 = start * exp(F_SCALE u)
+            grid = float(obj.u_prior[jf]) + np.linspace(-half, half, g.grid)
+        else:
+            jf, grid = None, np.zeros(1)
+        self.jf, self.grid = jf, grid
+        n_grid, n_starts = grid.size, self.starts.shape[0]
+        U0 = np.tile(self.starts, (n_grid, 1))
+        held = np.zeros((n_grid * n_starts, n))
+        mask = np.ones(n, dtype=bool)
+        if jf is not None:
+            fcol = np.repeat(grid, n_starts)
+            U0[:, jf] = fcol
+            held[:, jf] = fcol
+            mask[jf] = False
+        self.U0, self.held, self.mask = U0, held, mask
+        self.chunk = chunk_rows(n_grid * n_starts, n)
+
+
+def global_search(
+    obj: Objective, opts: FitOptions, plan: GlobalPlan | None = None
+) -> tuple[jnp.ndarray, dict[str, Any]]:
     """The global stage (module docstring). Returns the best end point and a report: the
     profile along ``f_T1``, the basins (objective and values), how many of the fits
-    reached the best, and the objective of the runner-up basin."""
+    reached the best, and the objective of the runner-up basin. ``plan``: the
+    [`GlobalPlan`][] of ``obj`` and ``opts`` if the caller built it earlier."""
     g = opts.global_search
     space = obj.space
     n = space.n_free
     free = list(space.free)
-    frozen = with_model(obj, "frozen", loss="lines")
-    model = HeldResiduals(frozen, jnp.zeros(n), jnp.ones(n, dtype=bool))
-    # Draws at half the prior's unit whatever its width: a wide prior leaves the weak
-    # directions free, and starts far out in them land in other basins.
-    starts = start_points(obj, g.starts, g.seed, 0.5 * obj.prior_width / opts.prior_width)
-    if "f_T1_hz" in free:
-        jf = free.index("f_T1_hz")
-        half = math.log1p(g.span) / F_SCALE  # u units: f_T1 = start * exp(F_SCALE u)
-        grid = float(obj.u_prior[jf]) + np.linspace(-half, half, g.grid)
-    else:
-        jf, grid = None, np.zeros(1)
-    n_grid, n_starts = grid.size, starts.shape[0]
-    U0 = jnp.tile(starts, (n_grid, 1))
-    held = jnp.zeros((n_grid * n_starts, n))
-    mask = jnp.ones(n, dtype=bool)
-    if jf is not None:
-        fcol = jnp.repeat(jnp.asarray(grid), n_starts)
-        U0 = U0.at[:, jf].set(fcol)
-        held = held.at[:, jf].set(fcol)
-        mask = mask.at[jf].set(False)
-    chunk = chunk_rows(n_grid * n_starts, n)
+    plan = GlobalPlan(obj, opts) if plan is None else plan
+    model, frozen, jf, grid = plan.model, plan.frozen, plan.jf, plan.grid
+    n_grid = grid.size
+    U0, held, mask, chunk = plan.U0, plan.held, plan.mask, plan.chunk
     u1, c1, ok1, _ = _run_lm(model, U0, held, mask, g.iterations, opts.lm.max_step, chunk)
+    n_starts = plan.starts.shape[0]
     profile_cost = np.where(np.asarray(ok1), np.asarray(c1), np.inf).reshape(n_grid, n_starts)
     # Release: every profile end point, all parameters free.
     mask_all = jnp.ones(n, dtype=bool)
