@@ -18,10 +18,12 @@ backend starts).
 - ``--xla_cpu_use_fusion_emitters=false``: compile time, not a workaround. XLA's newer
   CPU fusion emitters lower every fused kernel through MLIR before LLVM; the project's
   programs are hundreds of small kernels (the 20-s simulation about 520), and the older
-  emitters, which generate LLVM IR directly, compile them faster: the 20-s simulation's
-  XLA compile 6.1-7.4 s against 9.1-9.6 s, and the cold ``identify fit --theta 0``
-  63.6 s against 76.9 s, with run times within this machine's noise and results equal
-  to rounding (benchmarks/README.md, ``compile.py``).
+  emitters, which generate LLVM IR directly, compile them faster. Measured on a 2-core
+  machine (benchmarks/README.md, ``compile.py``): the cold ``identify fit --theta 0``
+  compiles in 56.0 s of XLA time against 81.1 s (its Levenberg-Marquardt step 23.9 s
+  against 34.0 s), runs no slower and results equal to rounding; the plain simulation's
+  compile gains less (5.0-5.2 s against 6.2-7.2 s with the newer emitters, alternating
+  in one process; within the noise of whole ``identify simulate`` processes).
 """
 
 from __future__ import annotations
