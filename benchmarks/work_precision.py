@@ -20,7 +20,7 @@ Run times: ``--rounds`` rounds, each running every method and tolerance once in 
 (compiled beforehand), so that the machine's drift within minutes falls on all of them
 alike; the median of the rounds is reported, and the minimum beside it.
 
-    python benchmarks/work_precision.py [--rounds 7] [--json OUT] [--plot OUT.png]
+    python benchmarks/work_precision.py [--rounds 7] [--json OUT] [--plot docs/work_precision.png]
     python benchmarks/work_precision.py --quick      # 10 s, 3 rounds (smoke run)
 """
 
