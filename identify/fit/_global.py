@@ -162,7 +162,7 @@ class GlobalPlan:
     Built first thing in a fit, before the main stage's step starts compiling in a
     background thread (:class:`identify.fit._lm.StepAhead`): the start points' draws and
     validity checks are small eager programs, and a program compiled while a large
-    compilation is in flight waits behind it (7 s for one of them, measured:
+    compilation is in flight waits behind it (9.6 s for one of them in a cold fit:
     benchmarks/README.md, ``compile.py``).
 
     **Attributes:** ``model`` (:class:`HeldResiduals` of the frozen model with the line
