@@ -29,15 +29,15 @@ bench: setup
 	$(BIN)/python benchmarks/simulate.py
 
 records: setup
-	PATH=$(abspath $(BIN)):$$PATH bash data/records/make_records.sh
+	PATH=$(abspath $(BIN)):$$PATH bash identify/data/records/make_records.sh
 
-# Flight-like records from the independent NumPy/SciPy model (data/README.md).
+# Flight-like records from the independent NumPy/SciPy model (identify/data/README.md).
 records-flight: setup
-	PATH=$(abspath $(BIN)):$$PATH bash data/records/make_flight_like.sh
+	PATH=$(abspath $(BIN)):$$PATH bash identify/data/records/make_flight_like.sh
 
-# The survey's full-turn set, from the independent NumPy/SciPy model (data/README.md).
+# The survey's full-turn set, from the independent NumPy/SciPy model (identify/data/README.md).
 records-survey: setup
-	PATH=$(abspath $(BIN)):$$PATH bash data/records/make_survey_set.sh
+	PATH=$(abspath $(BIN)):$$PATH bash identify/data/records/make_survey_set.sh
 
 clean:
 	rm -rf $(VENV) runs .pytest_cache

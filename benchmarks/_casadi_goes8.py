@@ -269,7 +269,7 @@ def build(params, theta0_deg, fs_hz, method="bdf", rtol=1e-7, atol=1e-12, **kw):
 
 
 def main():
-    p = ref.load_params(ROOT / "data" / "goes8.toml", n_array=5, n_sail=2)
+    p = ref.load_params(ROOT / "identify" / "data" / "goes8.toml", n_array=5, n_sail=2)
     fs = 100.0
     duration = 60.0
     print(f"GOES-8, theta0 = 0 deg, N1 = 5, N2 = 2, fs = {fs:g} Hz, {duration:g} s of stepping")

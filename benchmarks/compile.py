@@ -78,7 +78,7 @@ RADAU = """
 import sys, time
 t0 = time.perf_counter()
 from tests.reference import goes8_numpy as ref
-p = ref.load_params("data/goes8.toml", n_array=5, n_sail=2)
+p = ref.load_params("identify/data/goes8.toml", n_array=5, n_sail=2)
 t1 = time.perf_counter()
 ref.simulate(p, 0.0, {duration}, 100.0, method="Radau", rtol=1e-7, atol=1e-13)
 print(f"import {{t1 - t0:.2f}} solve {{time.perf_counter() - t1:.2f}}")

@@ -1,7 +1,7 @@
 # ruff: noqa: E501
 """Benchmark: the whole ``identify fit --theta 0`` (issue 4), and what its gradients cost.
 
-Measures, in one run on the bundled theta = 0 record (``data/records/goes8_theta0_table5.csv``,
+Measures, in one run on the bundled theta = 0 record (``identify/data/records/goes8_theta0_table5.csv``,
 13 free parameters, the CLI defaults: Levenberg-Marquardt, linear warm start, then the
 nonlinear model):
 
@@ -98,7 +98,7 @@ from identify.records import read_record  # noqa: E402
 from identify.spacecraft import default_spacecraft_file  # noqa: E402
 
 THETA_DEG = 0.0
-RECORD = ROOT / "data" / "records" / "goes8_theta0_table5.csv"
+RECORD = ROOT / "identify" / "data" / "records" / "goes8_theta0_table5.csv"
 # The CLI defaults (identify/commands/fit.py), which the in-process fits copy.
 CLI_MAX_ITER, CLI_WARM_MAX_ITER, FTOL, GTOL = 10, 60, 1e-4, 1e-6
 QUICK = {"sim_duration_s": 25.0, "max_iter": 2, "warm_max_iter": 60, "fd_max_nfev": 2}

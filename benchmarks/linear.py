@@ -58,7 +58,7 @@ from flexjax._linear_response import linear_steady_response  # noqa: E402
 from flexjax.spectra import remove_polynomial  # noqa: E402
 from identify import loss as L  # noqa: E402
 
-GOES8 = ROOT / "data" / "goes8.toml"
+GOES8 = ROOT / "identify" / "data" / "goes8.toml"
 DURATION, FS = 80.0, 100.0
 PHASE = 0.37
 ANGLES = (-90.0, 0.0, 45.0, 90.0)

@@ -37,7 +37,7 @@ def main() -> None:
     for loss in ("lines", "welch"):
         sets = []
         for name in RECORDS:
-            raw = read_record(ROOT / "data" / "records" / f"{name}.csv")
+            raw = read_record(ROOT / "identify" / "data" / "records" / f"{name}.csv")
             rec = record_for_fit(raw, fs_model_hz=100.0)
             truth = header_truth(raw.meta)
             opts = FitOptions(theta_deg=0.0, model="linear", loss=loss)

@@ -283,8 +283,8 @@ def main_benchmark(args) -> dict:
         print(f"XLA_FLAGS={info['XLA_FLAGS']}")
     sys.stdout.flush()
 
-    sc = fj.load_spacecraft(ROOT / "data" / "goes8.toml")
-    p = ref.load_params(ROOT / "data" / "goes8.toml", n_array=5, n_sail=2)
+    sc = fj.load_spacecraft(ROOT / "identify" / "data" / "goes8.toml")
+    p = ref.load_params(ROOT / "identify" / "data" / "goes8.toml", n_array=5, n_sail=2)
     results: dict[str, dict] = {}
 
     # Tight references.
@@ -466,7 +466,7 @@ def profile(args) -> dict:
     print(f"cpu: {info.get('cpu')}, nproc {info['nproc']}, {info['load']}")
     if info["XLA_FLAGS"]:
         print(f"XLA_FLAGS={info['XLA_FLAGS']}")
-    sc = fj.load_spacecraft(ROOT / "data" / "goes8.toml")
+    sc = fj.load_spacecraft(ROOT / "identify" / "data" / "goes8.toml")
     lay = fj.StateLayout.of(sc)
     out: dict = {"machine": info, "micro_us": {}, "variants": {}}
 

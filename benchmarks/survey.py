@@ -18,12 +18,12 @@ Parts (each optional, all by default):
   records are done, then the same command with ``--resume``. Checked: the rows kept, every
   record ``ok``, none fitted to the end twice.
 - ``table5`` (not in the default parts: four default nonlinear fits, about 25 minutes on
-  2 cores): ``identify survey data/records/goes8_theta*_table5.csv`` with every default,
+  2 cores): ``identify survey identify/data/records/goes8_theta*_table5.csv`` with every default,
   each identifiable parameter against Tadikonda's Table 5 value at its angle (within 3
   standard errors). ``--table5-dir DIR`` only checks a survey made before.
 - ``joint``: the survey of the full-turn set and its joint fit (every alpha and h component
   a first-order Fourier series in the angle, f_T1 shared), against the truth in
-  ``data/records/survey/truth.json``: each identifiable coefficient's Fourier coefficients
+  ``identify/data/records/survey/truth.json``: each identifiable coefficient's Fourier coefficients
   within 3 standard errors, and the joint standard errors of h_IP1.z, alpha_IP1.z, h_T1.x
   at the records' angles against the per-record ones.
 
@@ -32,7 +32,7 @@ Usage::
     python benchmarks/survey.py [--parts throughput,kill,resume,joint,table5] [--model linear]
         [--json benchmarks/results/survey.json] [--joint-dir DIR | --table5-dir DIR]
 
-The records are made by ``data/records/make_survey_set.sh`` (the independent NumPy/SciPy
+The records are made by ``identify/data/records/make_survey_set.sh`` (the independent NumPy/SciPy
 model). The model is ``--model`` (default linear: the exact linear fast path, so that the
 full-turn set is minutes, not hours, on a 2-core machine).
 """
@@ -53,7 +53,7 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-SET = ROOT / "data" / "records" / "survey"
+SET = ROOT / "identify" / "data" / "records" / "survey"
 EXE = Path(sys.executable).with_name("identify")
 FOURIER = ("alpha_IP1", "alpha_T1", "h_IP1", "h_T1")
 WEAK = ("h_IP1.z", "alpha_IP1.z", "h_T1.x")
@@ -62,7 +62,7 @@ WEAK = ("h_IP1.z", "alpha_IP1.z", "h_T1.x")
 def full_turn() -> list[Path]:
     recs = sorted(SET.glob("fourier_theta*.csv"), key=lambda p: float(p.stem.split("theta")[1]))
     if not recs:
-        raise SystemExit(f"no records in {SET}: run data/records/make_survey_set.sh")
+        raise SystemExit(f"no records in {SET}: run identify/data/records/make_survey_set.sh")
     return recs
 
 
@@ -350,7 +350,7 @@ def joint_check(d: Path) -> dict:
 
 
 def table5(_records, _model) -> dict:
-    recs = sorted((ROOT / "data" / "records").glob("goes8_theta*_table5.csv"))
+    recs = sorted((ROOT / "identify" / "data" / "records").glob("goes8_theta*_table5.csv"))
     d = Path(tempfile.mkdtemp(prefix="survey-table5-"))
     p, wall = run([str(EXE), "survey", *map(str, recs), "--out", str(d)], cold_env())
     if p.returncode != 0:

@@ -113,8 +113,8 @@ def main(argv=None) -> int:
     print(f"work-precision, {duration:g} s of stepping at theta = 0 from rest, 100 Hz")
     print(f"cpu: {info.get('cpu')}, nproc {info['nproc']}, {info['load']}")
     print("versions: " + ", ".join(f"{k} {v}" for k, v in info["versions"].items() if v))
-    sc = fj.load_spacecraft(ROOT / "data" / "goes8.toml")
-    p = ref.load_params(ROOT / "data" / "goes8.toml", n_array=5, n_sail=2)
+    sc = fj.load_spacecraft(ROOT / "identify" / "data" / "goes8.toml")
+    p = ref.load_params(ROOT / "identify" / "data" / "goes8.toml", n_array=5, n_sail=2)
     tight = sb.run_flexjax(sc, duration, "dopri8", rtol=1e-12, atol=1e-18, repeats=1)
     ref_rpy = tight["rpy"]
 

@@ -1,4 +1,4 @@
-"""Spacecraft files: TOML in the ``flexjax.spacecraft/1`` schema (see ``data/goes8.toml``).
+"""Spacecraft files: TOML in the ``flexjax.spacecraft/1`` schema (see ``identify/data/goes8.toml``).
 
 Loading validates everything before an array is built ([`SchemaReader`][]): every error
 names the file and the field (``appendages[0].modes[3].h``) and says what was expected,

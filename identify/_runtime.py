@@ -30,9 +30,10 @@ def setup_jax() -> None:
         pass  # a read-only home: run without the cache
 
 
-def repo_data_dir() -> Path:
-    """The bundled ``data/`` folder (set FLEXJAX_DATA to use another)."""
-    env = os.environ.get("FLEXJAX_DATA")
-    if env:
-        return Path(env)
-    return Path(__file__).resolve().parents[1] / "data"
+def data_dir() -> Path:
+    """The package's bundled data (spacecraft files and records, ``identify/data/``), found
+    through :mod:`importlib.resources`, so that an editable and a wheel install, run from
+    any folder, read the same files."""
+    from importlib.resources import files
+
+    return Path(str(files("identify") / "data"))

@@ -15,12 +15,12 @@ import numpy as np
 import flexjax as fj
 
 from ._errors import UserError
-from ._runtime import repo_data_dir
+from ._runtime import data_dir
 
 
 def default_spacecraft_file() -> Path:
-    """The bundled GOES-8 spacecraft file (``data/goes8.toml``)."""
-    return repo_data_dir() / "goes8.toml"
+    """The bundled GOES-8 spacecraft file (``identify/data/goes8.toml``)."""
+    return data_dir() / "goes8.toml"
 
 
 def _load(path: Path, **kwargs) -> fj.Spacecraft:

@@ -5,7 +5,7 @@ interface_m, inertia_kg_m2 (about the interface point), joint, axis, and
 [[appendages.modes]] with alpha, h, frequency_hz, all in the appendage frame. An
 appendage mounted the other way round (the south array along -y) is written with its
 data rotated into the bus-aligned frame: vectors v -> C v, inertia I -> C I C^T, so its
-frame at joint angle 0 is the bus frame as in data/goes8.toml.
+frame at joint angle 0 is the bus frame as in identify/data/goes8.toml.
 """
 
 from __future__ import annotations

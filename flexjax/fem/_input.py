@@ -1,6 +1,6 @@
 """The finite-element input of a CTS-like spacecraft (schema ``flexjax.fem.cts/1``).
 
-A TOML file (``data/cts_like_array.toml``) with the array's physical data ``[array]``,
+A TOML file (``identify/data/cts_like_array.toml``) with the array's physical data ``[array]``,
 the mesh ``[mesh]``, a rigid bus ``[bus]``, the mounting of each array ``[[arrays]]``,
 ``[modal]`` defaults and the joint ``[motor]``. [`load_cts_input`][] reads and checks
 it (every error a [`flexjax.SchemaError`][] naming the file and the field; unknown keys

@@ -103,7 +103,7 @@ def add_model_arguments(p: argparse.ArgumentParser) -> None:
         metavar="nominal|table5|FILE",
         help="spacecraft data: 'nominal' (Tables 1-3 of Tadikonda 1997), 'table5' (the on-orbit "
         "values of Table 5 for the array angle given), or a spacecraft TOML file "
-        "(schema of data/goes8.toml)",
+        "(schema of identify/data/goes8.toml)",
     )
     p.add_argument("--array-modes", type=int, metavar="N", help="array modes kept (1-5; default 5)")
     p.add_argument("--sail-modes", type=int, metavar="N", help="sail modes kept (0-5; default 2)")

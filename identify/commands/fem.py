@@ -1,6 +1,6 @@
 """``identify fem FILE --modes N --out FILE [--plot FILE.png]``: component modes by FEM.
 
-Reads a CTS-like finite-element input (``data/cts_like_array.toml``), computes the
+Reads a CTS-like finite-element input (``identify/data/cts_like_array.toml``), computes the
 fixed-free modes of the array (flexjax.fem), and writes a spacecraft file in the
 GOES-8 schema with a bus and two articulated arrays (north and south). Prints a JSON
 summary: component frequencies and names, the rigid properties, the unconstrained
@@ -25,7 +25,7 @@ def register(subparsers) -> None:
         help="finite-element component modes of a CTS-like array -> spacecraft file",
         description=__doc__.split("\n\n")[1] if __doc__ else None,
     )
-    p.add_argument("file", help="finite-element input (TOML), e.g. data/cts_like_array.toml")
+    p.add_argument("file", help="finite-element input (TOML), e.g. identify/data/cts_like_array.toml")
     p.add_argument(
         "--modes",
         type=int,
@@ -115,7 +115,7 @@ def run(args) -> int:
     header = (
         f"{inp.name} spacecraft: written by `identify fem {path.name} --modes {n_modes}`.\n"
         "Modal data from the finite-element model of Nguyen & Hughes (UTIAS Report 205, 1976)\n"
-        f"in {path.name}; see data/README.md. Values marked ILLUSTRATIVE there are not CTS data.\n"
+        f"in {path.name}; see identify/data/README.md. Values marked ILLUSTRATIVE there are not CTS data.\n"
         "Units: mass_kg [kg], r_c_m / interface_m [m], inertia_kg_m2 [kg m^2], alpha [sqrt(kg)],\n"
         "h [sqrt(kg) m], frequency_hz [Hz]. Array frames: x normal to the array, y along the\n"
         "north array, z across; the south array's data are given in the bus-aligned frame."

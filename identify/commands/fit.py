@@ -26,7 +26,7 @@ def register(subparsers) -> None:
     p.add_argument(
         "--record",
         metavar="FILE",
-        help="record (.csv/.npz); default: data/records/goes8_theta<DEG>_table5.csv",
+        help="record (.csv/.npz); default: identify/data/records/goes8_theta<DEG>_table5.csv",
     )
     p.add_argument(
         "--out", metavar="DIR", help="output folder (default runs/fit_theta<DEG>_<time>)"
@@ -202,10 +202,10 @@ def check_fit_memory(raw, args, opts: FitOptions, *, share: int = 1, label: str 
 
 def default_record(theta: float) -> Path:
     """The bundled Table 5 record of the angle ``theta`` [deg]."""
-    from identify._runtime import repo_data_dir
+    from identify._runtime import data_dir
 
     t = f"{theta:g}"
-    p = repo_data_dir() / "records" / f"goes8_theta{t}_table5.csv"
+    p = data_dir() / "records" / f"goes8_theta{t}_table5.csv"
     if not p.exists():
         raise UserError(f"no bundled record for theta = {t} deg ({p}); give one with --record")
     return p

@@ -4,14 +4,14 @@ The records test that ``identify fit`` recovers the parameters of a record the p
 not make itself: they are produced here by the independent NumPy/SciPy model
 ``tests/reference/goes8_numpy.py`` (written from Tadikonda 1997 and model-notes only), with
 its own periodic-steady-state search (shooting, below). With no arguments the script writes
-``data/records/independent_theta0_80hz.csv``: 80 Hz (not the project's 100 Hz), IP1/T1
+``identify/data/records/independent_theta0_80hz.csv``: 80 Hz (not the project's 100 Hz), IP1/T1
 values that are neither Table 2 nor Table 5. The options make "flight-like" records
-(``data/records/make_flight_like.sh``): other truths, angles, rates, noise, unmodelled
+(``identify/data/records/make_flight_like.sh``): other truths, angles, rates, noise, unmodelled
 lines and the raw ADS sensor.
 
 Steps
 -----
-1. Parameters: GOES-8 nominal (``data/goes8.toml``, N1 = 5, N2 = 2); the array's IP1 and T1
+1. Parameters: GOES-8 nominal (``identify/data/goes8.toml``, N1 = 5, N2 = 2); the array's IP1 and T1
    alpha [sqrt(kg)] and h [sqrt(kg) m] columns and the T1 frequency [Hz] replaced by the
    truth preset (``--truth``, see ``TRUTHS`` and ``far_truth``; K and D rebuilt from the
    frequencies; M(theta) checked positive definite at theta0 and over a full turn).
@@ -61,8 +61,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import goes8_numpy as ref  # noqa: E402  (independent model; no flexjax / identify)
 
 ROOT = Path(__file__).resolve().parents[2]
-TOML = ROOT / "data" / "goes8.toml"
-OUT = ROOT / "data" / "records" / "independent_theta0_80hz.csv"
+TOML = ROOT / "identify" / "data" / "goes8.toml"
+OUT = ROOT / "identify" / "data" / "records" / "independent_theta0_80hz.csv"
 
 THETA0_DEG = 0.0
 FS_HZ = 80.0
@@ -96,7 +96,7 @@ TRUTHS = {
         "f_T1_hz": 1.815,
     },
 }
-# Angle-dependent truths for the survey's full-turn set (data/records/make_survey_set.sh):
+# Angle-dependent truths for the survey's full-turn set (identify/data/records/make_survey_set.sh):
 # each alpha and h component is ``mean + cos * cos(theta) + sin * sin(theta)``; the T1
 # frequency does not depend on the angle. The means are the "independent" preset; the
 # first harmonics are of the size of Table 5's drift with the angle.
@@ -318,7 +318,7 @@ def _line_arg(s: str):
 def parse_args(argv=None) -> argparse.Namespace:
     ap = argparse.ArgumentParser(
         description="Steady-state GOES-8 attitude record from the independent NumPy/SciPy "
-        "model (no flexjax / identify). No arguments: data/records/independent_theta0_80hz.csv."
+        "model (no flexjax / identify). No arguments: identify/data/records/independent_theta0_80hz.csv."
     )
     ap.add_argument("--out", type=Path, default=OUT, help="output CSV (default: %(default)s)")
     ap.add_argument("--theta", type=float, default=THETA0_DEG, help="array angle [deg]")

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# The survey's full-turn synthetic set (data/README.md, "Full-turn survey set"): one record
+# The survey's full-turn synthetic set (identify/data/README.md, "Full-turn survey set"): one record
 # every 30 deg of array angle from the independent NumPy/SciPy model
 # (tests/reference/make_independent_record.py; no flexjax or identify), truth preset
 # `fourier` (every IP1/T1 coefficient a first harmonic in the angle, f_T1 fixed), 40 s at
@@ -7,7 +7,7 @@
 # 2.5 min each on one core); the truth's Fourier coefficients go to survey/truth.json.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
-out=data/records/survey
+out=identify/data/records/survey
 mkdir -p "$out"
 python - "$out/truth.json" <<'PY'
 import json, os, sys, tempfile

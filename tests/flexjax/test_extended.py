@@ -78,7 +78,7 @@ def test_small_rotation_composition_against_scipy():
 
 @pytest.fixture(scope="module")
 def responses():
-    sc = fj.load_spacecraft("data/goes8.toml")
+    sc = fj.load_spacecraft("identify/data/goes8.toml")
     full = fj.simulate(sc, 0.0, duration_s=DURATION, fs_hz=FS)
     ext = fj.extended_response(sc, 0.0, duration_s=DURATION, fs_hz=FS, window_s=WINDOW)
     lin = fj.linear_steady_response(sc, 0.0, duration_s=DURATION, fs_hz=FS)
@@ -108,7 +108,7 @@ def test_extended_response_short_record_is_the_simulation(responses):
 
 
 def test_extended_response_refuses_a_short_window():
-    sc = fj.load_spacecraft("data/goes8.toml")
+    sc = fj.load_spacecraft("identify/data/goes8.toml")
     with pytest.raises(ValueError, match="8 step periods"):
         fj.extended_response(sc, 0.0, duration_s=60.0, fs_hz=FS, window_s=5.0)
 
@@ -163,6 +163,6 @@ def test_simulate_record_refuses_the_extension_from_rest():
     from identify import UserError
     from identify.synthesis import simulate_record
 
-    sc = fj.load_spacecraft("data/goes8.toml")
+    sc = fj.load_spacecraft("identify/data/goes8.toml")
     with pytest.raises(UserError, match="--start steady"):
         simulate_record(sc, 0.0, duration_s=600.0, fs_hz=FS, start="rest", nonlinear_window_s=90.0)

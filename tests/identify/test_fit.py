@@ -6,7 +6,7 @@ import math
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from helpers import goes8, header_truth
+from helpers import goes8, header_truth, linear_record as _linear_record
 
 import flexjax as fj
 from identify.fit import (
@@ -140,7 +140,7 @@ def test_global_stage_finds_the_basin_the_local_fit_misses(tmp_path):
     from identify.records import read_record, record_for_fit
     from identify.spacecraft import load_default_spacecraft
 
-    raw = read_record("data/records/far_theta90_100hz.csv")
+    raw = read_record("identify/data/records/far_theta90_100hz.csv")
     rec = record_for_fit(raw, fs_model_hz=100.0)
     truth = header_truth(raw.meta)
     opts = FitOptions(theta_deg=90.0, model="frozen", stopping=Stopping(max_iter=60))
@@ -160,20 +160,6 @@ def test_global_stage_finds_the_basin_the_local_fit_misses(tmp_path):
     assert without.uncertainty.adequate is False
     assert without.final_misfit > 100 * with_global.final_misfit
     assert without.parameters["f_T1_hz"] != pytest.approx(truth["f_T1_hz"], rel=2e-3)
-
-
-def _linear_record(sc, theta_deg, duration, fs, noise, seed):
-    from flexjax.sensors import add_white_noise
-
-    th = jnp.array([math.radians(theta_deg)])
-    clean = np.asarray(
-        fj.linear_steady_response(sc, th, duration_s=duration, fs_hz=fs).attitude_urad
-    )
-    att = np.asarray(add_white_noise(np.random.default_rng(seed), clean, noise))
-    t = np.arange(clean.shape[0]) / fs
-    return clean, Record(
-        t_s=t, attitude_urad=att, fs_hz=fs, theta_deg=theta_deg, sensor="corrected"
-    )
 
 
 def test_white_noise_level_from_the_record():

@@ -86,7 +86,7 @@ def test_nonlinear_van_der_pol_matches_diffrax():
 
 
 def test_stepping_problem_agrees_with_diffrax_kvaerno5():
-    sc = fj.load_spacecraft("data/goes8.toml")
+    sc = fj.load_spacecraft("identify/data/goes8.toml")
     kw = dict(duration_s=5.0, fs_hz=100.0, start="rest")
     ref = fj.simulate(
         sc, 0.0, config=fj.SolverConfig(solver="dopri8", rtol=1e-12, atol=1e-18), **kw
@@ -106,7 +106,7 @@ def test_stepping_problem_agrees_with_diffrax_kvaerno5():
 
 @pytest.mark.slow  # 3 compilations (~35 s); stepping_problem_agrees_with_diffrax_kvaerno5 stays
 def test_tightening_tolerance_converges():
-    sc = fj.load_spacecraft("data/goes8.toml")
+    sc = fj.load_spacecraft("identify/data/goes8.toml")
     kw = dict(duration_s=4.0, fs_hz=100.0, start="rest")
     ref = fj.simulate(
         sc, 0.0, config=fj.SolverConfig(solver="dopri8", rtol=1e-12, atol=1e-18), **kw
@@ -126,7 +126,7 @@ def test_forward_mode_gradient_matches_diffrax_reverse_mode():
     motor steps and rejected steps."""
     from jax.flatten_util import ravel_pytree
 
-    sc = fj.load_spacecraft("data/goes8.toml")
+    sc = fj.load_spacecraft("identify/data/goes8.toml")
     arr = sc.appendage("array")
     kw = dict(duration_s=2.5, fs_hz=20.0, phase_s=1.0, throw=False)
     p0, unravel = ravel_pytree((arr.h, arr.damping_ratio, arr.frequency_hz))

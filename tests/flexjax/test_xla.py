@@ -7,7 +7,7 @@ from pathlib import Path
 
 from flexjax import xla
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 FUSION = "--xla_cpu_use_fusion_emitters=false"
 
 

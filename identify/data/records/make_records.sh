@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Regenerate the bundled synthetic records (see data/README.md): steady state, 80 s at
+# Regenerate the bundled synthetic records (see identify/data/README.md): steady state, 80 s at
 # 100 Hz, 0.02 microrad white noise, sensor "corrected"; Table 5 truth at -90, 0, 45,
 # 90 deg and the nominal Table 2 model at 0 deg.
 set -euo pipefail

@@ -131,7 +131,7 @@ def test_objective_gradient_in_reverse_mode_matches_forward_mode():
     # identify's optax steppers and sweeps take the nonlinear model's gradient in reverse
     # mode (ReplayAdjoint) now; the forward tangents are the reference.
     from helpers import goes8
-    from test_fit import _linear_record
+    from helpers import linear_record as _linear_record
 
     from identify.fit import FitOptions, GlobalSearch, build_problem
     from identify.loss import LossSettings

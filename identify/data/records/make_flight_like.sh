@@ -1,11 +1,11 @@
 #!/usr/bin/env bash
-# Regenerate the flight-like records (see data/README.md, "Flight-like records") with the
+# Regenerate the flight-like records (see identify/data/README.md, "Flight-like records") with the
 # independent NumPy/SciPy model (tests/reference/make_independent_record.py; no flexjax or
 # identify): steady state, DOP853 rtol 1e-10, 80 s, white noise; truths flight_a and far.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 gen=(python tests/reference/make_independent_record.py)
-out=data/records
+out=identify/data/records
 flight=(--truth flight_a --theta 0 --fs 800 --duration 80 --noise-urad 0.3 --seed 11)
 "${gen[@]}" "${flight[@]}" --out "$out/flight_theta0_800hz.csv"
 "${gen[@]}" "${flight[@]}" --line 0.83,0.5,roll --out "$out/flight_theta0_800hz_line.csv"

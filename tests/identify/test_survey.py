@@ -11,7 +11,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 from helpers import ROOT
-from test_cli import _run
+from helpers import run_identify as _run
 
 from identify import UserError
 from identify.parameters import NAMES
@@ -19,7 +19,7 @@ from identify.records import read_record, window, write_record
 from identify.survey import JointSpec, fourier_basis
 from identify.survey._joint import _layout
 
-RECORDS = ROOT / "data" / "records"
+RECORDS = ROOT / "identify" / "data" / "records"
 QUICK = (
     "--window", "0:25", "--model", "frozen", "--global", "none", "--warm-start", "none",
     "--max-iter", "2", "--workers", "2", "--no-plots",

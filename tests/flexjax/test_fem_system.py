@@ -15,7 +15,7 @@ import flexjax as fj
 from flexjax import fem
 from identify.commands import fem as fem_cmd
 
-CTS_INPUT = Path(__file__).parents[1] / "data" / "cts_like_array.toml"
+CTS_INPUT = Path(__file__).parents[2] / "identify" / "data" / "cts_like_array.toml"
 
 
 @pytest.fixture(scope="module")

@@ -177,7 +177,7 @@ def test_independent_record_is_explained_by_its_truth():
     flexjax's transfer-function lines at its truth values (at the record's mean array
     angle): a misfit of the order of what the noise alone gives (0.5 * 29 = 14.5),
     against several thousand for the finite-element values."""
-    rec = read_record("data/records/independent_theta0_80hz.csv")
+    rec = read_record("identify/data/records/independent_theta0_80hz.csv")
     rec = record_for_fit(rec, fs_model_hz=rec.fs_hz)
     base = load_default_spacecraft()
     truth = header_truth(rec.meta)

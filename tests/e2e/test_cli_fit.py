@@ -9,7 +9,7 @@ import subprocess
 
 import pytest
 from helpers import ROOT
-from test_cli import EXE, _run
+from helpers import EXE, run_identify as _run
 
 from identify.parameters import NAMES
 from identify.records import read_record
@@ -45,7 +45,7 @@ def test_default_fit_on_the_independent_record(tmp_path):
     NumPy/SciPy implementation (80 Hz, its own truth): the misfit falls by more than
     1,000 and every parameter reported identifiable lies within 3 standard errors of the
     truth in the record's header."""
-    rec_path = ROOT / "data" / "records" / "independent_theta0_80hz.csv"
+    rec_path = ROOT / "identify" / "data" / "records" / "independent_theta0_80hz.csv"
     out = tmp_path / "fit"
     _, fit = _fit(out, "--theta", "0", "--record", str(rec_path))
     meta = read_record(rec_path).meta

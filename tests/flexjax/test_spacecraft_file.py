@@ -14,7 +14,7 @@ from helpers import GOES8
 import flexjax as fj
 from flexjax._toml import dumps
 
-DATA = Path(__file__).parents[1] / "data"
+DATA = Path(__file__).parents[2] / "identify" / "data"
 
 
 def _doc():

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 from helpers import goes8
-from test_fit import _linear_record
+from helpers import linear_record as _linear_record
 
 from identify.fit import FitOptions, build_problem
 from identify.loss import LossSettings

@@ -25,7 +25,7 @@ EXE = (
     else (shutil.which("identify") or [sys.executable, "-m", "identify.cli"])
 )
 
-TABLE5_THETA0 = ROOT / "data" / "records" / "goes8_theta0_table5.csv"
+TABLE5_THETA0 = ROOT / "identify" / "data" / "records" / "goes8_theta0_table5.csv"
 
 # A refused case must end long before a real fit or simulation could (those take minutes).
 REFUSAL_TIMEOUT_S = 60

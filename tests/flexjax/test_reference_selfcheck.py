@@ -10,7 +10,7 @@ import pytest
 
 from tests.reference import goes8_numpy as ref
 
-TOML = Path(__file__).resolve().parents[1] / "data" / "goes8.toml"
+TOML = Path(__file__).resolve().parents[2] / "identify" / "data" / "goes8.toml"
 
 # model-notes: locked array at theta = 0, N1 = N2 = 5.
 NOTES_FREQS_HZ = np.array(

@@ -8,25 +8,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from helpers import ROOT, TABLE4_PRESENT
+from helpers import EXE, ROOT, TABLE4_PRESENT, run_identify as _run
 
 from identify.records import read_record
-
-# The console script installed next to this interpreter (the venv's), else on PATH.
-_BESIDE = Path(sys.executable).with_name("identify")
-EXE = (
-    str(_BESIDE)
-    if _BESIDE.exists()
-    else (shutil.which("identify") or [sys.executable, "-m", "identify.cli"])
-)
-
-
-def _run(*args, check=True):
-    cmd = ([EXE] if isinstance(EXE, str) else list(EXE)) + list(args)
-    p = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT, timeout=900)
-    if check and p.returncode != 0:
-        raise AssertionError(f"{cmd} failed ({p.returncode}):\n{p.stderr}")
-    return p
 
 
 def test_frequencies_json_reproduces_table4():
