@@ -131,30 +131,26 @@ def lm_init(
     return started(s, blank)
 
 
-@eqx.filter_jit
-def lm_step(
-    fun, s: LMState, max_step: float = 1.0, jacobian_with_proposal: bool = False
-) -> LMState:
-    """One damped Gauss-Newton step from ``s``, accepted or rejected (module docstring).
-
-    With ``jacobian_with_proposal`` the proposal's residual and Jacobian come from one
-    forward-mode pass ([`value_and_jacobian`][]), kept if the step is accepted: the
-    compiled step holds one simulation instead of two (for the nonlinear model, seconds
-    of XLA compilation) and an accepted step costs the Jacobian alone, a rejected one the
-    Jacobian instead of a simulation. For a stage that rarely rejects (the main stage,
-    which starts near the optimum); otherwise the Jacobian follows an accepted step."""
+def lm_propose(s: LMState, max_step: float = 1.0):
+    """The damped Gauss-Newton step from ``s`` (module docstring): ``(delta, pred)``, the
+    step capped at ``max_step`` and the decrease of the cost its linearisation predicts."""
     g = s.J.T @ s.r
     H = s.J.T @ s.J
     scale = jnp.maximum(jnp.max(jnp.diag(H)), 1e-12)
     delta = jnp.linalg.solve(H + s.mu * scale * jnp.eye(H.shape[0]), -g)
     delta = delta * jnp.minimum(1.0, max_step / jnp.maximum(jnp.max(jnp.abs(delta)), 1e-300))
-    u_new = s.u + delta
-    if jacobian_with_proposal:
-        r_new, J_new, ok_new = value_and_jacobian(fun, u_new)
-    else:
-        r_new, ok_new = fun(u_new)
-    cost_new = 0.5 * r_new @ r_new
     pred = -(g @ delta + 0.5 * delta @ H @ delta)
+    return delta, pred
+
+
+def lm_update(s: LMState, delta, pred, r_new, ok_new, jacobian_at) -> LMState:
+    """The state after the proposal ``s.u + delta`` with residual ``r_new`` (valid if
+    ``ok_new``): accepted when it lowers the cost by a fair share of ``pred``, with
+    Nielsen's damping update. ``jacobian_at(accept, u)`` gives the Jacobian at the new
+    point (``s.J`` when the step was rejected): traced inside :func:`lm_step`, a Python
+    callback in a loop on the host (the survey's joint fit), so that both run one rule."""
+    u_new = s.u + delta
+    cost_new = 0.5 * r_new @ r_new
     rho = (s.cost - cost_new) / jnp.maximum(pred, 1e-300)
     accept = ok_new & jnp.isfinite(cost_new) & (rho > 1e-4) & (cost_new < s.cost)
     mu_acc = s.mu * jnp.maximum(1.0 / 3.0, 1.0 - (2.0 * rho - 1.0) ** 3)
@@ -162,10 +158,7 @@ def lm_step(
     nu = jnp.where(accept, 2.0, 2.0 * s.nu)
     u = jnp.where(accept, u_new, s.u)
     r = jnp.where(accept, r_new, s.r)
-    if jacobian_with_proposal:
-        J = jnp.where(accept, J_new, s.J)
-    else:
-        J = jax.lax.cond(jnp.any(accept), lambda: jacobian(fun, u), lambda: s.J)
+    J = jacobian_at(accept, u)
     g_new = J.T @ r
     return LMState(
         u=u,
@@ -179,6 +172,32 @@ def lm_step(
         invalid_proposal=~ok_new,
         grad_norm=jnp.max(jnp.abs(g_new)),
     )
+
+
+@eqx.filter_jit
+def lm_step(
+    fun, s: LMState, max_step: float = 1.0, jacobian_with_proposal: bool = False
+) -> LMState:
+    """One damped Gauss-Newton step from ``s``, accepted or rejected (module docstring;
+    :func:`lm_propose` then :func:`lm_update`).
+
+    With ``jacobian_with_proposal`` the proposal's residual and Jacobian come from one
+    forward-mode pass ([`value_and_jacobian`][]), kept if the step is accepted: the
+    compiled step holds one simulation instead of two and an accepted step costs the
+    Jacobian alone, a rejected one the Jacobian instead of a simulation. For a stage that
+    rarely rejects (the main stage, which starts near the optimum); otherwise the Jacobian
+    follows an accepted step."""
+    delta, pred = lm_propose(s, max_step)
+    u_new = s.u + delta
+    if jacobian_with_proposal:
+        r_new, J_new, ok_new = value_and_jacobian(fun, u_new)
+        jacobian_at = lambda accept, u: jnp.where(accept, J_new, s.J)  # noqa: E731
+    else:
+        r_new, ok_new = fun(u_new)
+        jacobian_at = lambda accept, u: jax.lax.cond(  # noqa: E731
+            jnp.any(accept), lambda: jacobian(fun, u), lambda: s.J
+        )
+    return lm_update(s, delta, pred, r_new, ok_new, jacobian_at)
 
 
 AHEAD_THREAD_NAME = "identify-lm-step-ahead"

@@ -117,14 +117,7 @@ class LMStepper:
 
     def info(self, s: LMState, previous: StepInfo | None) -> StepInfo:
         acc = bool(s.accepted)
-        if previous is None:
-            note = "start"
-        elif acc:
-            note = "step accepted"
-        elif bool(s.invalid_proposal):
-            note = INVALID
-        else:
-            note = "step rejected: no decrease"
+        note = lm_note(acc, bool(s.invalid_proposal), previous is None)
         misfit = data_misfit_of(self.obj, s.r) if acc or previous is None else previous.data_misfit
         J, r = np.asarray(s.J), np.asarray(s.r)
         return StepInfo(
@@ -159,27 +152,40 @@ class LMStepper:
         return f"mu {info.optimiser['mu']:.1e}; {info.note}"
 
     def terminate(self, info: StepInfo, previous: StepInfo, stopping: Stopping) -> str | None:
-        prev = previous.objective
-        if info.accepted and (prev - info.objective) <= stopping.ftol * prev:
-            return (
-                f"relative decrease {(prev - info.objective) / prev:.2e} <= ftol {stopping.ftol:g}"
-            )
-        if info.grad_norm <= stopping.gtol:
-            return f"gradient {info.grad_norm:.2e} <= gtol {stopping.gtol:g}"
-        if info.optimiser["mu"] > 1e8:
-            return "no further decrease possible (damping limit)"
-        # MINPACK's test, on the undamped step: a rejected step at a point from which
-        # Gauss-Newton itself predicts less than ftol is at the minimum to that tolerance
-        # (what is left is the rounding of the model, and growing the damping from a small
-        # value would take many iterations to say so).
-        gn = info.gauss_newton_decrease
-        rejected = not info.accepted and info.note != INVALID
-        if rejected and info.valid and gn is not None and gn <= stopping.ftol * prev:
-            return (
-                f"predicted relative decrease {gn / prev:.2e} <= ftol {stopping.ftol:g} "
-                "(Gauss-Newton; step rejected)"
-            )
-        return None
+        return lm_stop_reason(info, previous, stopping)
+
+
+def lm_stop_reason(info: StepInfo, previous: StepInfo, stopping: Stopping) -> str | None:
+    """Why a Levenberg-Marquardt run stops after the iteration `info` (``None``: go on).
+    The one rule of every LM loop (a fit's stages, the survey's joint fit)."""
+    prev = previous.objective
+    if info.accepted and (prev - info.objective) <= stopping.ftol * prev:
+        return f"relative decrease {(prev - info.objective) / prev:.2e} <= ftol {stopping.ftol:g}"
+    if info.grad_norm <= stopping.gtol:
+        return f"gradient {info.grad_norm:.2e} <= gtol {stopping.gtol:g}"
+    if info.optimiser["mu"] > 1e8:
+        return "no further decrease possible (damping limit)"
+    # MINPACK's test, on the undamped step: a rejected step at a point from which
+    # Gauss-Newton itself predicts less than ftol is at the minimum to that tolerance
+    # (what is left is the rounding of the model, and growing the damping from a small
+    # value would take many iterations to say so).
+    gn = info.gauss_newton_decrease
+    rejected = not info.accepted and info.note != INVALID
+    if rejected and info.valid and gn is not None and gn <= stopping.ftol * prev:
+        return (
+            f"predicted relative decrease {gn / prev:.2e} <= ftol {stopping.ftol:g} "
+            "(Gauss-Newton; step rejected)"
+        )
+    return None
+
+
+def lm_note(accepted: bool, invalid_proposal: bool, first: bool) -> str:
+    """The history's note on an LM iteration."""
+    if first:
+        return "start"
+    if accepted:
+        return "step accepted"
+    return INVALID if invalid_proposal else "step rejected: no decrease"
 
 
 def gauss_newton_decrease(J: np.ndarray, r: np.ndarray) -> float:

@@ -45,6 +45,9 @@ import jax.numpy as jnp
 import numpy as np
 
 from .._errors import FitFailed, UserError
+from ..fit._lm import LMState, lm_propose, lm_update
+from ..fit._options import LMSettings, Stopping
+from ..fit._steppers import LMStepper, StepInfo, gauss_newton_decrease, lm_note, lm_stop_reason
 from ..parameters import F_SCALE, NAMES
 
 KINDS = ("record", "shared", "fourier")
@@ -59,7 +62,8 @@ class JointSpec:
     - `shared`: parameters with one value for all records.
     - `fourier`: parameters expanded in a Fourier series of the array angle.
     - `order`: the series' order K (``2K + 1`` coefficients each).
-    - `max_iter`, `ftol`: Levenberg-Marquardt's iteration limit and relative-decrease stop.
+    - `max_iter`, `ftol`, `gtol`: Levenberg-Marquardt's iteration limit, relative-decrease
+      and gradient stops (:class:`identify.fit.Stopping`).
     """
 
     shared: tuple[str, ...] = ("f_T1_hz",)
@@ -67,6 +71,7 @@ class JointSpec:
     order: int = 1
     max_iter: int = 100
     ftol: float = 1e-6
+    gtol: float = 1e-9
 
     def __post_init__(self):
         both = set(self.shared) & set(self.fourier)
@@ -256,51 +261,59 @@ def joint_fit(
     rs, Js, ok = residual_and_jacobian(g0)
     if not ok:
         raise FitFailed("joint fit: the model is invalid at the start (the per-record fits)")
-    g = g0
-    R = stack(rs, g)
-    Jg = np.vstack([*Js, np.diag(1.0 / gw)])
-    cost = 0.5 * float(R @ R)
-    cost0 = cost
-    H = Jg.T @ Jg
-    mu, nu = 1e-3 * float(np.max(np.diag(H))), 2.0
-    history = [{"iteration": 0, "objective": cost}]
+    prior_J = np.diag(1.0 / gw)
+
+    def jacobian_at(accept, g):
+        nonlocal rs
+        if not bool(accept):
+            return s.J
+        rs, Js, _ = residual_and_jacobian(np.asarray(g))
+        return jnp.asarray(np.vstack([*Js, prior_J]))
+
+    # The fit's own Levenberg-Marquardt (identify.fit._lm), driven on the host: each
+    # record's residual and Jacobian are separate compiled calls.
+    R = stack(rs, g0)
+    J0 = np.vstack([*Js, prior_J])
+    s = LMState(
+        u=jnp.asarray(g0),
+        r=jnp.asarray(R),
+        cost=jnp.asarray(0.5 * float(R @ R)),
+        J=jnp.asarray(J0),
+        mu=jnp.asarray(LMSettings().mu0),
+        nu=jnp.asarray(2.0),
+        ok=jnp.asarray(True),
+        accepted=jnp.asarray(True),
+        invalid_proposal=jnp.asarray(False),
+        grad_norm=jnp.asarray(float(np.max(np.abs(J0.T @ R)))),
+    )
+    stopping = Stopping(max_iter=spec.max_iter, ftol=spec.ftol, gtol=spec.gtol)
+    max_step = LMSettings().max_step
+    cost0 = float(s.cost)
+    info = _step_info(s, None)
+    history = [{"iteration": 0, "objective": cost0}]
     stop = "iteration limit"
-    converged = False
     for it in range(1, spec.max_iter + 1):
-        grad = Jg.T @ R
-        d = np.linalg.solve(H + mu * np.eye(lay.n_g), -grad)
-        g_new = g + d
+        previous = info
+        delta, pred = lm_propose(s, max_step)
+        g_new = np.asarray(s.u + delta)
         rs_new, ok_new = residual(g_new)
-        cost_new = 0.5 * float(np.sum(stack(rs_new, g_new) ** 2)) if ok_new else math.inf
-        predicted = -(grad @ d) - 0.5 * d @ H @ d
-        if cost_new < cost:
-            rho = (cost - cost_new) / max(predicted, 1e-300)
-            decrease = (cost - cost_new) / cost
-            g, cost = g_new, cost_new
-            rs, Js, ok = residual_and_jacobian(g)
-            R = stack(rs, g)
-            Jg = np.vstack([*Js, np.diag(1.0 / gw)])
-            H = Jg.T @ Jg
-            mu *= max(1.0 / 3.0, 1.0 - (2.0 * rho - 1.0) ** 3)
-            nu = 2.0
-            history.append({"iteration": it, "objective": cost, "accepted": True})
+        R_new = stack(rs_new, g_new)
+        s = lm_update(s, delta, pred, jnp.asarray(R_new), jnp.asarray(ok_new), jacobian_at)
+        info = _step_info(s, previous)
+        history.append({"iteration": it, "objective": info.objective, "accepted": info.accepted})
+        if info.accepted:
             say(
-                f"joint fit: iteration {it}, objective {cost:.6g} (start {cost0:.6g}), "
-                f"mu {mu / float(np.max(np.diag(H))):.2g}"
+                f"joint fit: iteration {it}, objective {info.objective:.6g} (start "
+                f"{cost0:.6g}), mu {info.optimiser['mu']:.2g}"
             )
-            if decrease < spec.ftol:
-                stop, converged = f"relative decrease {decrease:.2g} < ftol {spec.ftol:g}", True
-                break
-        else:
-            mu *= nu
-            nu *= 2.0
-            history.append({"iteration": it, "objective": cost, "accepted": False})
-            if mu > 1e12 * float(np.max(np.diag(H))):
-                stop, converged = "no step lowers the objective (damping at its limit)", True
-                break
-        if float(np.max(np.abs(Jg.T @ R))) < 1e-9:
-            stop, converged = "gradient below 1e-9", True
+        reason = lm_stop_reason(info, previous, stopping)
+        if reason:
+            stop = reason
             break
+    converged = stop.startswith(LMStepper.converging) and info.valid
+    g, cost = np.asarray(s.u), float(s.cost)
+    Jg = np.asarray(s.J)
+    H = Jg.T @ Jg
 
     m_data = sum(r.size for r in rs)
     data_misfit = sum(0.5 * float(r @ r) for r in rs)
@@ -341,6 +354,22 @@ def joint_fit(
         "wall_s": time.perf_counter() - t0,
     }
     return doc
+
+
+def _step_info(s, previous):
+    acc = bool(s.accepted)
+    J, r = np.asarray(s.J), np.asarray(s.r)
+    return StepInfo(
+        u=np.asarray(s.u),
+        objective=float(s.cost),
+        data_misfit=math.nan,
+        accepted=acc,
+        valid=bool(s.ok),
+        note=lm_note(acc, bool(s.invalid_proposal), previous is None),
+        grad_norm=float(s.grad_norm),
+        optimiser={"mu": float(s.mu), "nu": float(s.nu)},
+        gauss_newton_decrease=gauss_newton_decrease(J, r) if bool(s.ok) else None,
+    )
 
 
 def residual_at(obj, u) -> np.ndarray:
