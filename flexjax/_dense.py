@@ -1,8 +1,9 @@
 """Small dense linear algebra without LAPACK calls, for the hot loop of the simulation.
 
 On the CPU a LAPACK custom call has a fixed cost (and allocations) that dominates for the
-small systems of the vector field: ``jnp.linalg.solve`` of the 14 x 14 mass matrix takes
-about 3.4 us of a 4.5-us field evaluation (benchmarks/README.md). So the field solves only
+small systems of the vector field: ``jnp.linalg.solve`` of the 14 x 14 mass matrix would
+take most of a field evaluation (``benchmarks/field_cost.py`` times the field). So the
+field solves only
 the 7 x 7 positive definite Schur complement of the mass matrix
 ([`flexjax._eom.solve_mass_matrix`][]), inverting it with [`spd_inverse`][]: Gauss-Jordan
 elimination without pivoting (stable for positive definite matrices, as Cholesky is),

@@ -187,9 +187,9 @@ def solve_mass_matrix(M: Float[Array, "n n"], f: Float[Array, " n"], n_rigid: in
     and only the ``n_rigid x n_rigid`` positive definite Schur complement ``S`` (7 x 7 for
     GOES-8) is inverted, by unrolled Gauss-Jordan ([`spd_inverse`][]): fused XLA loops
     instead of LAPACK calls, whose fixed cost (and allocations) is large for such small
-    systems (with a 14 x 14 LU in the field, OpenBLAS takes a quarter of a simulation's
-    run time: ``perf``, benchmarks/README.md). Equal to ``jnp.linalg.solve(M, f)`` to
-    rounding (tests/test_mass_matrix.py).
+    systems (with a 14 x 14 LU in the field, OpenBLAS takes a large share of a
+    simulation's run time under ``perf``). Equal to ``jnp.linalg.solve(M, f)`` to
+    rounding (``tests/flexjax/test_mass_matrix.py``).
 
     Differentiated by ``d(M^{-1} f) = M^{-1} (df - dM M^{-1} f)`` with the same ``S^{-1}``:
     under ``vmap`` (the 13 parameter tangents of a Jacobian) the tangents are one matrix

@@ -2,9 +2,8 @@
 
 diffrax's ``Kvaerno5`` evaluates the Jacobian of the vector field and factorises
 ``I - h gamma J`` at every step, then runs an optimistix root finder (a while loop) in
-each of its six implicit stages: on the 60-s stepping benchmark that is about 350 us a
-step, against about 60 us for [`Kvaerno5Chord`][] (benchmarks/README.md: 5.7 s for 16194
-steps against 0.80 s for 12941). Yet the Jacobian of the attitude dynamics at microradian
+each of its six implicit stages, several times the cost of a [`Kvaerno5Chord`][] step
+(``benchmarks/simulate.py`` times both on the stepping response). Yet the Jacobian of the attitude dynamics at microradian
 amplitudes barely changes over a record: it depends on the array angle, which moves
 0.007 deg a step, and on the attitude rates, which are microradians per second.
 
@@ -30,9 +29,8 @@ Newton) iterations, as CVODES does:
   tolerance itself). Otherwise it is redone with a fresh Jacobian and two iterations in
   every stage (to diffrax's ``VeryChord`` test, ``kappa = 0.01``), and then rejected (an
   infinite error estimate, so that the PID controller shrinks the step);
-- the stages are a ``lax.scan`` (one copy of the vector field in the compiled program):
-  unrolled, the 60-s benchmark compiles in 15 s instead of 10 s and runs no faster
-  (benchmarks/README.md).
+- the stages are a ``lax.scan``, so the compiled program holds one copy of the vector
+  field: unrolling them compiles longer and runs no faster (``benchmarks/simulate.py``).
 
 ``rtol``, ``atol`` and the norm come from the step-size controller, as for diffrax's
 implicit solvers: the default ``root_finder`` is
@@ -57,16 +55,16 @@ Two more things matter for the stepping problem and for derivatives:
   differs from the forward one. ``ReplayAdjoint`` replays the recorded steps instead, so
   its backward pass cannot take other steps. Forward mode recomputes
   nothing and agrees with diffrax's ``Kvaerno5`` in reverse mode to ~5e-8
-  (``tests/test_esdirk.py``). But forward mode differentiates the chord iteration where
+  (``tests/flexjax/test_esdirk.py``). But forward mode differentiates the chord iteration where
   it evaluates the field, at the stage predictor, and the predictor's error stays in the
-  tangent: on the 20-s stepping response the Jacobian's columns for the mass-matrix
-  coefficients are off by 1-12 % at rtol 1e-7 (benchmarks/README.md).
-  ``flexjax.StageSensitivities`` (``flexjax/_sensitivity.py``) linearises at the iterate
-  instead: 4.8e-4.
+  tangent: on the stepping response the Jacobian's columns for the mass-matrix
+  coefficients are off by percents at rtol 1e-7. ``flexjax.StageSensitivities``
+  (``flexjax/_sensitivity.py``) linearises at the iterate instead and is accurate to the
+  integration error (``benchmarks/sensitivity.py`` measures both).
 
 For a linear system with an exact ``J`` one chord iteration solves a stage exactly; the
-stepping problem is linear to about ``rho ~ 1e-5`` (measured), so the single iterations
-leave errors far below the truncation error. ``tests/test_esdirk.py`` checks the solver
+stepping problem's contraction rate is about ``rho ~ 1e-5``, so the single iterations
+leave errors far below the truncation error. ``tests/flexjax/test_esdirk.py`` checks the solver
 against ``diffrax.Kvaerno5`` and against tight-tolerance references, on the stepping
 problem and on stiff and nonlinear test equations.
 """
@@ -154,7 +152,7 @@ def _combine(weights, ks):
     """``weights @ ks`` for the tangent's stages ``ks`` (7, n), as elementwise products
     and a sum. Under ``vmap`` over the tangents (``jax.jacfwd``) the product becomes a
     ``dot_general`` contracting the middle axis of (13, 7, n), which XLA's CPU backend runs
-    about 5x slower than this fused loop (15 us against 3 us; benchmarks/README.md). The
+    several times slower than this fused loop (``benchmarks/field_cost.py``). The
     state's stages keep ``@``: the state must be the same to the bit with and without
     tangents."""
     return jnp.sum(weights[:, None] * ks, axis=0)
@@ -281,8 +279,8 @@ class Kvaerno5Chord(diffrax.AbstractImplicitSolver, diffrax.AbstractAdaptiveSolv
         after its first iteration**, not at the predictor: ``f_p`` is proportional to the
         state (the parameters scale the inertial and elastic forces), so the predictor's
         error, which the state's own iteration removes, would stay in the tangent, at
-        first order (measured on the 20-s stepping response: 1-12 % per column of the
-        Jacobian at rtol 1e-7). The field's value at that point is the last stage's second
+        first order (percents per column of the Jacobian on the stepping response at
+        rtol 1e-7, ``benchmarks/sensitivity.py``). The field's value at that point is the last stage's second
         iteration, as it is without tangents."""
         x0, s0 = y0
         f0x, f0s = f0

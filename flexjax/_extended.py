@@ -25,10 +25,9 @@ record from three parts whose cost is small or does not grow with the record:
    model, extrapolated as it decays; (c) a quadratic in time over the window only (the
    slow drift difference, below every loss band; not extended).
 
-Measured against the full integration of the GOES-8 model at theta = 0 over 600 s with a
-90-s window (benchmarks/long_record.py, benchmarks/README.md): per axis, relative to that
-axis's largest oscillation after removing a quadratic trend, at most 3.5e-5 (nominal) and
-6.2e-5 (Table 5), where the linear response alone is off by 3.2e-3 and 1.3e-3 in yaw.
+``benchmarks/long_record.py`` compares it with the full integration of the GOES-8 model
+at theta = 0 over ten minutes, per axis, relative to that axis's largest oscillation after
+removing a quadratic trend, and with the linear response alone.
 
 The basis of the least squares (the modes' eigenvalues) is held out of differentiation:
 derivatives are those of the fitted coefficients, with the basis fixed, which changes the
@@ -157,7 +156,8 @@ def extended_response(
     - `spacecraft`, `theta0_rad`, `duration_s`, `fs_hz`, `phase_s`, `config`, `adjoint`,
       `throw`: as [`simulate`][] (the window is integrated with them).
     - `window_s`: the integrated window [s], at least 8 step periods (the fit of the
-      correction needs them; 20 s suffices on GOES-8, benchmarks/README.md).
+      correction needs them; ``benchmarks/long_record.py`` checks the window the fit uses
+      on GOES-8).
     - `harmonics`: step harmonics in the correction (above the Nyquist frequency none are
       used).
 

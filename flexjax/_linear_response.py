@@ -38,7 +38,7 @@ integer bookkeeping ``n0_m``; across a sample landing on a step the attitude is 
 so the derivative with respect to the phase is that of the continuous response.
 
 **Tracking the array angle** (``track_angle=True``, the default). The array turns by one
-step (0.007 deg) every period, 0.33 deg in 80 s, and ``M(theta)`` with it: a model
+step (0.007 deg) every period, 0.33 deg over an 80-s record, and ``M(theta)`` with it: a model
 frozen at the start angle is off by ~1 % in roll and yaw at the end of such a record.
 So after step ``m`` the model is linearised at that step's commanded angle
 ``theta_m = theta0 + k_m step`` (``A_m``, ``C_m``), and the state relative to the
@@ -47,8 +47,9 @@ commanded angle is propagated exactly from step to step: ``w+_m = w-_m - delta``
 same start as the nonlinear simulation). The attitude is continuous: the bus rate
 ``R_m xdot`` integrates to ``R_m`` times the change of ``x`` within each interval. What is
 left out is second order in the motion about the commanded angle (the joint lags it by at
-most one step, 1.2e-4 rad, just after each step): measured 2-8e-5 of the attitude
-against the nonlinear simulation over 80 s (``tests/test_linear.py``). The cost is one
+most one step, 1.2e-4 rad, just after each step): of order 1e-5 to 1e-4 of the attitude
+against the nonlinear simulation over an 80-s record (the tests of the linear path bound
+it). The cost is one
 ``expm`` and one set of powers per step in the record instead of one in all.
 
 **Semantics** are those of ``simulate(sc, theta0, start="steady", phase_s=...)``: samples
@@ -57,7 +58,7 @@ just before the step at ``phase_s - T`` (or ``0`` when ``phase_s = 0``) is ``z*`
 relative to ``t = 0``. The linear path differs from the nonlinear simulation by terms of
 second order in the motion (including the kinematics: rotation vector versus the integral
 of the rate) and, with ``track_angle=False``, by the slow change of ``M(theta)`` as the
-array turns; ``tests/test_linear.py`` and ``benchmarks/README.md`` give the measured size.
+array turns; the tests of the linear path and ``benchmarks/linear.py`` give its size.
 """
 
 from __future__ import annotations
@@ -338,8 +339,8 @@ def _tracking_impl(sc: Spacecraft, theta0, phase, duration_s: float, fs_hz: floa
     """As [`_tracking_exact_impl`][], with every angle-dependent matrix interpolated to
     second order about the mid-record angle: ``F(theta_c + s step) = F0 + s F1 + s^2 F2 /
     2`` (``s`` in steps, at most half the record's step count ``S``), through the exact
-    values at ``s = -S, 0, S``. The error is third order in ``S step`` (0.17 deg over
-    80 s): below 1e-9 relative against the exact version (``tests/test_linear.py``).
+    values at ``s = -S, 0, S``. The error is third order in ``S step`` (0.17 deg on an
+    80-s record): below 1e-9 relative against the exact version (tested).
     Three sets of ``expm`` and output powers instead of one per step."""
     g = _tracking_grid(sc, phase, duration_s, fs_hz)
     ts_np, n, T, dt, J, steps = g.ts_np, g.n, g.T, g.dt, g.J, g.steps
@@ -465,7 +466,7 @@ def linear_steady_response(
     - `duration_s`, `fs_hz`: record length [s] and sampling rate [Hz]; samples at k / fs.
     - `phase_s`: time of the first step after t = 0 [s], in [0, period).
     - `track_angle`: re-linearise at every step's commanded angle (default), so that the
-      response follows the array as it turns (0.007 deg a step: 0.33 deg in 80 s, which
+      response follows the array as it turns (0.007 deg a step: 0.33 deg over an 80-s record, which
       changes roll and yaw by ~1 %); False freezes the model at `theta0_rad` (the
       periodic response of a non-turning array: exactly periodic, and cheaper).
 

@@ -131,8 +131,9 @@ class MassMatrixSeries(eqx.Module):
 def _weighted(weights, coef):
     """``[sum_k weights[j, k] coef[j, k] for each joint j]``, as elementwise products and
     sums. XLA fuses them into one loop; the equivalent ``einsum`` becomes a ``dot_general``
-    that the CPU backend runs far slower for these shapes, most of all under ``vmap``: 46 us
-    against 7 us for the 13 parameter tangents of ``M(theta)`` (benchmarks/README.md)."""
+    that the CPU backend runs far slower for these shapes, most of all under ``vmap`` over
+    the 13 parameter tangents of ``M(theta)`` (``benchmarks/field_cost.py`` times the field
+    with its tangents)."""
     return [
         sum(weights[j, k] * coef[j, k] for k in range(coef.shape[1])) for j in range(coef.shape[0])
     ]

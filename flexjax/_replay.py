@@ -35,8 +35,8 @@ saved them.
 Why two iterations (the default): the matrix is the state's, not ``f_y`` at the stage, and
 the field's gyroscopic terms (quadratic in the rates) change some entries of ``f_y`` by
 percents within 10 ms. It is the same reason as for the forward sensitivities
-(``flexjax/_sensitivity.py``), where one iteration leaves 4.8e-4 and two leave the
-discretisation error.
+(``flexjax/_sensitivity.py``), where one iteration leaves an error well above the
+discretisation error and two leave the discretisation error.
 
 What is not differentiated: the step sizes (piecewise constant in the parameters, as in
 ``diffrax``'s adjoints, whose controller gradient is stopped), and the motor step times and
@@ -46,7 +46,7 @@ the forward pass's by the chord iterations' residual, far below the tolerance, s
 gradient is that of a trajectory within the iteration error of the one returned.
 
 Costs and accuracy against diffrax's ``Kvaerno5`` in reverse mode, central differences
-and the forward sensitivities: benchmarks/README.md, ``sensitivity.py``.
+and the forward sensitivities: ``benchmarks/sensitivity.py``.
 """
 
 from __future__ import annotations

@@ -20,18 +20,17 @@ iterates the tangents with ``W`` (its gradient is stopped) but evaluates ``f_x``
 are taken at the state's iterate *after* its first chord iteration. ``f_p`` is
 proportional to the state (the parameters scale inertial and elastic forces), so the
 predictor's error, which the state's own iteration removes, would stay in the tangent at
-first order. Measured on the 20-s stepping response at rtol 1e-7 (benchmarks/README.md):
-``diffrax.ForwardMode`` through ``Kvaerno5Chord`` is off the exact Jacobian by 1-12 % of
-each coefficient's column; these sensitivities with one tangent iteration by 4.8e-4 of
-the largest entry (4.2e-5 with a fresh Jacobian every step), with two by 2.0e-7 (worst
-column 1.6e-6), as close as diffrax's Kvaerno5 with its full Newton iterations (1.8e-7:
-the discretisation error). What the second iteration supplies is ``f_x`` at the stage:
-the kept Jacobian lacks the terms of the field that are quadratic in the speeds (the
-gyroscopic ``omega x p``), whose entries change by percents within 10 ms (the modal
-accelerations' dependence on ``omega_z``: 7 %). Correcting with the kept Jacobian instead
-(matrix products only) leaves the error where it was, 4.3e-4 (4.2e-5 with a fresh one).
-So the second iteration is a jvp of the field along the state alone, the cheaper half of
-its tangent. Costs: benchmarks/README.md, "field_cost.py".
+first order. On the stepping response at rtol 1e-7 ``diffrax.ForwardMode`` through
+``Kvaerno5Chord`` is off the exact Jacobian by percents of some coefficients' columns;
+these sensitivities with one tangent iteration are off by a small fraction of the largest
+entry, and with two as little as diffrax's Kvaerno5 with its full Newton iterations (the
+discretisation error). ``benchmarks/sensitivity.py`` measures all three against the exact
+Jacobian. What the second iteration supplies is ``f_x`` at the stage: the kept Jacobian
+lacks the terms of the field that are quadratic in the speeds (the gyroscopic
+``omega x p``), whose entries change by percents within 10 ms (the modal accelerations'
+dependence on ``omega_z``). Correcting with the kept Jacobian instead (matrix products
+only) does not reduce the error. So the second iteration is a jvp of the field along the
+state alone, the cheaper half of its tangent. Costs: ``benchmarks/field_cost.py``.
 
 - The step-size control is not differentiated (diffrax stops the gradient through the
   controller's factor); the derivative is that of the solution for the step sequence the

@@ -1,8 +1,8 @@
 """Simulation of the stepping response: one jit-compiled entry point, [`simulate`][].
 
 The default solver is [`Kvaerno5Chord`][], Kvaerno's stiff, L-stable 5(4) ESDIRK keeping its
-Jacobian between steps (``kvaerno5`` is diffrax's own, about 7x slower on the 60-s stepping
-benchmark, benchmarks/README.md), with an adaptive PID step-size controller at
+Jacobian between steps (``kvaerno5`` is diffrax's own, several times slower on the stepping
+response: ``benchmarks/simulate.py``), with an adaptive PID step-size controller at
 ``rtol = 1e-7`` (the paper: "a tolerance of at least 1e-7 on the states"). ``atol = 1e-13``
 is ``rtol`` times one microradian (or one microunit of any state: positions [m], modal
 amplitudes [sqrt(kg) m], rates [1/s]), so the error allowed on a state at the microradian
@@ -50,7 +50,7 @@ class SolverConfig(eqx.Module):
     Kvaerno's 5(4) ESDIRK with chord iterations on a kept Jacobian, differentiated in
     forward mode by [`StageSensitivities`][] and in reverse mode by [`ReplayAdjoint`][]),
     ``kvaerno5`` (``diffrax.Kvaerno5``, the same tableau with a Jacobian and LU every
-    step: about 7x slower, with diffrax's own adjoints), ``kvaerno4``,
+    step: several times slower, with diffrax's own adjoints), ``kvaerno4``,
     ``kvaerno3``; explicit ``tsit5``, ``dopri5``, ``dopri8`` for comparison."""
     rtol: float = eqx.field(static=True, default=1e-7)
     """Relative tolerance of the step-size controller (and of the implicit solvers' stage
@@ -61,8 +61,8 @@ class SolverConfig(eqx.Module):
     """First step [s]."""
     max_steps: int = eqx.field(static=True, default=500_000)
     pcoeff: float = eqx.field(static=True, default=0.1)
-    """PID controller coefficients: 0.1/0.3 rejects 58 % fewer steps than the I-controller
-    (0/1) on the stepping case at a lower error (benchmarks/README.md)."""
+    """PID controller coefficients: 0.1/0.3 rejects fewer steps than the I-controller
+    (0/1) on the stepping case at a lower error (``benchmarks/simulate.py --profile``)."""
     icoeff: float = eqx.field(static=True, default=0.3)
 
     def __check_init__(self):
@@ -328,9 +328,9 @@ def default_adjoint(config: SolverConfig) -> diffrax.AbstractAdjoint:
 
     ``diffrax.ForwardMode()`` through ``kvaerno5chord`` is also allowed, and is the one
     that differentiates the stepping phase, but at rtol 1e-7 its Jacobian is off the exact
-    one by 1e-2 of its largest entry (up to 12 % of a column); the stage sensitivities
-    with two tangent iterations by 2e-7 (``flexjax/_sensitivity.py``; costs in
-    benchmarks/README.md, ``field_cost.py``)."""
+    one by percents of some columns; the stage sensitivities with two tangent iterations
+    are as accurate as the integration (``flexjax/_sensitivity.py``; accuracy and costs
+    in ``benchmarks/sensitivity.py`` and ``benchmarks/field_cost.py``)."""
     if SOLVERS[config.solver] is Kvaerno5Chord:
         return StageSensitivities(tangent_iterations=2)
     return diffrax.RecursiveCheckpointAdjoint()

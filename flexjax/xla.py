@@ -5,26 +5,23 @@ first JAX computation of a process (it edits ``XLA_FLAGS``, which XLA reads when
 backend starts).
 
 - ``--xla_cpu_enable_concurrency_optimized_scheduler=false``: with jax/jaxlib 0.10.2 on
-  the CPU, the reverse-mode gradient of the angle-tracking linear response (vmapped
+  the CPU, the reverse-mode gradient of the angle-tracking linear response (batched
   ``expm`` and products inside ``lax.map``) deadlocks at run time: every thread idle,
   ``block_until_ready`` never returns (reproducible in a bare script, 2 cores). With the
   concurrency-optimised scheduler off it runs; no measurable cost elsewhere.
-- ``--xla_cpu_multi_thread_eigen=false``: the vmapped Levenberg-Marquardt steps of the
-  global stage (``identify.fit._global``: batched complex solves, under ``vmap``)
-  intermittently wedge XLA's Eigen thread pool the same way (one record in eight hung in
-  a 16-record run here); single-threaded Eigen avoids it, as PyAutoFit found for their
-  vmap graphs (github.com/PyAutoLabs/PyAutoFit issue 1530). The project's arrays are
-  small (14 x 14, 43 x 13), so Eigen's threads bought nothing measurable.
-- ``--xla_cpu_use_fusion_emitters=false`` (with jaxlib 0.10, where it was measured:
-  [`COMPILE_FLAGS`][]): compile time, not a workaround. XLA's newer
-  CPU fusion emitters lower every fused kernel through MLIR before LLVM; the project's
-  programs are hundreds of small kernels (the 20-s simulation about 520), and the older
-  emitters, which generate LLVM IR directly, compile them faster. Measured on a 2-core
-  machine (benchmarks/README.md, ``compile.py``): the cold ``identify fit --theta 0``
-  compiles in 56.0 s of XLA time against 81.1 s (its Levenberg-Marquardt step 23.9 s
-  against 34.0 s), runs no slower and results equal to rounding; the plain simulation's
-  compile gains less (5.0-5.2 s against 6.2-7.2 s with the newer emitters, alternating
-  in one process; within the noise of whole ``identify simulate`` processes).
+- ``--xla_cpu_multi_thread_eigen=false``: batched complex solves such as those of the
+  global stage's Levenberg-Marquardt steps (``identify.fit._global``) can wedge XLA's
+  Eigen thread pool the same way, intermittently; single-threaded Eigen avoids it, as
+  PyAutoFit found for their vmap graphs (github.com/PyAutoLabs/PyAutoFit issue 1530).
+  The project's arrays are small (14 x 14, 43 x 13), so Eigen's threads buy nothing.
+- ``--xla_cpu_use_fusion_emitters=false`` (for jaxlib 0.10: [`COMPILE_FLAGS`][]): compile
+  time, not a workaround. XLA's newer CPU fusion emitters lower every fused kernel
+  through MLIR before LLVM; the project's programs are hundreds of small kernels, and
+  the older emitters, which generate LLVM IR directly, compile them faster, most of all
+  the fit's Levenberg-Marquardt step; the programs run no slower and their results are
+  equal to rounding. ``benchmarks/compile.py`` measures every compilation; run it with
+  ``XLA_FLAGS=--xla_cpu_use_fusion_emitters=true`` (which the entry points keep) to
+  compare.
 """
 
 from __future__ import annotations

@@ -22,8 +22,9 @@ def setup_jax() -> None:
     try:
         d.mkdir(parents=True, exist_ok=True)
         jax.config.update("jax_compilation_cache_dir", str(d))
-        # Every program, however small: a warm run then compiles nothing (with 0.5 s, the
-        # dozens of small eager programs around a simulation cost seconds each run).
+        # Every program, however small: a warm run then compiles nothing (with JAX's
+        # default threshold the dozens of small eager programs around a simulation would
+        # be compiled again in every run).
         jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
         jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
     except OSError:

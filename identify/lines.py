@@ -18,7 +18,7 @@ Processing, the same for the record (once) and the model (every evaluation):
    its leakage into a harmonic ``d`` Hz away falls as ``(d * duration)^-3``, where an
    untapered fit lets up to 1 / (pi d duration) of it through (1.7 % for a line 0.24 Hz
    from the first harmonic of an 80-s record: 0.7 of the noise of a 0.3-microrad record
-   in ``tests/test_lines.py``, against 0.02 with the taper). The taper costs a third of the record's information.
+   in ``tests/identify/test_lines.py``, against 0.02 with the taper). The taper costs a third of the record's information.
 3. the step rate: the record's is estimated (:func:`estimate_step_rate`: the rate that
    maximises the tapered power at its harmonics, within ``settings.search_rel`` of the
    model's); the model's is its motor's.

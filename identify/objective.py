@@ -166,7 +166,7 @@ class Objective(eqx.Module):
 
         Compiled whole, not run op by op: around the simulation the loss is hundreds of
         small operations (the lines' regression, the alignment), each compiled on its own
-        the first time (measured: 90 compilations, 16 s, on the 80-s record). The figures
+        the first time (dozens of compilations; ``benchmarks/compile.py`` lists them). The figures
         of a fit take the attitude from here too, so that the simulation is compiled once."""
         if self.loss == "lines":
             if self.model == "frozen":
@@ -188,8 +188,8 @@ class Objective(eqx.Module):
 def value_and_grad(obj: Objective, make_f, *, has_aux: bool = False):
     """``jax.value_and_grad`` of the scalar ``make_f(forward_mode=False)``: reverse mode,
     which every model allows (the default nonlinear solver, kvaerno5chord, through
-    ``flexjax.ReplayAdjoint``: a gradient in 4.8 simulations on 80 s against 6.2 for the
-    13 forward tangents, benchmarks/README.md)."""
+    ``flexjax.ReplayAdjoint``, which costs less than the 13 forward tangents:
+    ``benchmarks/sensitivity.py``)."""
     del obj  # every model of an Objective is differentiable in reverse mode
     return jax.value_and_grad(make_f(False), has_aux=has_aux)
 

@@ -1,9 +1,9 @@
 """Loss landscapes: the data misfit and its gradient over a 1-D or 2-D parameter grid.
 
 The grid is evaluated in one compiled ``jax.lax.map`` per chunk (a batched ``vmap`` over
-spacecraft parameters measured 16x slower per point on the CPU: the batched matrix
-exponentials and small solves vectorise badly), through the exact linear fast path by
-default (milliseconds a point) or the nonlinear simulation.
+spacecraft parameters is far slower per point on the CPU: the batched matrix exponentials
+and small solves vectorise badly), through the exact linear fast path by default
+(``benchmarks/linear.py`` times a landscape) or the nonlinear simulation.
 """
 
 from __future__ import annotations

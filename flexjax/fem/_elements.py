@@ -9,7 +9,7 @@ Sources (Nguyen & Hughes, UTIAS Report 205, 1976):
   four-node rectangle with out-of-plane displacement only (Fig. 6, Appendix E). The OCR
   of those equations is damaged, so they are derived here from the bilinear shape
   functions (exact integrals, written as Kronecker products of the 1-D linear-element
-  integrals); ``tests/test_fem_elements.py`` checks them against Gauss quadrature of the
+  integrals); ``tests/flexjax/test_fem_elements.py`` checks them against Gauss quadrature of the
   shape functions and against the entries the OCR does show.
 - tip mass: Eq. (102), the beam mass (101) with the rotational DOFs dropped, used there
   for the pressure plate as a line mass.

@@ -201,8 +201,9 @@ def add_simulation_arguments(
         metavar="S",
         help="integrate the nonlinear model over the first S seconds only and extend it over "
         "--duration by the linear angle-tracking response with the nonlinear correction "
-        "fitted in the window (flexjax.extended_response; within 6e-5 of the full "
-        "integration over 10 min, at a cost that hardly grows with --duration); needs "
+        "fitted in the window (flexjax.extended_response; its error against the full "
+        "integration: benchmarks/long_record.py), at a cost that hardly grows with "
+        "--duration; needs "
         "the steady start (default 0: integrate the whole record)",
     )
     add_memory_argument(p)

@@ -124,7 +124,8 @@ def add_fit_options(p) -> None:
         help="a record longer than S seconds has the nonlinear model integrated over its "
         "first S seconds only and extended over the rest by the linear angle-tracking "
         "response with the nonlinear correction fitted in the window, so that its cost does "
-        "not grow with the record (within 8e-5 of the full integration over 10 min); 0 "
+        "not grow with the record (its error against the full integration: "
+        "benchmarks/long_record.py); 0 "
         "integrates the whole record (default %(default)g)",
     )
     p.add_argument(

@@ -26,7 +26,7 @@ def register(subparsers) -> None:
         "kvaerno5chord",
         "kvaerno5chord (default, implicit: Kvaerno's 5(4) ESDIRK keeping its Jacobian "
         "between steps, differentiated in forward mode), kvaerno5 (diffrax.Kvaerno5, the same "
-        "tableau with a Jacobian and LU every step, about 7x slower), kvaerno3/4, tsit5, "
+        "tableau with a Jacobian and LU every step, several times slower), kvaerno3/4, tsit5, "
         "dopri5, dopri8",
         out_default="simulation.csv",
     )

@@ -18,7 +18,7 @@ def register(subparsers) -> None:
     p = _args.command(
         subparsers,
         "sweep",
-        help="data misfit and its gradient over a 1-D or 2-D grid of parameters (vmapped)",
+        help="data misfit and its gradient over a 1-D or 2-D grid of parameters",
         description="Evaluate the PSD-matching data misfit and its gradient on a grid of one or "
         "two of the fit parameters (others at their start values), write CSV and a plot.",
     )
@@ -60,7 +60,7 @@ def register(subparsers) -> None:
         "--chunk",
         type=positive_count,
         default=256,
-        help="grid points per vmapped batch (default 256)",
+        help="grid points per compiled chunk (default 256)",
     )
     _args.add_memory_argument(p)
     p.set_defaults(func=run)

@@ -238,10 +238,10 @@ class _Fit:
                 if self.warm:
                     mu0 = 10 * self.warm["final_mu"]
                 elif obj.model == "nonlinear" and (self.glob or {}).get("best_mu") is not None:
-                    # Measured on the nonlinear model only (benchmarks/README.md, the
-                    # paired warm-stage study). On the linear model the same start left 4
-                    # of 8 recovery fits at 45 deg at the iteration limit (lower misfits,
-                    # but not converged), so it keeps mu0 there.
+                    # On the nonlinear model only (``benchmarks/recovery.py
+                    # --compare-warm`` pairs the two starts). On the linear model the same
+                    # start left recovery fits at the iteration limit (lower misfits, but
+                    # not converged), so it keeps mu0 there.
                     mu0 = min(opts.lm.mu0, 10 * self.glob["best_mu"])
                 state, info, reason = self._stage(
                     main,

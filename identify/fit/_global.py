@@ -13,10 +13,11 @@ finite-element start does not leave. So the stage
 3. groups the end points into **basins** (objectives within one unit of chi-square,
    ``f_T1`` within a grid spacing) and returns the best.
 
-Every fit is ``iterations`` Levenberg-Marquardt steps, all vmapped at once, on the line-
+Every fit is ``iterations`` Levenberg-Marquardt steps, the fits one after another in one
+compiled ``lax.map`` (not ``vmap``: see ``_step``), on the line-
 spectrum residuals of :mod:`identify.lines` evaluated from the *frozen* linear model's
 transfer function at the record's mean array angle (:func:`identify.lines.linear_lines`):
-no time series, microseconds a model. What that model leaves out (the array's turn over
+no time series, so one model evaluation is cheap. What that model leaves out (the array's turn over
 the record, the nonlinear terms) is of order 1e-4 of the response, far below what
 separates basins; the later stages fit with the full model. Where ``f_T1`` is not free
 the profile has one point.
@@ -162,8 +163,8 @@ class GlobalPlan:
     Built first thing in a fit, before the main stage's step starts compiling in a
     background thread (:class:`identify.fit._lm.StepAhead`): the start points' draws and
     validity checks are small eager programs, and a program compiled while a large
-    compilation is in flight waits behind it (9.6 s for one of them in a cold fit:
-    benchmarks/README.md, ``compile.py``).
+    compilation is in flight waits behind it (``benchmarks/compile.py`` lists every
+    compilation of a cold fit and how long it took).
 
     **Attributes:** ``model`` (:class:`HeldResiduals` of the frozen model with the line
     residuals), ``jf`` (the index of ``f_T1_hz`` in the free vector, or None), ``grid``

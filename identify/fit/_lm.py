@@ -5,7 +5,7 @@ Each step is a pure JAX function of (objective, state), so a multi-start fit is
 ``max(1/3, 1 - (2 rho - 1)^3)`` after an accepted step and grows by ``nu`` (doubling)
 after a rejected one. The damping matrix is the identity (Levenberg): the unknowns are
 already scaled (:mod:`identify.parameters`), and Marquardt's ``diag(J^T J)`` scaling lets
-the poorly determined directions take enormous steps (measured: coefficients thrown 400
+the poorly determined directions take enormous steps (coefficients thrown hundreds of
 scales away into a wrong basin). Steps are also capped at ``max_step`` (u units, max-norm).
 A step into an invalid model (mass matrix not positive definite, solver failure) is
 rejected like a step that increases the cost.

@@ -63,7 +63,7 @@ class WarmStart(eqx.Module):
     (on 12 records of the independent implementation the fits without the warm stage
     ended within 0.15 standard errors of those with it), and on a cold compilation cache
     the warm stage's step (the linear angle-tracking model with 13 tangents) costs more to
-    compile than the main stage's steps it saves (docs/fit.md, benchmarks/README.md)."""
+    compile than the main stage's steps it saves (docs/fit.md, ``benchmarks/compile.py``)."""
 
     enabled: bool | None = None
     max_iter: int = 60
@@ -97,7 +97,7 @@ class GlobalSearch(eqx.Module):
     """LM iterations of each profile fit, and again of each released fit. Truths with
     ``f_T1`` just below the third step harmonic lie at the end of a long curved valley:
     from the prior's draws 30 iterations stopped short of it in 10 of 100 recovery fits
-    at 0 and -90 deg, 60 reached it in all of them (``benchmarks/README.md``)."""
+    at 0 and -90 deg, 60 reached it in all of them (``benchmarks/recovery.py``)."""
 
     def __check_init__(self):
         _check(_whole(self.starts) and self.starts >= 1, "starts", "an integer >= 1", self.starts)
@@ -169,8 +169,8 @@ class FitOptions(eqx.Module):
     - `nonlinear_window_s`: a nonlinear model longer than this [s] is integrated over this
       window only and extended over the rest (:func:`flexjax.extended_response`: the
       linear angle-tracking response, the second-order attitude kinematics and the
-      window's nonlinear correction; within 6e-5 of the full integration over 10 minutes,
-      benchmarks/README.md); ``None`` integrates the whole length.
+      window's nonlinear correction; its error against the full integration:
+      ``benchmarks/long_record.py``); ``None`` integrates the whole length.
     - `stopping`, `warm_start`, `global_search`, `lm`, `optax`: see those Modules.
     - `solver`: the integrator of the nonlinear model.
     """

@@ -39,7 +39,7 @@ STEP_RATE_TOLERANCE = 2e-5
 """Relative difference between the record's estimated step rate and the model's above which
 the model is made to step at the record's rate. The estimate scatters by about 1e-6 over
 noise seeds on an 80-s record; a rate 2e-5 off moves the fifth harmonic's phase by 0.04 rad
-over 80 s."""
+over that record."""
 
 
 def default_loss_settings(fs_hz: float) -> LossSettings:

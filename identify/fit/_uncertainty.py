@@ -138,7 +138,8 @@ def uncertainty(
     modes minus the model's), compared with the model through the same loss. If the residual
     at the optimum is larger than those draws say noise makes it (a model error), ``Cov(r)``
     is scaled up by the ratio. Over noise seeds the spread of the fitted values matches these
-    errors, where ``sigma^2 (J^T J)^-1`` is off by up to 2.8x (benchmarks/README.md); that
+    errors, where ``sigma^2 (J^T J)^-1`` is off by up to a few times
+    (``benchmarks/recovery.py`` measures the coverage); that
     Fisher estimate is kept as ``standard_errors_fisher``. The singular vectors of
     ``J / sigma`` are the parameter combinations the record determines (standard deviation
     ``1/s`` in u units).
