@@ -37,10 +37,21 @@ def build_parser() -> argparse.ArgumentParser:
         description="Simulate the GOES-8 attitude response to solar-array stepping and identify "
         "the array's modal coupling coefficients from attitude records.",
     )
+    parser.add_argument("--version", action="version", version=f"identify {_version()}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for module in _commands():
         module.register(sub)
     return parser
+
+
+def _version() -> str:
+    """The installed distribution's version (the package is ``flexjax``, pyproject.toml)."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("flexjax")
+    except PackageNotFoundError:
+        return "unknown (not installed)"
 
 
 def _raise_terminated(signum, frame):

@@ -2,9 +2,11 @@
 
 Reads a CTS-like finite-element input (``identify/data/cts_like_array.toml``), computes the
 fixed-free modes of the array (flexjax.fem), and writes a spacecraft file in the
-GOES-8 schema with a bus and two articulated arrays (north and south). Prints a JSON
-summary: component frequencies and names, the rigid properties, the unconstrained
-system frequencies, and those with the stored angular momentum of the input.
+GOES-8 schema with a bus and two articulated arrays (north and south). Prints the
+component modes (names and frequencies), the array's rigid mass and the files written;
+with ``--json``, one JSON object instead: component frequencies and names, the rigid
+properties, the unconstrained system frequencies, and those with the stored angular
+momentum of the input.
 
 The schema, its checks and the analysis are ``flexjax.fem.load_cts_input`` and
 ``flexjax.fem.analyse_cts``; this module parses the arguments, writes and prints.
@@ -25,7 +27,9 @@ def register(subparsers) -> None:
         help="finite-element component modes of a CTS-like array -> spacecraft file",
         description=__doc__.split("\n\n")[1] if __doc__ else None,
     )
-    p.add_argument("file", help="finite-element input (TOML), e.g. identify/data/cts_like_array.toml")
+    p.add_argument(
+        "file", help="finite-element input (TOML), e.g. identify/data/cts_like_array.toml"
+    )
     p.add_argument(
         "--modes",
         type=int,
@@ -34,6 +38,12 @@ def register(subparsers) -> None:
     )
     p.add_argument("--out", required=True, help="spacecraft file to write (TOML, GOES-8 schema)")
     p.add_argument("--plot", default=None, help="write a PNG of the mode shapes")
+    p.add_argument(
+        "--json",
+        action="store_true",
+        help="print one JSON object on stdout (frequencies, rigid properties, files) "
+        "instead of the summary",
+    )
     p.set_defaults(func=run)
 
 
@@ -126,5 +136,17 @@ def run(args) -> int:
     if args.plot:
         _write(Path(args.plot), lambda: plot_modes(result, Path(args.plot)))
     summary = dict(result.summary, out=str(out), plot=args.plot)
-    print(json.dumps(summary, indent=2))
+    if args.json:
+        print(json.dumps(summary, allow_nan=False))
+        return 0
+    comp = summary["component"]
+    print(
+        f"{inp.name}: {len(comp['names'])} fixed-free component modes per array, rigid mass "
+        f"{comp['mass_kg']:.4g} kg"
+    )
+    for name, f_hz in zip(comp["names"], comp["frequency_hz"], strict=True):
+        print(f"  {name:<4} {f_hz:8.4f} Hz")
+    print(f"wrote {out}")
+    if args.plot:
+        print(f"wrote {args.plot}")
     return 0

@@ -73,5 +73,5 @@ def run(args) -> int:
     for k, (fk, d) in enumerate(zip(f, modes.dominant, strict=True), 1):
         print(f"{k:>4}  {fk:10.5f}  {d:<24}  {comp.get(d, float('nan')):12.5f}")
     if bode is not None:
-        print(f"# Bode plot written to {bode}")
+        print(f"wrote {bode}")
     return 0

@@ -35,7 +35,11 @@ def register(subparsers) -> None:
         "--band", default="0.3:3.0", metavar="LO:HI", help="band reported [Hz] (default 0.3:3.0)"
     )
     p.add_argument(
-        "--step-hz", type=positive, default=None, metavar="F", help="step rate [Hz] (1/1.69 s)"
+        "--step-hz",
+        type=positive,
+        default=None,
+        metavar="F",
+        help="step rate [Hz] (default: the model's, one step every 1.69 s: 0.5917 Hz)",
     )
     p.add_argument(
         "--harmonics",
@@ -112,11 +116,19 @@ def psd_summary(rec, *, nperseg, band, step_hz, n_harmonics):
     }
 
 
+def model_step_hz() -> float:
+    """The step rate [Hz] of the default spacecraft's motor (1/1.69 s for GOES-8)."""
+    from identify.lines import step_rate_of
+    from identify.spacecraft import load_default_spacecraft
+
+    return float(step_rate_of(load_default_spacecraft()))
+
+
 def run(args) -> int:
-    from identify.plots import STEP_HZ, default_nperseg, plot_psd
+    from identify.plots import default_nperseg, plot_psd
 
     band = _parse_band(args.band)
-    step_hz = STEP_HZ if args.step_hz is None else float(args.step_hz)
+    step_hz = model_step_hz() if args.step_hz is None else float(args.step_hz)
     if not step_hz > 0:
         raise UserError(f"--step-hz must be > 0, got {args.step_hz}")
     if args.nperseg is not None and args.nperseg < 8:
@@ -148,7 +160,7 @@ def run(args) -> int:
             f"theta {r['theta_deg']:g} deg, resolution {r['resolution_hz']:.4f} Hz"
         )
         for name, ax in r["axes"].items():
-            peaks = ", ".join(f"{p['f_peak_hz']:.3f} Hz: {p['psd']:.3g}" for p in ax["harmonics"])
+            peaks = ", ".join(f"{p['f_hz']:.4f} Hz: {p['psd']:.3g}" for p in ax["harmonics"])
             print(f"  {name:5s} peak PSD [urad^2/Hz] at step harmonics: {peaks}")
     if plot_path:
         print(f"wrote {plot_path}")

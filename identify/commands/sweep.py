@@ -171,8 +171,25 @@ def run(args) -> int:
         file=sys.stderr,
     )
     if "grid minimum" in marks:
-        print(
-            f"grid minimum: {dict(zip(names, marks['grid minimum']))}, misfit {np.nanmin(misfit):.4e}",
-            file=sys.stderr,
+        at = ", ".join(
+            f"{n} = {_rounded(v, g)}" for n, v, g in zip(names, marks["grid minimum"], grids)
         )
+        print(f"grid minimum: {at}, misfit {np.nanmin(misfit):.4e}", file=sys.stderr)
     return 0
+
+
+def _rounded(value: float, grid) -> str:
+    """``value`` to one decimal below the leading digit of the spacing of ``grid``,
+    trailing zeros dropped, so that a grid point made by ``linspace`` prints as given
+    (-0.8, not -0.7999999999999998)."""
+    import math
+
+    import numpy as np
+
+    g = np.unique(np.asarray(grid, dtype=float))
+    step = float(np.min(np.diff(g))) if g.size > 1 else abs(value) or 1.0
+    decimals = max(0, 1 - math.floor(math.log10(step)))
+    text = f"{round(value, decimals):.{decimals}f}"
+    if "." in text:
+        text = text.rstrip("0").rstrip(".")
+    return "0" if text in ("-0", "") else text
