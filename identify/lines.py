@@ -168,22 +168,48 @@ def _design(n: int, fs_hz, step_rate_hz, harmonics, degree: int, xp=jnp):
     return xp.stack(cols, axis=1)
 
 
-def harmonic_regression(x, fs_hz: float, step_rate_hz, harmonics, degree: int = 2, xp=jnp):
+def _present(x, valid):
+    """``(x with its missing rows zeroed, the (n,) float mask of the samples present)`` of a
+    NumPy record (a NaN row is a missing sample, :mod:`identify.records`), or ``(x, None)``
+    when every sample is present."""
+    x = np.asarray(x, dtype=float)
+    v = ~np.isnan(x).any(axis=1) if valid is None else np.asarray(valid, dtype=bool)
+    if v.all():
+        return x, None
+    return np.where(v[:, None], x, 0.0), v.astype(float)
+
+
+def harmonic_regression(
+    x, fs_hz: float, step_rate_hz, harmonics, degree: int = 2, xp=jnp, *, valid=None
+):
     """Tapered least-squares harmonic regression of ``x`` (n, 3) [microrad].
+
+    With ``xp=numpy`` a record with gaps (NaN rows, or ``valid`` (n,) bool False) is
+    regressed on the samples present: the weights are the taper times the mask of the
+    samples present, so a missing sample neither enters the fit nor its variance factor,
+    which grows with the information lost (for white noise, by about ``1 / (1 - q)`` with a
+    share ``q`` of the samples missing at random).
 
     **Returns:** ``(c, var, resid)``: the (K, 3) complex amplitudes ``c_k = a_k - i b_k``
     of ``a_k cos + b_k sin`` [microrad]; the (K,) factor ``v_k`` such that white noise of
     variance ``s^2`` gives each of ``a_k``, ``b_k`` the variance ``v_k s^2``; and the
-    residual ``x`` minus the fit (n, 3). Differentiable in ``x`` (and ``step_rate_hz``)
-    with ``xp=jnp``.
+    residual ``x`` minus the fit (n, 3), zero at a missing sample. Differentiable in ``x``
+    (and ``step_rate_hz``) with ``xp=jnp``.
     """
     n = x.shape[0]
+    mask = None
+    if xp is np:
+        x, mask = _present(x, valid)
     X = _design(n, fs_hz, step_rate_hz, harmonics, degree, xp)
     w = _taper(n, xp)
+    if mask is not None:
+        w = w * mask
     Xw = X * w[:, None]
     A = Xw.T @ X
     beta = xp.linalg.solve(A, Xw.T @ x)
     resid = x - X @ beta
+    if mask is not None:
+        resid = resid * mask[:, None]
     # Sandwich: Cov(beta) = A^-1 X^T W^2 X A^-1 * s^2.
     Ainv = xp.linalg.inv(A)
     B = Xw.T @ Xw
@@ -209,6 +235,18 @@ def _harmonic_power(x: np.ndarray, fs_hz: float, f: np.ndarray, harmonics) -> np
     return out
 
 
+def _explained_power(x, mask, fs_hz, rate, harmonics, degree) -> float:
+    """The tapered power of ``x`` (n, 3) that the harmonic regression at ``rate`` [Hz]
+    explains over the samples present (``mask``, 0/1), summed over the axes. With gaps
+    this, not the periodogram, is the criterion: the gaps' spectral window mixes the
+    harmonics into each other's periodogram, which moves its maximum (3e-4 of the rate
+    with a fifth of the samples missing at random), where the regression separates them."""
+    X = _design(x.shape[0], fs_hz, rate, harmonics, degree, np)
+    Xw = X * (_taper(x.shape[0], np) * mask)[:, None]
+    b = Xw.T @ x
+    return float(np.sum(b * np.linalg.solve(Xw.T @ X, b)))
+
+
 def estimate_step_rate(
     x_urad, fs_hz: float, nominal_hz: float, settings: LineSettings | None = None
 ) -> float:
@@ -219,11 +257,15 @@ def estimate_step_rate(
     point and its neighbours. The phase of the stepping and the drift do not matter.
     """
     s = LineSettings() if settings is None else settings
-    x = np.asarray(x_urad, dtype=float)
+    x, mask = _present(x_urad, None)
     n = x.shape[0]
     s_axis = np.linspace(-1.0, 1.0, n)
     V = np.polynomial.legendre.legvander(s_axis, s.degree)
-    x = x - V @ np.linalg.lstsq(V, x, rcond=None)[0]
+    if mask is None:
+        x = x - V @ np.linalg.lstsq(V, x, rcond=None)[0]
+    else:  # the drift fitted on the samples present
+        m = mask[:, None]
+        x = (x - V @ np.linalg.lstsq(V * m, x * m, rcond=None)[0]) * m
     harmonics = harmonics_in_band(nominal_hz, s.band_hz)
     kmax = max(harmonics)
     duration = n / fs_hz
@@ -231,10 +273,13 @@ def estimate_step_rate(
     half = s.search_rel * nominal_hz
     m = int(math.ceil(half / df))
     f = nominal_hz + df * np.arange(-m, m + 1)
-    # Chunks keep the (nf, n) phasor matrix small for long records.
-    p = np.concatenate(
-        [_harmonic_power(x, fs_hz, f[i : i + 64], harmonics) for i in range(0, f.size, 64)]
-    )
+    if mask is None:
+        # Chunks keep the (nf, n) phasor matrix small for long records.
+        p = np.concatenate(
+            [_harmonic_power(x, fs_hz, f[i : i + 64], harmonics) for i in range(0, f.size, 64)]
+        )
+    else:
+        p = np.array([_explained_power(x, mask, fs_hz, fi, harmonics, s.degree) for fi in f])
     j = int(np.argmax(p))
     if 0 < j < f.size - 1:
         a, b, c = p[j - 1], p[j], p[j + 1]
@@ -244,14 +289,19 @@ def estimate_step_rate(
     return float(f[j])
 
 
-def _local_noise_psd(resid: np.ndarray, fs_hz: float, freqs, halfwidth_hz: float, band_hz):
+def _local_noise_psd(
+    resid: np.ndarray, fs_hz: float, freqs, halfwidth_hz: float, band_hz, mask=None
+):
     """(K, 3) one-sided PSD [microrad^2/Hz] of ``resid`` beside each frequency: the median
     of the tapered periodogram over ``halfwidth_hz`` either side, outside the main lobes
     of every harmonic, divided by ln 2 (the median of a chi-square with 2 degrees of
     freedom). Where a record is too short to leave 5 bins beside a harmonic, the median
-    over the whole band (outside the harmonics' lobes) is used for it instead."""
+    over the whole band (outside the harmonics' lobes) is used for it instead. With gaps
+    (``mask`` (n,) 0/1, the samples present) the taper is zero at a missing sample and the
+    periodogram is normalised by the taper's power over the samples present, so white
+    noise reads its own level."""
     n = resid.shape[0]
-    w = _taper(n, np)
+    w = _taper(n, np) if mask is None else _taper(n, np) * mask
     X = np.fft.rfft(resid * w[:, None], axis=0)
     per = 2.0 * np.abs(X) ** 2 / (fs_hz * np.sum(w**2))
     fgrid = np.fft.rfftfreq(n, 1.0 / fs_hz)
@@ -295,13 +345,16 @@ def precompute_lines(
     """
     s = LineSettings() if settings is None else settings
     x = np.asarray(rec_urad, dtype=float)
+    _, mask = _present(x, None)
+    if mask is not None and mask.sum() < 2 * (s.degree + 1 + 2 * len(s.band_hz) * 8):
+        raise UserError(f"the record has {int(mask.sum())} samples present, too few for the lines")
     rate = s.step_rate_hz or estimate_step_rate(x, fs_hz, model_step_rate_hz, s)
     harmonics = harmonics_in_band(rate, s.band_hz)
     if not harmonics:
         raise UserError(f"no step harmonic of {rate:.4f} Hz lies in the band {s.band_hz} Hz")
     c, v, resid = harmonic_regression(x, fs_hz, rate, harmonics, s.degree, xp=np)
     psd = _local_noise_psd(
-        resid, fs_hz, [k * rate for k in harmonics], s.noise_halfwidth_hz, s.band_hz
+        resid, fs_hz, [k * rate for k in harmonics], s.noise_halfwidth_hz, s.band_hz, mask
     )
     # White noise of one-sided PSD P has the variance P fs / 2 per sample. The floor, a
     # billionth of the largest line on the axis, keeps a noise-free record finite.

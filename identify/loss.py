@@ -14,6 +14,14 @@ Processing, the same for simulation and record:
 3. the Welch cross-spectral matrix S (nf, 3, 3) [microrad^2/Hz], Hann window,
    ``settings.nperseg`` / ``settings.noverlap``, restricted to ``settings.band_hz``.
 
+A record with gaps (NaN rows, :mod:`identify.records`) gives its spectra from the
+segments that fit between its gaps: every gap-free run of at least ``nperseg`` samples
+has its drift removed on its own and its segments averaged with the others' (weighted by
+their number, so that a record without gaps is the usual Welch estimate); runs shorter
+than a segment are not used (:func:`welch_runs`), and a record with no such run is
+refused with its gaps named. The model, simulated on the whole grid, is compared as it
+is: its spectra are those of its steady state, which the record's segments estimate.
+
 Residuals (all divided by sqrt(n_band), so each block is a mean over the band):
 
 - auto: ``w_i * (log(S_ii^sim + c_i) - log(S_ii^rec + c_i))`` for each axis i;
@@ -33,18 +41,21 @@ error + w_x^2 * sum over pairs of the band-mean of |delta gamma|^2).
 from __future__ import annotations
 
 import equinox as eqx
+import jax
 import jax.numpy as jnp
 import numpy as np
 
 from flexjax.sensors import ADSModel
 from flexjax.spectra import DriftSettings, cross_spectral_matrix, remove_drift, remove_polynomial
 from identify._errors import UserError
+from identify.records import describe_gaps, gap_free_runs
 
 __all__ = [
     "LossSettings",
     "RecordSpectra",
     "PAIRS",
     "band_indices",
+    "welch_runs",
     "attitude_psd",
     "prepare_model_output",
     "precompute",
@@ -135,6 +146,57 @@ class RecordSpectra(eqx.Module):
     """Welch segment length used [samples]."""
     sensor: str = eqx.field(static=True, default="corrected")
     """The record's sensor: ``corrected`` or ``raw-ads``."""
+    runs: tuple[tuple[int, int], ...] | None = eqx.field(static=True, default=None)
+    """The gap-free runs ``(start, stop)`` [samples] the spectra were computed from
+    (:func:`welch_runs`); ``None``: the whole record, which has no gaps."""
+
+
+def _n_segments(n: int, nperseg: int, noverlap: int | None) -> int:
+    step = nperseg - (nperseg // 2 if noverlap is None else noverlap)
+    return 0 if n < nperseg else (n - nperseg) // step + 1
+
+
+def welch_runs(valid, nperseg: int, noverlap: int | None = None) -> tuple[tuple[int, int], ...]:
+    """The gap-free runs ``(start, stop)`` of the mask `valid` (n,) (samples present)
+    that hold at least one Welch segment of `nperseg` samples."""
+    return tuple((a, b) for a, b in gap_free_runs(valid) if b - a >= nperseg)
+
+
+def split_runs(runs, nperseg: int, noverlap: int | None = None):
+    """Two run lists of half the Welch segments of ``runs`` each: the first ``N // 2``
+    segments and the next ``N // 2`` (``N`` segments in all, a last odd one left out),
+    as sub-runs ``(start, stop)`` that hold exactly those segments."""
+    step = nperseg - (nperseg // 2 if noverlap is None else noverlap)
+    segs = [(a, j) for a, b in runs for j in range(_n_segments(b - a, nperseg, noverlap))]
+    half = len(segs) // 2
+
+    def group(part):
+        out: dict[int, list[int]] = {}
+        for a, j in part:
+            out.setdefault(a, []).append(j)
+        return tuple((a + js[0] * step, a + js[-1] * step + nperseg) for a, js in out.items())
+
+    return group(segs[:half]), group(segs[half : 2 * half])
+
+
+def _record_runs(rec_urad, fs_hz: float, nperseg: int, noverlap: int | None, what: str):
+    """The runs of a record array with gaps (NaN rows), ``None`` without; a traced array
+    has none. **Raises:** UserError when no run holds a segment."""
+    if isinstance(rec_urad, jax.core.Tracer):
+        return None
+    x = np.asarray(rec_urad)
+    if x.ndim != 2:
+        return None
+    valid = ~np.isnan(x).any(axis=1)
+    if valid.all():
+        return None
+    runs = welch_runs(valid, nperseg, noverlap)
+    if not runs:
+        raise UserError(
+            f"{what}: no gap-free stretch holds a Welch segment of {nperseg} samples "
+            f"({nperseg / fs_hz:g} s); " + describe_gaps(valid, fs_hz)
+        )
+    return runs
 
 
 def band_indices(fs_hz: float, settings: LossSettings) -> np.ndarray:
@@ -160,12 +222,24 @@ def _check_attitude(x, what: str, nperseg: int):
         )
 
 
-def _band_csm(x_urad, fs_hz, settings: LossSettings, idx):
-    y = remove_drift(x_urad, fs_hz, settings.drift, axis=0)
-    _, s = cross_spectral_matrix(
-        y, fs_hz, settings.nperseg, settings.noverlap, detrend=settings.detrend
-    )
-    return s[idx]
+def _band_csm(x_urad, fs_hz, settings: LossSettings, idx, runs=None):
+    """The band's cross-spectral matrix of the whole record, or with ``runs`` the average
+    over the segments of those gap-free runs, each run's drift removed on its own."""
+    if runs is None:
+        runs, whole = ((0, x_urad.shape[0]),), True
+    else:
+        whole = False
+    total, acc = 0, None
+    for a, b in runs:
+        piece = x_urad if whole else x_urad[a:b]
+        y = remove_drift(piece, fs_hz, settings.drift, axis=0)
+        _, s = cross_spectral_matrix(
+            y, fs_hz, settings.nperseg, settings.noverlap, detrend=settings.detrend
+        )
+        k = _n_segments(b - a, settings.nperseg, settings.noverlap)
+        acc = k * s[idx] if acc is None else acc + k * s[idx]
+        total += k
+    return acc / total
 
 
 def _auto_and_coherency(s, floor, coh_floor):
@@ -184,7 +258,8 @@ def attitude_psd(
     noverlap: int | None = None,
     drift: DriftSettings | None = None,
 ):
-    """Auto PSDs of an attitude history as the loss sees them (drift removed, Welch/Hann).
+    """Auto PSDs of an attitude history as the loss sees them (drift removed, Welch/Hann;
+    with gaps, NaN rows, from the segments between them, as :func:`precompute`).
 
     **Arguments:**
 
@@ -196,10 +271,16 @@ def attitude_psd(
     **Returns:** NumPy ``(f_hz (nf,), psd (nf, 3))`` [Hz], [microrad^2/Hz].
     """
     _check_attitude(att_urad, "attitude_psd", nperseg)
-    y = remove_drift(jnp.asarray(att_urad), fs_hz, drift, axis=0)
-    f, s = cross_spectral_matrix(y, fs_hz, nperseg, noverlap)
-    psd = np.stack([np.real(np.asarray(s[:, i, i])) for i in range(3)], axis=1)
-    return f, psd
+    runs = _record_runs(att_urad, fs_hz, nperseg, noverlap, "attitude_psd")
+    x = jnp.asarray(att_urad)
+    total, acc = 0, 0.0
+    for a, b in runs or ((0, x.shape[0]),):
+        y = remove_drift(x[a:b], fs_hz, drift, axis=0)
+        f, s = cross_spectral_matrix(y, fs_hz, nperseg, noverlap)
+        k = _n_segments(b - a, nperseg, noverlap)
+        acc = acc + k * np.stack([np.real(np.asarray(s[:, i, i])) for i in range(3)], axis=1)
+        total += k
+    return np.asarray(f), acc / total
 
 
 def prepare_model_output(
@@ -223,7 +304,12 @@ def prepare_model_output(
 
 
 def precompute(
-    rec_urad, fs_hz: float, settings: LossSettings | None = None, *, sensor: str = "corrected"
+    rec_urad,
+    fs_hz: float,
+    settings: LossSettings | None = None,
+    *,
+    sensor: str = "corrected",
+    runs=None,
 ) -> RecordSpectra:
     """Record-side spectra of the loss, computed once per fit.
 
@@ -233,13 +319,22 @@ def precompute(
     - `fs_hz`: its sample rate [Hz] (the simulation must use the same).
     - `settings`: :class:`LossSettings`.
     - `sensor`: the record's sensor (``corrected`` or ``raw-ads``).
+    - `runs`: the gap-free runs ``(start, stop)`` [samples] to take the segments from
+      (module docstring); default: those of the record's NaN rows (:func:`welch_runs`),
+      or the whole record when it has none.
+
+    **Raises:** UserError when the record's gaps leave no room for a segment.
     """
     s = LossSettings() if settings is None else settings
     if sensor not in ("corrected", "raw-ads"):
         raise UserError(f"unknown sensor {sensor!r}; expected 'corrected' or 'raw-ads'")
     _check_attitude(rec_urad, "record", s.nperseg)
+    if runs is None:
+        runs = _record_runs(rec_urad, fs_hz, s.nperseg, s.noverlap, "record")
+    else:
+        runs = tuple((int(a), int(b)) for a, b in runs)
     idx = band_indices(fs_hz, s)
-    csm = _band_csm(jnp.asarray(rec_urad), fs_hz, s, idx)
+    csm = _band_csm(jnp.asarray(rec_urad), fs_hz, s, idx, runs)
     auto = jnp.stack([jnp.real(csm[:, i, i]) for i in range(3)])
     level = jnp.mean(auto, axis=1)
     # never exactly 0 (an all-zero axis): 1e-9 of the strongest axis, or a tiny absolute value
@@ -257,6 +352,7 @@ def precompute(
         fs_hz=float(fs_hz),
         nperseg=s.nperseg,
         sensor=sensor,
+        runs=runs,
     )
 
 

@@ -40,6 +40,8 @@ from .loss import (
     prepare_model_output,
     residuals,
     spectra_residuals,
+    split_runs,
+    welch_runs,
 )
 from .parameters import ParameterSpace
 
@@ -208,8 +210,24 @@ def record_noise_scale(
     state they differ only by noise, disturbances and the stepping phase, the things the
     fit cannot explain either. Each half's spectra carry the noise of half the segments,
     so the RMS of the half-vs-half residual is divided by 2 (a difference of two estimates
-    with twice the variance of the full record's). Returns at least 1e-6.
+    with twice the variance of the full record's). Returns at least 1e-6. A record with
+    gaps (NaN rows) is split into the first and second half of its Welch segments
+    (:func:`identify.loss.split_runs`) instead of its two halves in time.
     """
+    x = np.asarray(rec_urad, dtype=float)
+    valid = ~np.isnan(x).any(axis=1)
+    if not valid.all():
+        half_a, half_b = split_runs(
+            welch_runs(valid, settings.nperseg, settings.noverlap),
+            settings.nperseg,
+            settings.noverlap,
+        )
+        if not half_a:
+            return 1e-2
+        sa = precompute(x, fs_hz, settings, sensor=sensor, runs=half_a)
+        sb = precompute(x, fs_hz, settings, sensor=sensor, runs=half_b)
+        r = spectra_residuals(sa.psd, sa.coherency, sb, settings, xp=np)
+        return max(float(np.sqrt(np.mean(r**2))) / 2.0, 1e-6)
     n = rec_urad.shape[0] // 2
     if n < settings.nperseg:
         return 1e-2
@@ -236,7 +254,18 @@ def white_noise_rms(rec_urad, fs_hz: float, model_urad=None) -> np.ndarray:
 
 
 def _high_band_psd(x_urad, fs_hz: float) -> np.ndarray:
-    """Band-mean Welch PSD [microrad^2/Hz] per axis over 40-95 % of Nyquist."""
+    """Band-mean Welch PSD [microrad^2/Hz] per axis over 40-95 % of Nyquist; with gaps
+    (NaN rows), the mean over the gap-free runs of at least 64 samples, weighted by their
+    length."""
+    xa = np.asarray(x_urad, dtype=float)
+    valid = ~np.isnan(xa).any(axis=1)
+    if not valid.all():
+        runs = [(a, b) for a, b in welch_runs(valid, 64)]
+        if not runs:
+            return np.full(3, np.nan)
+        w = np.array([b - a for a, b in runs], dtype=float)
+        p = np.stack([_high_band_psd(xa[a:b], fs_hz) for a, b in runs])
+        return w @ p / w.sum()
     x = remove_polynomial(jnp.asarray(x_urad, dtype=float), 1)
     nseg = int(min(1024, max(64, x.shape[0] // 4)))
     f, psd = welch(x, fs_hz, nperseg=nseg, axis=0)
@@ -253,21 +282,26 @@ def noise_residuals(
     sensor: str,
     n_draws: int,
     seed: int = 0,
+    runs=None,
 ) -> np.ndarray:
     """(n_draws, m) data residuals of the model ``model_urad`` (n, 3) [microrad] against
     itself plus white noise of the record's level (``noise_rms_urad``, per axis): draws of
-    the residual vector's noise at the optimum, for the standard errors."""
+    the residual vector's noise at the optimum, for the standard errors. ``runs``: the
+    record's gap-free runs (:attr:`identify.loss.RecordSpectra.runs`), so that the draws'
+    spectra come from the segments the record's do."""
     sim = jnp.asarray(model_urad)
     clean = prepare_model_output(sim, sensor, fs_hz, settings.ads)
     rng = np.random.default_rng(seed)
     out = []
     for _ in range(n_draws):
         noise = rng.standard_normal(clean.shape) * np.asarray(noise_rms_urad)[None, :]
-        out.append(np.asarray(_noise_draw(sim, clean, jnp.asarray(noise), fs_hz, settings, sensor)))
+        out.append(
+            np.asarray(_noise_draw(sim, clean, jnp.asarray(noise), fs_hz, settings, sensor, runs))
+        )
     return np.stack(out)
 
 
 @eqx.filter_jit
-def _noise_draw(sim, clean, noise, fs_hz, settings, sensor):
-    rs = precompute(clean + noise, fs_hz, settings, sensor=sensor)
+def _noise_draw(sim, clean, noise, fs_hz, settings, sensor, runs=None):
+    rs = precompute(clean + noise, fs_hz, settings, sensor=sensor, runs=runs)
     return residuals(sim, rs, fs_hz, settings)

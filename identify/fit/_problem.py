@@ -12,7 +12,7 @@ import flexjax as fj
 
 from .._errors import UserError
 from ..lines import LineSettings, precompute_lines, step_rate_of
-from ..loss import LossSettings, precompute
+from ..loss import LossSettings, precompute, welch_runs
 from ..objective import Objective, record_noise_scale
 from ..parameters import ParameterSpace, parameter_space, prior_scale, read_values
 from ..records import Record
@@ -91,7 +91,13 @@ def build_problem(
             f"of {settings.nperseg} samples ({settings.nperseg / fs:g} s)",
             source=record.name,
         )
-    spectra = precompute(record.attitude_urad, fs, settings, sensor=record.sensor)
+    att = record.attitude_urad
+    if opts.loss == "lines" and record.has_gaps and not welch_runs(record.valid, settings.nperseg):
+        # The line loss does not read the Welch spectra; gaps that leave no room for a
+        # segment do not refuse it (the spectra of the record with its gaps at zero fill
+        # the objective's field).
+        att = np.where(record.valid[:, None], att, 0.0)
+    spectra = precompute(att, fs, settings, sensor=record.sensor)
     line_settings = LineSettings()
     lines = None
     if opts.loss == "lines" or opts.global_search.enabled:

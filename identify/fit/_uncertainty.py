@@ -200,7 +200,9 @@ def _uncertainty(
     else:
         model = np.asarray(output)
         noise = white_noise_rms(rec.attitude_urad, obj.fs_hz, model)
-        draws = noise_residuals(model, noise, obj.fs_hz, obj.settings, rec.sensor, n_draws)
+        draws = noise_residuals(
+            model, noise, obj.fs_hz, obj.settings, rec.sensor, n_draws, runs=obj.spectra.runs
+        )
     rss_noise = float(np.mean(np.sum(draws**2, axis=1)))
     quality = None
     if rss_noise > 1e-30:

@@ -1,4 +1,10 @@
-"""The record: an attitude time history with its angle, rate and sensor."""
+"""The record: an attitude time history with its angle, rate and sensor.
+
+Gaps (telemetry dropouts) are samples missing from the uniform time grid: a record's
+``t_s`` is always the whole grid, and a missing sample's row of ``attitude_urad`` is NaN
+(all three axes: a row with any NaN is missing as a whole). :attr:`Record.valid` is the
+mask of the samples present; :func:`gap_free_runs` and :attr:`Record.gaps` describe the
+rest."""
 
 from __future__ import annotations
 
@@ -25,9 +31,9 @@ class Record:
     """One attitude record (arrays are NumPy float64)."""
 
     t_s: np.ndarray
-    """(n,) sample times [s], strictly increasing, uniform."""
+    """(n,) sample times [s], strictly increasing, uniform (the whole grid, gaps included)."""
     attitude_urad: np.ndarray
-    """(n, 3) roll, pitch, yaw [microrad]."""
+    """(n, 3) roll, pitch, yaw [microrad]; a NaN row is a missing sample (module docstring)."""
     fs_hz: float
     """Sample rate [Hz]."""
     theta_deg: float
@@ -54,6 +60,10 @@ class Record:
         theta = float(self.theta_deg)
         if not math.isfinite(theta):
             raise ValueError(f"Record.theta_deg must be finite [deg], got {self.theta_deg!r}")
+        missing = np.isnan(a).any(axis=1)
+        if missing.any():
+            a = a.copy()
+            a[missing] = np.nan
         meta = {}
         for k, v in dict(self.meta).items():
             k = str(k)
@@ -81,6 +91,33 @@ class Record:
         return self.n_samples / self.fs_hz
 
     @property
+    def valid(self) -> np.ndarray:
+        """(n,) bool: the samples present (not in a gap)."""
+        return ~np.isnan(self.attitude_urad[:, 0])
+
+    @property
+    def n_valid(self) -> int:
+        """Number of samples present."""
+        return int(np.count_nonzero(self.valid))
+
+    @property
+    def has_gaps(self) -> bool:
+        return self.n_valid < self.n_samples
+
+    @property
+    def gaps(self) -> tuple[tuple[float, float], ...]:
+        """The gaps as ``(start_s, end_s)`` [s]: from the first missing sample's time to the
+        next present sample's (or to one step past the last missing one at the end)."""
+        return tuple(
+            (float(self.t_s[0] + a / self.fs_hz), float(self.t_s[0] + b / self.fs_hz))
+            for a, b in gap_free_runs(~self.valid)
+        )
+
+    def describe_gaps(self, limit: int = 5) -> str:
+        """The gaps in words (:func:`describe_gaps`)."""
+        return describe_gaps(self.valid, self.fs_hz, float(self.t_s[0]), limit)
+
+    @property
     def name(self) -> str:
         """The file's path as given, or ``"<record>"`` for one built in memory."""
         return str(self.path) if self.path is not None else "<record>"
@@ -89,3 +126,27 @@ class Record:
     def label(self) -> str:
         """A short label for figures: the file's name, or ``"<record>"``."""
         return self.path.name if self.path is not None else "<record>"
+
+
+def gap_free_runs(valid) -> list[tuple[int, int]]:
+    """The runs of consecutive True in the bool mask `valid` (n,), as index ranges
+    ``[(start, stop), ...]`` (stop exclusive), in order."""
+    v = np.asarray(valid, dtype=bool)
+    d = np.diff(np.concatenate([[False], v, [False]]).astype(np.int8))
+    starts = np.flatnonzero(d == 1)
+    stops = np.flatnonzero(d == -1)
+    return [(int(a), int(b)) for a, b in zip(starts, stops, strict=True)]
+
+
+def describe_gaps(valid, fs_hz: float, t0_s: float = 0.0, limit: int = 5) -> str:
+    """The gaps of the mask `valid` (n,) of a record at `fs_hz` [Hz] starting at `t0_s`
+    [s], in words: how many, how much is missing and the first `limit` of them
+    (``start-end s``, from the first missing sample to the next present one)."""
+    v = np.asarray(valid, dtype=bool)
+    gaps = gap_free_runs(~v)
+    if not gaps:
+        return "no gaps"
+    listed = ", ".join(f"{t0_s + a / fs_hz:.6g}-{t0_s + b / fs_hz:.6g} s" for a, b in gaps[:limit])
+    more = f" and {len(gaps) - limit} more" if len(gaps) > limit else ""
+    missing = np.count_nonzero(~v) / fs_hz
+    return f"{len(gaps)} gap(s) ({missing:.4g} s of {v.size / fs_hz:.4g} s missing): {listed}{more}"

@@ -9,7 +9,7 @@ import numpy as np
 
 from identify._errors import UserError
 
-from ._record import Record
+from ._record import Record, gap_free_runs
 
 
 def resample(record: Record, fs_hz: float) -> Record:
@@ -19,6 +19,11 @@ def resample(record: Record, fs_hz: float) -> Record:
     the two Nyquist frequencies) with ``padtype="line"`` so drift does not make edge
     transients. The rate ratio must be a fraction with a denominator <= 1000 (e.g.
     800 -> 100 Hz is 1/8). The new time column starts at the old first time.
+
+    A record with gaps is resampled one gap-free run at a time, so the filter never reaches
+    across a gap: each run starts at its first sample on the new grid (up to ``down - 1``
+    old samples, ``up / down`` the reduced ratio, are dropped at its start) and ends at its
+    last new sample not after its last old one. New samples outside every run are missing.
     """
     from scipy.signal import resample_poly
 
@@ -35,7 +40,24 @@ def resample(record: Record, fs_hz: float) -> Record:
     up, down = frac.numerator, frac.denominator
     if up == down:
         return record
-    att = resample_poly(record.attitude_urad, up, down, axis=0, padtype="line")
+    if not record.has_gaps:
+        att = resample_poly(record.attitude_urad, up, down, axis=0, padtype="line")
+    else:
+        n_new = -(-record.n_samples * up // down)
+        att = np.full((n_new, 3), np.nan)
+        for a, b in gap_free_runs(record.valid):
+            a0 = -(-a // down) * down  # first old sample on the new grid
+            if a0 >= b:
+                continue
+            j0 = a0 * up // down
+            m = (b - 1 - a0) * up // down + 1  # new samples up to the run's last old time
+            if b - a0 == 1:
+                piece = record.attitude_urad[a0:b]
+            else:
+                piece = resample_poly(record.attitude_urad[a0:b], up, down, axis=0, padtype="line")[
+                    :m
+                ]
+            att[j0 : j0 + piece.shape[0]] = piece
     t = record.t_s[0] + np.arange(att.shape[0]) / fs_new
     meta = dict(record.meta)
     meta["resampled_from_hz"] = repr(record.fs_hz)
@@ -108,9 +130,11 @@ MIN_STEP_PERIODS = 3
 
 
 def require_step_resolution(record: Record, step_period_s: float = STEP_PERIOD_S) -> Record:
-    """``record``, if it spans at least :data:`MIN_STEP_PERIODS` step periods.
+    """``record``, if it spans at least :data:`MIN_STEP_PERIODS` step periods and, with
+    gaps, its samples present cover that much too (``n_valid / fs``).
 
-    **Raises:** [`identify.UserError`][] naming the file, its length and what is needed.
+    **Raises:** [`identify.UserError`][] naming the file, its length and what is needed
+    (and, for a record with gaps, the gaps).
     """
     need = MIN_STEP_PERIODS * step_period_s
     span = record.n_samples / record.fs_hz
@@ -119,6 +143,13 @@ def require_step_resolution(record: Record, step_period_s: float = STEP_PERIOD_S
             f"{record.name}: {record.n_samples} samples ({span:.3g} s) is too short to resolve "
             f"the step harmonics; expected at least {MIN_STEP_PERIODS} step periods "
             f"({need:.3g} s)",
+            source=record.name,
+        )
+    covered = record.n_valid / record.fs_hz
+    if covered < need - 1e-9:
+        raise UserError(
+            f"{record.name}: the samples present cover {covered:.3g} s of its {span:.3g} s, "
+            f"fewer than {MIN_STEP_PERIODS} step periods ({need:.3g} s); " + record.describe_gaps(),
             source=record.name,
         )
     return record
