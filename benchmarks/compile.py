@@ -1,5 +1,5 @@
 """What a CLI user waits for: whole ``identify`` processes, cold and warm compilation
-cache, with every compilation logged per function (issue 13, item 3).
+cache, with every compilation logged per function.
 
 Each run is a fresh process (``python -c "from identify.cli import main; ..."``) with its
 own empty ``FLEXJAX_CACHE_DIR`` (cold), then the same command again on that cache (warm),
@@ -17,7 +17,7 @@ lowering and XLA compilation of the process, per function. Parts
 ``radau``
     The SciPy ``solve_ivp`` Radau integration of the independent NumPy model
     (``tests/reference/goes8_numpy.py``) over the same 20 s at rtol 1e-7, atol 1e-13, as a
-    whole process (the baseline of the issue's "10x faster than SciPy").
+    whole process (what the CLI's simulation is compared with).
 
 ``fit``
     ``identify fit --theta 0 --no-plots`` on the bundled record: wall time, the fit's
@@ -25,7 +25,8 @@ lowering and XLA compilation of the process, per function. Parts
 
 With ``--baseline COMMIT`` every part but ``floor`` and ``radau`` also runs for the tree at
 COMMIT (a git worktree), alternating with this tree, so the two are measured in the same
-run. Run from the repository root; ``--json FILE`` writes everything.
+run. Run from the repository root; everything goes to ``benchmarks/results/compile.json``
+(``--json FILE`` elsewhere).
 """
 
 from __future__ import annotations
@@ -33,14 +34,14 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
+from _common import ROOT, default_result, machine, write_result
+
 # The process the benchmark runs: ``identify.cli.main`` with a listener on JAX's
 # monitoring events that writes, at exit, every trace, lowering and XLA compilation (and
 # persistent-cache read) of the process with its function's name. The listener is here,
@@ -83,24 +84,6 @@ t1 = time.perf_counter()
 ref.simulate(p, 0.0, {duration}, 100.0, method="Radau", rtol=1e-7, atol=1e-13)
 print(f"import {{t1 - t0:.2f}} solve {{time.perf_counter() - t1:.2f}}")
 """
-
-
-def machine() -> dict:
-    cpu = "unknown"
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    return {
-        "cpu": cpu,
-        "cores": os.cpu_count(),
-        "uname": " ".join(platform.uname()),
-        "python": platform.python_version(),
-        "load_1min": os.getloadavg()[0],
-    }
 
 
 def run_process(tree: Path, argv: list[str], cache: Path, log: Path | None) -> dict:
@@ -188,7 +171,7 @@ def main() -> None:
     ap.add_argument("--parts", default="floor,simulate,radau,fit")
     ap.add_argument("--durations", default="20,60", help="simulate durations [s]")
     ap.add_argument("--baseline", help="also run the tree at this commit (git worktree)")
-    ap.add_argument("--json", help="write the results here")
+    ap.add_argument("--json", default=default_result(__file__), help="write the results here")
     args = ap.parse_args()
     parts = set(args.parts.split(","))
     res: dict = {
@@ -265,9 +248,7 @@ def main() -> None:
                     ],
                     check=False,
                 )
-    if args.json:
-        Path(args.json).write_text(json.dumps(res, indent=1))
-        print(f"wrote {args.json}")
+    write_result(res, args.json)
 
 
 if __name__ == "__main__":

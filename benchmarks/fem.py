@@ -4,20 +4,20 @@ flexjax.fem (jitted: assemble, constrain, Cholesky + eigh, alpha/h) against
 scipy.linalg.eigh(K_c, M_c) on the same reduced matrices, in the same run. Compile
 first, then time (best of --repeat). Reports the eigenvalue agreement.
 
-    python benchmarks/fem.py [--along 44 --across 44 --repeat 5]
+    python benchmarks/fem.py [--along 44 --across 44 --repeat 5] [--json OUT.json]
 """
 
 from __future__ import annotations
 
 import argparse
-import platform
 import time
 
-import jax
+from _common import default_result, machine, setup_jax, write_result
 
-jax.config.update("jax_enable_x64", True)
+setup_jax()
 
 import equinox as eqx  # noqa: E402
+import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 import scipy.linalg  # noqa: E402
@@ -26,10 +26,11 @@ from flexjax import fem  # noqa: E402
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser()
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--along", type=int, default=44)
     ap.add_argument("--across", type=int, default=44)
     ap.add_argument("--repeat", type=int, default=5)
+    ap.add_argument("--json", metavar="OUT.json", default=default_result(__file__))
     a = ap.parse_args()
     W = 1.2954
     params = fem.CTSArray(
@@ -77,10 +78,8 @@ def main() -> None:
     lam = np.asarray(modes.omega2)
     rel = np.abs(lam - lam_sp) / np.abs(lam_sp)
     f = np.asarray(modes.frequency_hz)
-    print(
-        f"machine: {platform.node()} {platform.machine()} {platform.processor()}; jax {jax.__version__} "
-        f"devices {jax.devices()}"
-    )
+    info = machine()
+    print(f"machine: {info['cpu']}, {info['cores']} cores; jax {jax.__version__} {jax.devices()}")
     print(
         f"mesh: {a.along} x {a.across} plate elements + {a.along} beam elements; "
         f"nodal DOFs {mesh.n_dof}, reduced DOFs {C.shape[1]}"
@@ -93,6 +92,19 @@ def main() -> None:
         f"eigenvalues: max rel. difference (lowest 20) {rel[:20].max():.2e}, (all) {rel.max():.2e}"
     )
     print(f"lowest frequencies [Hz]: {np.array2string(f[:6], precision=5)}")
+    doc = {
+        "mesh": {"along": a.along, "across": a.across, "nodal_dof": int(mesh.n_dof)},
+        "reduced_dof": int(C.shape[1]),
+        "repeats": a.repeat,
+        "first_call_s": compile_s,
+        "assembly_s": t_asm,
+        "assembly_eigensolution_s": t_jax,
+        "scipy_eigh_s": t_sp,
+        "eigenvalue_rel_diff_lowest20": float(rel[:20].max()),
+        "eigenvalue_rel_diff_all": float(rel.max()),
+        "lowest_frequencies_hz": [float(x) for x in f[:6]],
+    }
+    write_result(doc, a.json, machine_record=info)
 
 
 if __name__ == "__main__":

@@ -12,10 +12,10 @@ Each tree is measured in its own process (``--tree``), alternating, ``--rounds``
   adjoint), compiled;
 * the 13-column Jacobian of its attitude (``jax.jacfwd``, default adjoint), three times,
   each timed between two simulations and divided by their mean (the median of the three
-  is ``jacobian_simulations``: the VM's speed drifts within minutes), and the compile
+  is ``jacobian_simulations``, robust to a machine whose speed drifts), and the compile
   times (first call minus the best later one).
 
-    python benchmarks/field_cost.py --baseline f283f0c [--duration 80] [--rounds 2] [--json OUT]
+    python benchmarks/field_cost.py [--baseline COMMIT] [--duration 80] [--rounds 2] [--json OUT]
 """
 
 from __future__ import annotations
@@ -29,7 +29,8 @@ import tempfile
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
+from _common import ROOT, default_result, write_result
+
 N_EVAL = 20000
 
 
@@ -142,7 +143,7 @@ def main() -> None:
     ap.add_argument("--baseline", help="also measure the tree at this commit (a git worktree)")
     ap.add_argument("--duration", type=float, default=80.0, help="simulated seconds (default 80)")
     ap.add_argument("--rounds", type=int, default=2, help="alternations of the trees (default 2)")
-    ap.add_argument("--json", metavar="OUT.json")
+    ap.add_argument("--json", metavar="OUT.json", default=default_result(__file__))
     ap.add_argument("--tree", help=argparse.SUPPRESS)  # internal: measure this tree, print JSON
     args = ap.parse_args()
     if args.tree:
@@ -205,25 +206,13 @@ def main() -> None:
         best[name]["jacobian_simulations"] = ratios[len(ratios) // 2]  # median of all
     for name, b in best.items():
         print(f"{name}: " + ", ".join(f"{k} {v:.4g}" for k, v in b.items()))
-    if args.json:
-        import platform
-
-        cpu = next(
-            (
-                line.split(":", 1)[1].strip()
-                for line in Path("/proc/cpuinfo").read_text().splitlines()
-                if line.startswith("model name")
-            ),
-            "unknown",
-        )
-        doc = {
-            "machine": {"cpu": cpu, "cores": os.cpu_count(), "python": platform.python_version()},
-            "date_utc": time.strftime("%Y-%m-%d %H:%M", time.gmtime()),
-            "duration_s": args.duration,
-            "best": best,
-            "runs": results,
-        }
-        Path(args.json).write_text(json.dumps(doc, indent=2) + "\n")
+    doc = {
+        "date_utc": time.strftime("%Y-%m-%d %H:%M", time.gmtime()),
+        "duration_s": args.duration,
+        "best": best,
+        "runs": results,
+    }
+    write_result(doc, args.json)
 
 
 if __name__ == "__main__":

@@ -1,5 +1,5 @@
 # ruff: noqa: E501
-"""Benchmark: the whole ``identify fit --theta 0`` (issue 4), and what its gradients cost.
+"""Benchmark: the whole ``identify fit --theta 0``, and what its gradients cost.
 
 Measures, in one run on the bundled theta = 0 record (``identify/data/records/goes8_theta0_table5.csv``,
 13 free parameters, the CLI defaults: Levenberg-Marquardt, linear warm start, then the
@@ -34,25 +34,23 @@ nonlinear model):
    with SciPy's default step and with the scanned step of smallest Jacobian error
    (``--fd-diff-steps``), each bounded by ``--fd-max-nfev`` and ``--fd-max-minutes``.
 
-    python benchmarks/fit.py                       # everything (about an hour on 2 cores)
+    python benchmarks/fit.py                       # everything (the longest benchmark)
     python benchmarks/fit.py --quick               # smoke run: 25 s simulated, few iterations
     python benchmarks/fit.py --skip-cli --skip-fd  # in-process fits and gradient costs only
     python benchmarks/fit.py --fd-max-minutes 5    # bound each nonlinear finite-difference fit
-    python benchmarks/fit.py --json out.json
+    python benchmarks/fit.py --json OUT.json      # default benchmarks/results/fit.json
 
-Times are wall-clock seconds on this machine; the load average is printed before and after,
-since a shared machine inflates every number.
+Times are wall-clock seconds; the machine's load is logged before and after, since a
+shared machine inflates every number.
 """
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
-import importlib.metadata
 import json
 import math
 import os
-import platform
 import re
 import shutil
 import statistics
@@ -63,23 +61,15 @@ import threading
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-if str(ROOT) not in sys.path:
-    sys.path.insert(0, str(ROOT))
+# As the CLI (identify/cli.py): equinox runtime errors as NaNs, set before equinox is
+# imported (by setup_jax), so the in-process code is the code `identify fit` runs.
+from _common import ROOT, default_result, machine, setup_jax, write_result
+from _common import load_average as load
 
-# As the CLI (identify/cli.py): equinox runtime errors as NaNs, set before equinox is imported,
-# so the in-process code is the code `identify fit` runs.
-os.environ.setdefault("EQX_ON_ERROR", "nan")
-
-from flexjax.xla import apply_xla_workarounds  # noqa: E402
-
-apply_xla_workarounds()
-
-import jax  # noqa: E402
-
-jax.config.update("jax_enable_x64", True)
+setup_jax()
 
 import equinox as eqx  # noqa: E402
+import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
@@ -110,55 +100,10 @@ TARGET_S = 300.0
 # ---------------------------------------------------------------------------------------
 
 
-def load() -> str:
-    try:
-        return " ".join(f"{x:.2f}" for x in os.getloadavg())
-    except OSError:
-        return "unknown"
-
-
 def machine_info() -> dict:
-    info = {
-        "uname": " ".join(platform.uname()),
-        "nproc": os.cpu_count(),
-        "cpu": platform.processor(),
-    }
-    try:
-        out = subprocess.run(["lscpu"], capture_output=True, text=True, timeout=10).stdout
-        for line in out.splitlines():
-            if line.startswith("Model name"):
-                info["cpu"] = line.split(":", 1)[1].strip()
-    except (OSError, subprocess.SubprocessError):
-        pass
-    try:
-        info["nproc"] = int(subprocess.run(["nproc"], capture_output=True, text=True).stdout)
-    except (OSError, ValueError):
-        pass
-    try:
-        info["uptime"] = subprocess.run(
-            ["uptime"], capture_output=True, text=True, timeout=10
-        ).stdout.strip()
-    except (OSError, subprocess.SubprocessError):
-        info["uptime"] = None
+    """:func:`_common.machine`, with the load at the start and the commit measured."""
+    info = machine(("optax",))
     info["load_start"] = load()
-    versions = {"python": platform.python_version()}
-    for pkg in (
-        "jax",
-        "jaxlib",
-        "diffrax",
-        "equinox",
-        "lineax",
-        "optimistix",
-        "optax",
-        "numpy",
-        "scipy",
-    ):
-        try:
-            versions[pkg] = importlib.metadata.version(pkg)
-        except importlib.metadata.PackageNotFoundError:
-            versions[pkg] = None
-    info["versions"] = versions
-    info["XLA_FLAGS"] = os.environ.get("XLA_FLAGS", "")
     try:
         info["git"] = subprocess.run(
             ["git", "-C", str(ROOT), "rev-parse", "--short", "HEAD"],
@@ -1091,9 +1036,11 @@ def main(argv=None) -> int:
         "--baseline",
         metavar="COMMIT",
         help="also run the whole fit at COMMIT (a git worktree) and at this tree, cold cache each, "
-        "one after the other (e.g. afabec3, the fit before the global stage and the line loss)",
+        "one after the other",
     )
-    ap.add_argument("--json", metavar="FILE", help="write all results as JSON")
+    ap.add_argument(
+        "--json", metavar="FILE", default=default_result(__file__), help="write all results as JSON"
+    )
     args = ap.parse_args(argv)
 
     sim_duration = QUICK["sim_duration_s"] if args.quick else None
@@ -1204,9 +1151,7 @@ def main(argv=None) -> int:
             lines.append(f"  {label:<10} {r['commit']:<10} {r['wall_s']:7.1f} s  {red}")
         text += "\n".join(lines)
     print("\n" + text + f"\n\nbenchmark total {res['total_s']:.0f} s", flush=True)
-    if args.json:
-        Path(args.json).write_text(json.dumps(res, indent=2, default=float) + "\n")
-        print(f"wrote {args.json}")
+    write_result(res, args.json)
     return 0
 
 

@@ -1,4 +1,4 @@
-"""Benchmark and validation of the exact linear fast path (issue 6).
+"""Benchmark and validation of the exact linear fast path.
 
 In one process:
 
@@ -17,10 +17,10 @@ In one process:
   and Table 5 models; the same for the model frozen at the start angle
   (``track_angle=False``).
 
-    python benchmarks/linear.py                  # timings (about 5 min on 2 busy cores)
-    python benchmarks/linear.py --accuracy       # + validation (about 20-30 min more)
-    python benchmarks/linear.py --skip-nonlinear # linear timings only (1 min)
-    python benchmarks/linear.py --json out.json
+    python benchmarks/linear.py                  # timings (minutes)
+    python benchmarks/linear.py --accuracy       # + validation (several times longer)
+    python benchmarks/linear.py --skip-nonlinear # linear timings only
+    python benchmarks/linear.py --json OUT.json  # default benchmarks/results/linear.json
 
 Timed runs are repeated (``--repeats``, default 30 for the linear path, 2 for the nonlinear
 one) after the first (compiling) call; the minimum and the median are reported.
@@ -31,25 +31,16 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import os
-import platform
 import sys
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-if str(ROOT) not in sys.path:
-    sys.path.insert(0, str(ROOT))
+from _common import ROOT, default_result, load_average, machine, setup_jax, write_result
 
-from flexjax.xla import apply_xla_workarounds  # noqa: E402
-
-apply_xla_workarounds()
-
-import jax  # noqa: E402
-
-jax.config.update("jax_enable_x64", True)
+setup_jax()
 
 import equinox as eqx  # noqa: E402
+import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
@@ -63,24 +54,6 @@ DURATION, FS = 80.0, 100.0
 PHASE = 0.37
 ANGLES = (-90.0, 0.0, 45.0, 90.0)
 DELTA_DEG = 0.007
-
-
-def machine() -> dict:
-    info = {"uname": " ".join(platform.uname()), "nproc": os.cpu_count()}
-    try:
-        with open("/proc/cpuinfo") as f:
-            for line in f:
-                if line.startswith("model name"):
-                    info["cpu"] = line.split(":", 1)[1].strip()
-                    break
-    except OSError:
-        pass
-    try:
-        info["load"] = " ".join(f"{x:.2f}" for x in os.getloadavg())
-    except OSError:
-        pass
-    info["jax"] = jax.__version__
-    return info
 
 
 def timed(fn, *args, repeats):
@@ -270,7 +243,7 @@ def main(argv=None):
     p.add_argument("--skip-nonlinear", action="store_true")
     p.add_argument("--accuracy", action="store_true")
     p.add_argument("--skip-timing", action="store_true", help="only the accuracy part")
-    p.add_argument("--json", type=Path)
+    p.add_argument("--json", type=Path, default=default_result(__file__))
     a = p.parse_args(argv)
     res = {"machine": machine(), "duration_s": DURATION, "fs_hz": FS}
     if not a.skip_timing:
@@ -280,9 +253,8 @@ def main(argv=None):
         print(json.dumps(res["landscape"], indent=1), flush=True)
     if a.accuracy:
         res["accuracy"] = accuracy()
-    res["machine"]["load_end"] = machine().get("load")
-    if a.json:
-        a.json.write_text(json.dumps(res, indent=1))
+    res["load_end"] = load_average()
+    write_result(res, a.json)
     return 0
 
 

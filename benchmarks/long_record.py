@@ -28,8 +28,9 @@ Parts (``--parts``, default all):
     ``--nonlinear-window``.
 
 Run from the repository root: ``python benchmarks/long_record.py --record FILE``; the
-record of benchmarks/README.md is made by ``tests/reference/make_independent_record.py
---duration 600 --fs 100 --seed 11``. ``--json FILE`` writes the results.
+ten-minute record is made by ``tests/reference/make_independent_record.py --duration 600
+--fs 100 --seed 11``. The results go to ``benchmarks/results/long_record.json``
+(``--json FILE`` elsewhere).
 """
 
 from __future__ import annotations
@@ -38,52 +39,20 @@ import argparse
 import json
 import math
 import os
-import platform
 import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
 
-os.environ.setdefault("EQX_ON_ERROR", "nan")
+from _common import ROOT, default_result, machine, setup_jax, write_result
+from _common import load_average as load
 
-import jax  # noqa: E402
-
-jax.config.update("jax_enable_x64", True)
+setup_jax()
 
 import numpy as np  # noqa: E402
 
 import flexjax as fj  # noqa: E402
-import flexjax.xla  # noqa: E402
-
-fj.xla.apply_xla_workarounds()
-
-ROOT = Path(__file__).resolve().parents[1]
-
-
-def machine() -> dict:
-    cpu = "unknown"
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    return {
-        "cpu": cpu,
-        "cores": os.cpu_count(),
-        "uname": " ".join(platform.uname()),
-        "python": platform.python_version(),
-        "jax": jax.__version__,
-    }
-
-
-def load() -> str:
-    try:
-        return "load average " + " ".join(f"{x:.2f}" for x in os.getloadavg())
-    except OSError:
-        return "load average unknown"
 
 
 def _detrended(x):
@@ -251,7 +220,7 @@ def main(argv=None) -> int:
         help="simulate: longest duration also integrated whole [s] (default all)",
     )
     ap.add_argument("--timeout", type=float, default=7200.0, help="per process [s]")
-    ap.add_argument("--json", type=Path)
+    ap.add_argument("--json", type=Path, default=default_result(__file__))
     args = ap.parse_args(argv)
     parts = args.parts.split(",")
     res = {"machine": machine(), "started": time.strftime("%Y-%m-%d %H:%M:%S %Z")}
@@ -264,8 +233,7 @@ def main(argv=None) -> int:
         if args.record is None:
             ap.error("the fit part needs --record")
         res["fit"] = part_fit(args)
-    if args.json:
-        fj.write_text_atomic(args.json, json.dumps(res, indent=1))
+    write_result(res, args.json)
     return 0
 
 

@@ -1,5 +1,5 @@
 # ruff: noqa: E501
-"""Recovery study (issue 11): does ``identify fit`` reach the global minimum, and do its
+"""Recovery study: does ``identify fit`` reach the global minimum, and do its
 standard errors cover the truth, on records it did not make, from the finite-element start?
 
 Truths are drawn around and beyond Table 5, per array angle: every IP1/T1 coefficient
@@ -29,11 +29,12 @@ reported identifiable the error over its standard error. Per angle and tier: the
 reaching the global minimum, how many misses said ``adequate: true``, the 2-SE and 3-SE
 coverage, and the wall time per fit.
 
-    python benchmarks/recovery.py --angles 0 --truths 50 --reference 2 --json out0.json
-    python benchmarks/recovery.py --report out0.json out90.json ...   # the tables
+    python benchmarks/recovery.py --angles 0 --truths 50 --json benchmarks/results/recovery_theta0.json
+    python benchmarks/recovery.py --report benchmarks/results/recovery_*.json   # the tables
     python benchmarks/recovery.py --quick                             # smoke run
 
-Two processes with different ``--angles`` use both cores of a 2-core machine.
+Without ``--json`` the results go to ``benchmarks/results/recovery.json``. Two processes
+with different ``--angles`` (and ``--json`` files) use both cores of a 2-core machine.
 """
 
 from __future__ import annotations
@@ -41,26 +42,17 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import os
-import platform
 import sys
 import tempfile
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-for p in (ROOT, ROOT / "tests" / "reference"):
-    if str(p) not in sys.path:
-        sys.path.insert(0, str(p))
+from _common import ROOT, default_result, machine, setup_jax, write_result
 
-os.environ.setdefault("EQX_ON_ERROR", "nan")
-from flexjax.xla import apply_xla_workarounds  # noqa: E402
+if str(ROOT / "tests" / "reference") not in sys.path:
+    sys.path.insert(0, str(ROOT / "tests" / "reference"))
+setup_jax()
 
-apply_xla_workarounds()
-
-import jax  # noqa: E402
-
-jax.config.update("jax_enable_x64", True)
 
 import equinox as eqx  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
@@ -229,8 +221,7 @@ def _report(theta, tier, i, r, made) -> None:
 
 def run(args) -> dict:
     out: dict = {
-        "machine": f"{platform.node()} {platform.processor() or platform.machine()}, {os.cpu_count()} cores",
-        "jax": jax.__version__,
+        "machine": machine(),
         "settings": {
             "duration_s": DURATION_S,
             "fs_hz": FS_HZ,
@@ -291,8 +282,7 @@ def run(args) -> dict:
             "fits": res,
             "summary": {k: summarise(v) for k, v in res.items() if v},
         }
-        if args.json:
-            Path(args.json).write_text(json.dumps(out, indent=1))
+        write_result(out, args.json)
     return out
 
 
@@ -329,7 +319,10 @@ def report(paths: list[str]) -> None:
             ]
             print(f"| {theta:g} | {tier} | " + " | ".join(cells) + " |")
     if rows:
-        print(f"\nmachine: {rows[0][3]}")
+        m = rows[0][3]
+        if isinstance(m, dict):
+            m = f"{m.get('cpu')}, {m.get('cores')} cores"
+        print(f"\nmachine: {m}")
 
 
 def main(argv=None) -> None:
@@ -352,7 +345,7 @@ def main(argv=None) -> None:
         help="local model of the linear tier (frozen: the global stage's, faster, approximate)",
     )
     ap.add_argument("--no-global", action="store_true", help="the local fit alone (for comparison)")
-    ap.add_argument("--json", metavar="FILE")
+    ap.add_argument("--json", metavar="FILE", default=default_result(__file__))
     ap.add_argument("--quick", action="store_true", help="2 linear truths at theta = 0")
     ap.add_argument("--report", nargs="+", metavar="JSON", help="print the tables of saved runs")
     args = ap.parse_args(argv)

@@ -1,26 +1,19 @@
 # ruff: noqa: E402
-"""The unmodelled-line acceptance of issue 11: the flight-like 800-Hz records from the
+"""Robustness to an unmodelled line: the flight-like 800-Hz records from the
 independent implementation (0.3 microrad noise; one with an unmodelled 0.5-microrad line at
 0.83 Hz in roll, the same noise), fitted with each loss (linear model, run at 100 Hz): the
 identifiable sets, each identifiable parameter's error over its standard error, the misfit
-and ``adequate``. From the repository root: ``python benchmarks/robustness_lines.py``
-(about 6 minutes on 2 cores)."""
+and ``adequate``. From the repository root: ``python benchmarks/robustness_lines.py``; the
+results go to ``benchmarks/results/robustness_lines.json``."""
 
-import os
 import sys
 import tempfile
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
+from _common import ROOT, default_result, setup_jax, write_result
+
 sys.path.insert(0, str(ROOT / "tests"))
-os.environ.setdefault("EQX_ON_ERROR", "nan")
-from flexjax.xla import apply_xla_workarounds
-
-apply_xla_workarounds()
-import jax
-
-jax.config.update("jax_enable_x64", True)
+setup_jax()
 
 from helpers import header_truth  # tests/helpers.py: the truth in a record's header
 
@@ -34,6 +27,7 @@ RECORDS = ("flight_theta0_800hz", "flight_theta0_800hz_line")
 def main() -> None:
     base = load_default_spacecraft()
     tmp = Path(tempfile.mkdtemp())
+    rows = []
     for loss in ("lines", "welch"):
         sets = []
         for name in RECORDS:
@@ -52,9 +46,19 @@ def main() -> None:
                 f"{len(z)} identifiable, error/SE { ({k: round(v, 2) for k, v in z.items()}) }",
                 flush=True,
             )
+            rows.append(
+                {
+                    "loss": loss,
+                    "record": name,
+                    "adequate": bool(u.adequate),
+                    "misfit": float(r.final_misfit),
+                    "error_over_se": {k: float(v) for k, v in z.items()},
+                }
+            )
         print(
             f"{loss}: identifiable only with or only without the line: {sorted(sets[0] ^ sets[1])}"
         )
+    write_result({"records": list(RECORDS), "fits": rows}, default_result(__file__))
 
 
 if __name__ == "__main__":

@@ -1,7 +1,7 @@
 # ruff: noqa: E501
 """Benchmark: what a derivative of the nonlinear simulation costs, and how accurate it is.
 
-The baseline of issue 13, item 1. On the 80-s, 100-Hz stepping response at theta = 0
+On the 80-s, 100-Hz stepping response at theta = 0
 (start steady, the nominal finite-element model, the 13 parameters of Table 5 in the fit's
 scaled units ``u``, :mod:`identify.parameters`), all in one process:
 
@@ -25,7 +25,7 @@ scaled units ``u``, :mod:`identify.parameters`), all in one process:
 
 Compilation time is reported beside each run time (first call minus the best later one).
 
-    python benchmarks/sensitivity.py [--duration 80] [--repeats 2] [--json out.json]
+    python benchmarks/sensitivity.py [--duration 80] [--repeats 2] [--json OUT.json]
     python benchmarks/sensitivity.py --skip-reverse --skip-fd     # costs only (minutes)
 """
 
@@ -33,28 +33,16 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import platform
-import sys
 import time
-from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-if str(ROOT) not in sys.path:
-    sys.path.insert(0, str(ROOT))
+from _common import default_result, machine, setup_jax, timed, write_result
+from _common import load_average as load
 
-os.environ.setdefault("EQX_ON_ERROR", "nan")
-
-from flexjax.xla import apply_xla_workarounds  # noqa: E402
-
-apply_xla_workarounds()
-
-import jax  # noqa: E402
-
-jax.config.update("jax_enable_x64", True)
+setup_jax()
 
 import diffrax  # noqa: E402
 import equinox as eqx  # noqa: E402
+import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
@@ -63,45 +51,6 @@ from identify.parameters import NAMES, parameter_space  # noqa: E402
 from identify.spacecraft import load_model  # noqa: E402
 
 FS_HZ = 100.0
-
-
-def machine() -> dict:
-    cpu = "unknown"
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    return {
-        "cpu": cpu,
-        "cores": os.cpu_count(),
-        "uname": " ".join(platform.uname()),
-        "python": platform.python_version(),
-        "jax": jax.__version__,
-        "diffrax": diffrax.__version__,
-    }
-
-
-def load() -> str:
-    try:
-        return "load average " + " ".join(f"{x:.2f}" for x in os.getloadavg())
-    except OSError:
-        return "load average unknown"
-
-
-def timed(fn, *args, repeats=2):
-    """(first call s, best of `repeats` later calls s, result)."""
-    t0 = time.perf_counter()
-    out = jax.block_until_ready(fn(*args))
-    first = time.perf_counter() - t0
-    runs = []
-    for _ in range(max(repeats, 1)):
-        t0 = time.perf_counter()
-        out = jax.block_until_ready(fn(*args))
-        runs.append(time.perf_counter() - t0)
-    return first, min(runs), out
 
 
 def main(argv=None) -> int:
@@ -113,7 +62,7 @@ def main(argv=None) -> int:
     ap.add_argument(
         "--skip-forwardmode",
         action="store_true",
-        help="no diffrax.ForwardMode Jacobians (1, 3, 13 tangents: the session-10 baseline)",
+        help="no diffrax.ForwardMode Jacobians (1, 3, 13 tangents)",
     )
     ap.add_argument(
         "--rounds",
@@ -124,7 +73,7 @@ def main(argv=None) -> int:
     ap.add_argument(
         "--fd-step", type=float, default=1e-3, help="central-difference step in u (default 1e-3)"
     )
-    ap.add_argument("--json", metavar="OUT.json")
+    ap.add_argument("--json", metavar="OUT.json", default=default_result(__file__))
     args = ap.parse_args(argv)
 
     info = {"machine": machine(), "load_before": load(), "duration_s": args.duration}
@@ -363,8 +312,7 @@ def main(argv=None) -> int:
     print(
         f"target: gradient <= 4 simulations: forward {gf:.2f}, reverse {gr:.2f} ({'met' if g <= 4 else 'NOT met'})"
     )
-    if args.json:
-        Path(args.json).write_text(json.dumps(info, indent=1))
+    write_result(info, args.json)
     return 0
 
 

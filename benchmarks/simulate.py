@@ -18,10 +18,10 @@ atol 1e-13 (the flexjax default). Errors are ``max |rpy - ref| / max |ref|`` ove
 samples and axes against a tight-tolerance reference: flexjax ``dopri8`` at rtol 1e-12,
 atol 1e-18, itself checked against SciPy DOP853 at rtol 1e-12 on the NumPy reference.
 
-    python benchmarks/simulate.py                 # everything (about 6-10 min on 2 cores)
+    python benchmarks/simulate.py                 # everything (minutes; SciPy Radau the most)
     python benchmarks/simulate.py --quick         # 10 s instead of 60 s (smoke run)
-    python benchmarks/simulate.py --skip-scipy    # no SciPy runs (speed-up vs 45 s recorded)
-    python benchmarks/simulate.py --json out.json
+    python benchmarks/simulate.py --skip-scipy    # no SciPy runs (speed-up vs RECORDED_SCIPY)
+    python benchmarks/simulate.py --json OUT.json # default benchmarks/results/simulate.json
     python benchmarks/simulate.py --profile       # where the kvaerno5 time goes (separate)
 
 Timed runs are repeated (``--repeats``, default 2) after the first (compiling) call and the
@@ -32,10 +32,7 @@ take minutes and are run ``--scipy-repeats`` times (default 1).
 from __future__ import annotations
 
 import argparse
-import importlib.metadata
-import json
 import os
-import platform
 import shutil
 import subprocess
 import sys
@@ -43,18 +40,12 @@ import tempfile
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-if str(ROOT) not in sys.path:
-    sys.path.insert(0, str(ROOT))
+from _common import ROOT, default_result, machine, setup_jax, write_result
+from _common import load_average as load
 
-from flexjax.xla import apply_xla_workarounds  # noqa: E402
-
-apply_xla_workarounds()
+setup_jax()
 
 import jax  # noqa: E402
-
-jax.config.update("jax_enable_x64", True)
-
 import numpy as np  # noqa: E402
 
 import flexjax as fj  # noqa: E402
@@ -66,51 +57,9 @@ RTOL, ATOL = 1e-7, 1e-13
 RECORDED_SCIPY = {"Radau": 132.0, "BDF": 45.0}  # issue 2, measured on the reference
 
 
-# ---------------------------------------------------------------------------------------
-# Machine and package information
-# ---------------------------------------------------------------------------------------
-
-
 def machine_info() -> dict:
-    info = {"uname": " ".join(platform.uname()), "nproc": os.cpu_count()}
-    try:
-        out = subprocess.run(["lscpu"], capture_output=True, text=True, timeout=10).stdout
-        for line in out.splitlines():
-            if line.startswith("Model name"):
-                info["cpu"] = line.split(":", 1)[1].strip()
-    except (OSError, subprocess.SubprocessError):
-        info["cpu"] = platform.processor()
-    try:
-        info["nproc"] = int(subprocess.run(["nproc"], capture_output=True, text=True).stdout)
-    except (OSError, ValueError):
-        pass
-    info["load"] = load()
-    versions = {"python": platform.python_version()}
-    for pkg in (
-        "jax",
-        "jaxlib",
-        "diffrax",
-        "equinox",
-        "lineax",
-        "optimistix",
-        "numpy",
-        "scipy",
-        "casadi",
-    ):
-        try:
-            versions[pkg] = importlib.metadata.version(pkg)
-        except importlib.metadata.PackageNotFoundError:
-            versions[pkg] = None
-    info["versions"] = versions
-    info["XLA_FLAGS"] = os.environ.get("XLA_FLAGS", "")
-    return info
-
-
-def load() -> str:
-    try:
-        return "load average " + " ".join(f"{x:.2f}" for x in os.getloadavg())
-    except OSError:
-        return "load average unknown"
+    """:func:`_common.machine` with CasADi's version and the load at the start."""
+    return {**machine(("casadi",)), "load": load()}
 
 
 # ---------------------------------------------------------------------------------------
@@ -276,8 +225,8 @@ def main_benchmark(args) -> dict:
         f"GOES-8 stepping benchmark: theta0 = {THETA_DEG:g} deg, N1 = 5, N2 = 2, from rest, "
         f"{duration:g} s at {FS_HZ:g} Hz, rtol {RTOL:g}, atol {ATOL:g}"
     )
-    print(f"machine: {info['uname']}")
-    print(f"cpu: {info.get('cpu')}, nproc {info['nproc']}, {info['load']}")
+    print(f"machine: {info['system']}")
+    print(f"cpu: {info['cpu']}, {info['cores']} cores, load {info['load']}")
     print("versions: " + ", ".join(f"{k} {v}" for k, v in info["versions"].items() if v))
     if info["XLA_FLAGS"]:
         print(f"XLA_FLAGS={info['XLA_FLAGS']}")
@@ -705,7 +654,13 @@ def main(argv=None) -> int:
     ap.add_argument("--quick", action="store_true", help="10 s instead of 60 s (smoke run)")
     ap.add_argument("--skip-scipy", action="store_true", help="skip the SciPy runs (minutes)")
     ap.add_argument("--skip-cli", action="store_true", help="skip the `identify simulate` timing")
-    ap.add_argument("--json", metavar="OUT.json", help="write the results as JSON")
+    ap.add_argument(
+        "--json",
+        metavar="OUT.json",
+        default=None,
+        help="write the results as JSON "
+        "(default benchmarks/results/simulate.json; with --profile simulate_profile.json)",
+    )
     ap.add_argument(
         "--repeats", type=int, default=5, help="timed runs after compiling (min reported)"
     )
@@ -720,9 +675,9 @@ def main(argv=None) -> int:
     )
     args = ap.parse_args(argv)
     result = profile(args) if args.profile else main_benchmark(args)
-    if args.json:
-        Path(args.json).write_text(json.dumps(result, indent=2, default=float))
-        print(f"wrote {args.json}")
+    if args.json is None:
+        args.json = default_result("simulate_profile" if args.profile else __file__)
+    write_result(result, args.json)
     return 0
 
 

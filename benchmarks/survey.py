@@ -17,8 +17,8 @@ Parts (each optional, all by default):
   process group (Ctrl-C: the survey and its workers) once two
   records are done, then the same command with ``--resume``. Checked: the rows kept, every
   record ``ok``, none fitted to the end twice.
-- ``table5`` (not in the default parts: four default nonlinear fits, about 25 minutes on
-  2 cores): ``identify survey identify/data/records/goes8_theta*_table5.csv`` with every default,
+- ``table5`` (not in the default parts: four default nonlinear fits, the longest part):
+  ``identify survey identify/data/records/goes8_theta*_table5.csv`` with every default,
   each identifiable parameter against Tadikonda's Table 5 value at its angle (within 3
   standard errors). ``--table5-dir DIR`` only checks a survey made before.
 - ``joint``: the survey of the full-turn set and its joint fit (every alpha and h component
@@ -30,7 +30,7 @@ Parts (each optional, all by default):
 Usage::
 
     python benchmarks/survey.py [--parts throughput,kill,resume,joint,table5] [--model linear]
-        [--json benchmarks/results/survey.json] [--joint-dir DIR | --table5-dir DIR]
+        [--json OUT.json] [--joint-dir DIR | --table5-dir DIR]
 
 The records are made by ``identify/data/records/make_survey_set.sh`` (the independent NumPy/SciPy
 model). The model is ``--model`` (default linear: the exact linear fast path, so that the
@@ -43,7 +43,6 @@ import argparse
 import json
 import math
 import os
-import platform
 import signal
 import statistics
 import subprocess
@@ -52,7 +51,8 @@ import tempfile
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
+from _common import ROOT, default_result, machine, write_result
+
 SET = ROOT / "identify" / "data" / "records" / "survey"
 EXE = Path(sys.executable).with_name("identify")
 FOURIER = ("alpha_IP1", "alpha_T1", "h_IP1", "h_T1")
@@ -386,20 +386,24 @@ def main(argv=None) -> int:
     ap.add_argument("--parts", default="throughput,kill,resume,joint")
     ap.add_argument("--model", default="linear", choices=("nonlinear", "linear", "frozen"))
     ap.add_argument("--records", type=int, default=6, help="records of the throughput part")
-    ap.add_argument("--json", type=Path, help="write the results here")
+    ap.add_argument(
+        "--json",
+        type=Path,
+        help="write the results here (default benchmarks/results/survey.json; "
+        "survey_joint.json and survey_table5.json for the checks of a folder)",
+    )
     ap.add_argument("--joint-dir", type=Path, help="only check the joint fit of this survey folder")
     ap.add_argument("--table5-dir", type=Path, help="only check this survey of the Table 5 records")
     a = ap.parse_args(argv)
     if a.joint_dir or a.table5_dir:
         res = joint_check(a.joint_dir) if a.joint_dir else table5_check(a.table5_dir)
-        if a.json:
-            a.json.write_text(json.dumps(res, indent=1, default=str) + "\n")
+        name = "survey_joint" if a.joint_dir else "survey_table5"
+        write_result(res, a.json or default_result(name))
         return 0 if res["passed"] else 1
     recs = full_turn()
     parts = a.parts.split(",")
     res = {
-        "machine": f"{platform.node()}: {os.cpu_count()} cores, {platform.processor() or platform.machine()}, "
-        f"Python {platform.python_version()}",
+        "machine": machine(("dask", "distributed")),
         "started_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
         "model": a.model,
         "records": [p.name for p in recs],
@@ -409,9 +413,7 @@ def main(argv=None) -> int:
                          ("table5", table5, recs)):  # fmt: skip
         if part in parts:
             res[part] = fn(rr, a.model)
-            if a.json:
-                a.json.parent.mkdir(parents=True, exist_ok=True)
-                a.json.write_text(json.dumps(res, indent=1, default=str) + "\n")
+            write_result(res, a.json or default_result(__file__))
     ok = all(res[p].get("passed", True) for p in parts if p in res)
     return 0 if ok else 1
 

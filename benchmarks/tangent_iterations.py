@@ -4,29 +4,24 @@ simulations (second calls of the compiled functions, one process).
 
     python benchmarks/tangent_iterations.py [DURATION_S]
 
-Results: benchmarks/README.md, "Two tangent iterations".
+The results go to ``benchmarks/results/tangent_iterations.json``.
 """
 
-import os
 import sys
 import time
 
-os.environ.setdefault("EQX_ON_ERROR", "nan")
+from _common import default_result, setup_jax, write_result
 
-import jax  # noqa: E402
-
-jax.config.update("jax_enable_x64", True)
+setup_jax()
 
 import diffrax  # noqa: E402
+import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
 import flexjax as fj  # noqa: E402
-import flexjax.xla  # noqa: E402
 from identify.parameters import NAMES, parameter_space  # noqa: E402
 from identify.spacecraft import load_model  # noqa: E402
-
-fj.xla.apply_xla_workarounds()
 
 
 def main(duration: float = 20.0) -> None:
@@ -56,6 +51,7 @@ def main(duration: float = 20.0) -> None:
         (f"StageSensitivities({k})", fj.StageSensitivities(tangent_iterations=k)) for k in (1, 2, 3)
     ]
     print(f"one simulation of {duration:g} s: {t_sim:.3f} s")
+    rows = []
     for name, adj in adjoints:
         jac = jax.jit(jax.jacfwd(lambda u, adj=adj: att(u, adjoint=adj)))
         jac(u0).block_until_ready()
@@ -65,6 +61,16 @@ def main(duration: float = 20.0) -> None:
         col = np.abs(J - exact).max(axis=(0, 1)) / np.abs(exact).max(axis=(0, 1))
         whole = np.abs(J - exact).max() / np.abs(exact).max()
         print(f"{name}: error {whole:.2e} (worst column {col.max():.2e}), {cost:.2f} simulations")
+        rows.append(
+            {
+                "adjoint": name,
+                "error_rel": float(whole),
+                "worst_column_rel": float(col.max()),
+                "simulations": cost,
+            }
+        )
+    doc = {"duration_s": duration, "simulation_s": t_sim, "jacobians": rows}
+    write_result(doc, default_result(__file__))
 
 
 if __name__ == "__main__":

@@ -27,20 +27,15 @@ alike; the median of the rounds is reported, and the minimum beside it.
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import sys
 import time
-from pathlib import Path
-
-ROOT = Path(__file__).resolve().parents[1]
-if str(ROOT) not in sys.path:
-    sys.path.insert(0, str(ROOT))
-
-# First: benchmarks.simulate applies the XLA flags and float64 before flexjax is imported.
-from benchmarks import simulate as sb  # noqa: E402, I001
 
 import numpy as np  # noqa: E402
+
+# First: simulate (through _common) applies the XLA flags and float64 before flexjax is imported.
+import simulate as sb  # noqa: I001
+from _common import ROOT, default_result, write_result
 
 import flexjax as fj  # noqa: E402
 from tests.reference import goes8_numpy as ref  # noqa: E402
@@ -104,14 +99,14 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--quick", action="store_true", help="10 s simulated, 3 rounds")
     ap.add_argument("--rounds", type=int, default=7)
-    ap.add_argument("--json", metavar="OUT.json")
+    ap.add_argument("--json", metavar="OUT.json", default=default_result(__file__))
     ap.add_argument("--plot", metavar="OUT.png", help="the work-precision diagram")
     args = ap.parse_args(argv)
     duration = 10.0 if args.quick else 60.0
     rounds = 3 if args.quick else args.rounds
     info = sb.machine_info()
     print(f"work-precision, {duration:g} s of stepping at theta = 0 from rest, 100 Hz")
-    print(f"cpu: {info.get('cpu')}, nproc {info['nproc']}, {info['load']}")
+    print(f"cpu: {info['cpu']}, {info['cores']} cores, load {info['load']}")
     print("versions: " + ", ".join(f"{k} {v}" for k, v in info["versions"].items() if v))
     sc = fj.load_spacecraft(ROOT / "identify" / "data" / "goes8.toml")
     p = ref.load_params(ROOT / "identify" / "data" / "goes8.toml", n_array=5, n_sail=2)
@@ -199,9 +194,7 @@ def main(argv=None) -> int:
         "default_error": target,
         "matched": matched,
     }
-    if args.json:
-        Path(args.json).write_text(json.dumps(result, indent=2, default=float))
-        print(f"wrote {args.json}")
+    write_result(result, args.json, machine_record=info)
     if args.plot:
         import matplotlib
 
