@@ -3,7 +3,7 @@ PY ?= python3
 VENV ?= .venv
 BIN := $(VENV)/bin
 
-.PHONY: setup run test test-slow bench records records-flight records-survey clean
+.PHONY: setup run test test-slow bench bench-readme records records-flight records-survey clean
 
 setup: $(VENV)/.installed
 
@@ -27,6 +27,10 @@ test-slow: setup
 bench: setup
 	$(BIN)/pip install --quiet -e ".[bench]"
 	$(BIN)/python benchmarks/simulate.py
+
+# benchmarks/README.md from benchmarks/results/*.json (benchmarks/make_readme.py).
+bench-readme:
+	$(PY) benchmarks/make_readme.py
 
 records: setup
 	PATH=$(abspath $(BIN)):$$PATH bash identify/data/records/make_records.sh

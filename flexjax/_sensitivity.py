@@ -24,8 +24,8 @@ first order. On the stepping response at rtol 1e-7 ``diffrax.ForwardMode`` throu
 ``Kvaerno5Chord`` is off the exact Jacobian by percents of some coefficients' columns;
 these sensitivities with one tangent iteration are off by a small fraction of the largest
 entry, and with two as little as diffrax's Kvaerno5 with its full Newton iterations (the
-discretisation error). ``benchmarks/sensitivity.py`` measures all three against the exact
-Jacobian. What the second iteration supplies is ``f_x`` at the stage: the kept Jacobian
+discretisation error). ``benchmarks/tangent_iterations.py`` measures all three against
+the exact Jacobian. What the second iteration supplies is ``f_x`` at the stage: the kept Jacobian
 lacks the terms of the field that are quadratic in the speeds (the gyroscopic
 ``omega x p``), whose entries change by percents within 10 ms (the modal accelerations'
 dependence on ``omega_z``). Correcting with the kept Jacobian instead (matrix products
