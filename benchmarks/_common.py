@@ -90,10 +90,10 @@ def load_average() -> str:
         return "unknown"
 
 
-def timed(fn, *args, repeats: int = 2):
-    """``(first, best, out)``: the first call's wall time [s] (compilation included), the
-    best of ``repeats`` later calls [s] and the last result, each call waited for with
-    ``jax.block_until_ready``."""
+def timed_runs(fn, *args, repeats: int = 2):
+    """``(first, runs, out)``: the first call's wall time [s] (compilation included), the
+    wall times [s] of ``repeats`` later calls and the last result, each call waited for
+    with ``jax.block_until_ready``."""
     import jax
 
     t0 = time.perf_counter()
@@ -104,6 +104,12 @@ def timed(fn, *args, repeats: int = 2):
         t0 = time.perf_counter()
         out = jax.block_until_ready(fn(*args))
         runs.append(time.perf_counter() - t0)
+    return first, runs, out
+
+
+def timed(fn, *args, repeats: int = 2):
+    """``(first, best, out)``: as :func:`timed_runs`, with the best of the later calls."""
+    first, runs, out = timed_runs(fn, *args, repeats=repeats)
     return first, min(runs), out
 
 

@@ -12,7 +12,7 @@ from __future__ import annotations
 import argparse
 import time
 
-from _common import default_result, machine, setup_jax, write_result
+from _common import default_result, machine, setup_jax, timed, write_result
 
 setup_jax()
 
@@ -58,23 +58,14 @@ def main() -> None:
         Cj = fem.cts_constraint(mesh, p.width)
         return Cj.T @ s.K @ Cj, Cj.T @ s.M @ Cj
 
-    def timed(f):
-        best = np.inf
-        for _ in range(a.repeat):
-            t = time.perf_counter()
-            out = f()
-            jax.block_until_ready(out)
-            best = min(best, time.perf_counter() - t)
-        return best, out
-
     t0 = time.perf_counter()
     jax.block_until_ready(solve(params))
     compile_s = time.perf_counter() - t0
     jax.block_until_ready(reduced(params))
-    t_jax, modes = timed(lambda: solve(params))
-    t_asm, (Kc, Mc) = timed(lambda: reduced(params))
+    _, t_jax, modes = timed(lambda: solve(params), repeats=a.repeat)
+    _, t_asm, (Kc, Mc) = timed(lambda: reduced(params), repeats=a.repeat)
     Kc, Mc = np.asarray(Kc), np.asarray(Mc)
-    t_sp, (lam_sp, _) = timed(lambda: scipy.linalg.eigh(Kc, Mc))
+    _, t_sp, (lam_sp, _) = timed(lambda: scipy.linalg.eigh(Kc, Mc), repeats=a.repeat)
     lam = np.asarray(modes.omega2)
     rel = np.abs(lam - lam_sp) / np.abs(lam_sp)
     f = np.asarray(modes.frequency_hz)

@@ -63,7 +63,7 @@ from pathlib import Path
 
 # As the CLI (identify/cli.py): equinox runtime errors as NaNs, set before equinox is
 # imported (by setup_jax), so the in-process code is the code `identify fit` runs.
-from _common import ROOT, default_result, machine, setup_jax, write_result
+from _common import ROOT, default_result, machine, setup_jax, timed, write_result
 from _common import load_average as load
 
 setup_jax()
@@ -515,19 +515,6 @@ def timed_fit(problem, opts, label: str) -> dict:
 # ---------------------------------------------------------------------------------------
 
 
-def best_of(fn, repeats: int) -> tuple[float, float, object]:
-    """(first call s, best later call s, value)."""
-    t0 = time.perf_counter()
-    v = jax.block_until_ready(fn())
-    first = time.perf_counter() - t0
-    runs = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        v = jax.block_until_ready(fn())
-        runs.append(time.perf_counter() - t0)
-    return first, min(runs), v
-
-
 @eqx.filter_jit
 def _misfit(o, u):
     return o.data_misfit(u)
@@ -582,7 +569,7 @@ def costs(obj, repeats: int, fd_steps: list[float]) -> dict:
         print(f"\n[costs: {model} model, {o.duration_s:g} s]  (load {load()})", flush=True)
         row = {}
         for name, fn in (("forward", _misfit), ("grad", _grad), ("jacfwd", _jac_fwd)):
-            first, best, v = best_of(lambda fn=fn, o=o: fn(o, u), repeats)
+            first, best, v = timed(lambda fn=fn, o=o: fn(o, u), repeats=repeats)
             row[name] = {"first_s": first, "best_s": best, "compile_s": max(first - best, 0.0)}
             row[name + "_value"] = v
             print(

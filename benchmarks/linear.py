@@ -35,7 +35,7 @@ import sys
 import time
 from pathlib import Path
 
-from _common import ROOT, default_result, load_average, machine, setup_jax, write_result
+from _common import ROOT, default_result, load_average, machine, setup_jax, timed_runs, write_result
 
 setup_jax()
 
@@ -57,14 +57,8 @@ DELTA_DEG = 0.007
 
 
 def timed(fn, *args, repeats):
-    t0 = time.perf_counter()
-    out = jax.block_until_ready(fn(*args))
-    first = time.perf_counter() - t0
-    runs = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        out = jax.block_until_ready(fn(*args))
-        runs.append(time.perf_counter() - t0)
+    """``(out, stats)``: :func:`_common.timed_runs` as compile time, min and median [ms]."""
+    first, runs, out = timed_runs(fn, *args, repeats=repeats)
     return out, {
         "compile_s": max(first - min(runs), 0.0),
         "min_ms": 1e3 * min(runs),

@@ -314,6 +314,22 @@ def r_survey_table5(d):
     return table(["theta", "adequate", "identifiable", "worst abs(error)/SE", "wall s"], rows)
 
 
+def r_fem(d):
+    m = d["mesh"]
+    rows = [
+        ["first call (compile + run)", num(d["first_call_s"], ".2f")],
+        ["assembly + constraints", num(d["assembly_s"], ".4f")],
+        ["assembly + eigensolution + alpha, h", num(d["assembly_eigensolution_s"], ".4f")],
+        ["`scipy.linalg.eigh` on the same matrices", num(d["scipy_eigh_s"], ".4f")],
+    ]
+    return [
+        f"Mesh {m['along']} x {m['across']}, {m['nodal_dof']} nodal and {d['reduced_dof']} "
+        f"reduced DOFs; eigenvalues agree with SciPy's to {d['eigenvalue_rel_diff_all']:.1e}.",
+        "",
+        *table(["flexjax.fem (jit), best of repeats", "s"], rows),
+    ]
+
+
 def r_generic(d):
     """Scalar results at the top two levels, for a result file without a renderer."""
     rows = []
@@ -408,7 +424,7 @@ SCRIPTS = [
      "Assembly and eigensolution of a ~2000-DOF CTS-like array mesh (`flexjax.fem`) against "
      "`scipy.linalg.eigh` on the same matrices.",
      "python benchmarks/fem.py [--along 44 --across 44]",
-     [("fem.json", r_generic)]),
+     [("fem.json", r_fem)]),
 ]  # fmt: skip
 
 

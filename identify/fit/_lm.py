@@ -1,7 +1,8 @@
 """Levenberg-Marquardt on a residual vector, one jitted step at a time.
 
-Each step is a pure JAX function of (objective, state), so a multi-start fit is
-``jax.vmap`` of the same step. Damping follows Nielsen (1999): ``mu`` shrinks by
+Each step is a pure JAX function of (objective, state), so a multi-start fit maps the
+same step over its starts (the global stage: ``lax.map`` in one executable,
+:mod:`identify.fit._global`). Damping follows Nielsen (1999): ``mu`` shrinks by
 ``max(1/3, 1 - (2 rho - 1)^3)`` after an accepted step and grows by ``nu`` (doubling)
 after a rejected one. The damping matrix is the identity (Levenberg): the unknowns are
 already scaled (:mod:`identify.parameters`), and Marquardt's ``diag(J^T J)`` scaling lets
@@ -11,7 +12,7 @@ A step into an invalid model (mass matrix not positive definite, solver failure)
 rejected like a step that increases the cost.
 
 Written by hand rather than with ``optimistix.LevenbergMarquardt``: the fit needs the step
-cap above, a step that is a pure function so that multi-start fits are one ``vmap``, and
+cap above, a step that is a pure function so that multi-start fits are one compiled map, and
 control between iterations (progress, checkpoints, interruption), which optimistix's
 ``least_squares`` loop does not give.
 """

@@ -23,11 +23,13 @@ CODE = ("flexjax", "identify")
 # Every string literal of these modules is command-line text (help, descriptions, messages).
 CLI = ("identify/cli.py", "identify/commands")
 
-# A number followed by a unit of time, a cost in simulations, or a speed ratio.
-_NUM = r"(?<![\w.])\d+(?:\.\d+)?(?:e[-+]?\d+)?"
+# A number followed by a unit of time, a cost in simulations, or a speed ratio. Numbers in
+# e-notation (1e-9 s, 1e308 s) are tolerances and limits, not measurements.
+_NUM = r"(?<![\w.])(?<!e-)(?<!e\+)\d+(?:\.\d+)?"
 TIMING = re.compile(
     rf"{_NUM}\s?(?:s|ms|us|µs|secs?|seconds?)(?![\w^*/])"
-    rf"|{_NUM}\s?x\s+(?:faster|slower|cheaper|costlier|the speed)\b"
+    rf"|{_NUM}-(?:ms|us|µs)\b"
+    rf"|{_NUM}\s?(?:x|times)\s+(?:faster|slower|cheaper|costlier|the speed)\b"
     rf"|{_NUM}\s+(?:forward\s+)?simulations?\b"
     r"|speed-?ups?\s+of\s+\d",
     re.IGNORECASE,
@@ -40,12 +42,10 @@ ALLOWED = {
     ("identify/commands/psd.py", "20.48 s"),  # the Welch segment: 2048 samples at 100 Hz
     ("identify/loss.py", "20.48 s"),
     ("identify/fit/_problem.py", "20.48 s"),
-    ("identify/records/__init__.py", "1e-9 s"),  # the time stamps' absolute tolerance
     ("flexjax/_steady.py", "160 s"),  # the OP1 system mode's time constant
     ("flexjax/_sensitivity.py", "10 ms"),  # how fast the gyroscopic terms change
     ("flexjax/_replay.py", "10 ms"),
     ("identify/_signals.py", "0.5 s"),  # a timeout the code sets
-    ("identify/commands/_args.py", "1e6 s"),  # the longest record a command accepts
 }
 
 HISTORY = re.compile(r"session|\bVM\b|load average", re.IGNORECASE)
@@ -172,7 +172,8 @@ def test_the_scans_find_a_planted_violation(tmp_path):
         '"""Simulates 60 s of stepping in 0.80 s."""\n'
         "x = 1  # compiles in 15 s instead of 10 s\n"
         "def f():\n"
-        '    """The Jacobian costs 6.2 simulations, 5x faster than before."""\n'
+        '    """The Jacobian costs 6.2 simulations, 5x faster, 1.2 times slower."""\n'
+        "# the solve takes 3.4 us of a 4.5-us field evaluation\n"
         'ap.add_argument("--n", help="about 350 us a step")\n'
     )
     (pkg / "psd.py").write_text('p.add_argument("--rate", help="step rate (1/1.69 s)")\n')
@@ -180,7 +181,8 @@ def test_the_scans_find_a_planted_violation(tmp_path):
     found = timing_violations(base=tmp_path)
     quoted = {f.split(" quotes ")[1].split(":")[0] for f in found}
     assert quoted >= {"'60 s'", "'0.80 s'", "'15 s'", "'10 s'", "'6.2 simulations'"}
-    assert {"'5x faster'", "'350 us'", "'7x slower'", "'2.5 ms'"} <= quoted
+    assert {"'5x faster'", "'1.2 times slower'", "'350 us'", "'7x slower'", "'2.5 ms'"} <= quoted
+    assert {"'3.4 us'", "'4.5-us'"} <= quoted
     assert not any("1.69" in f for f in found)
     assert any(f.startswith("flexjax/m.py:2: comment") for f in found)
     assert any(f.startswith("flexjax/m.py:4: docstring") for f in found)
