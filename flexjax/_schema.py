@@ -73,6 +73,12 @@ def load_toml(
         raise error(str(path), None, f"no such {what}") from None
     except tomllib.TOMLDecodeError as e:
         raise error(str(path), None, f"not valid TOML: {e}") from None
+    except UnicodeDecodeError as e:
+        raise error(str(path), None, f"not valid TOML: not UTF-8 text ({e})") from None
+    except RecursionError:
+        raise error(str(path), None, "not valid TOML: nested too deeply") from None
+    except OSError as e:
+        raise error(str(path), None, f"cannot read the {what} ({e.strerror or e})") from None
 
 
 def is_positive_definite(M, rtol: float = 1e-9):

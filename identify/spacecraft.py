@@ -3,7 +3,6 @@
 
 from __future__ import annotations
 
-import json
 import math
 from collections.abc import Mapping
 from pathlib import Path
@@ -116,21 +115,45 @@ def component_frequencies(sc: fj.Spacecraft) -> dict[str, float]:
     }
 
 
+START_LIMIT = 1e6
+"""The largest magnitude of a start coefficient [sqrt(kg), sqrt(kg) m] and of a start
+f_T1 [Hz] that :func:`read_start_values` accepts."""
+
+
 def read_start_values(path: str | Path | None) -> dict[str, float] | None:
-    """Start values of a fit from a ``fit.json`` or a spacecraft TOML (``None``: none)."""
+    """Start values of a fit (``None``: none given) from a ``fit.json`` (its
+    ``parameters``, or an object of the same shape) or a spacecraft TOML.
+
+    A JSON file must give ``alpha_IP1``, ``alpha_T1``, ``h_IP1`` and ``h_T1`` as lists of
+    three finite numbers and ``f_T1_hz`` as a positive number of Hz (``true`` is not a
+    number), each of magnitude at most :data:`START_LIMIT`.
+
+    **Raises:** [`identify.UserError`][] naming the file and the field.
+    """
     if path is None:
         return None
-    from .parameters import nested_to_values, read_values
+    from ._io import Fields, read_json
+    from .parameters import AXES, GROUPS, read_values
 
     p = Path(path)
-    if p.suffix == ".json":
-        try:
-            d = json.loads(p.read_text())
-        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
-            raise UserError(f"{p}: cannot read start values ({e})", source=str(p)) from None
-        if not isinstance(d, dict):
-            raise UserError(f"{p}: expected a JSON object with 'parameters'", source=str(p))
-        return nested_to_values(d.get("parameters", d), where=str(p))
     if p.is_dir() or not p.exists():
         raise UserError(f"--start {p}: expected a fit.json or spacecraft TOML file", source=str(p))
-    return read_values(_load(p))
+    if p.suffix.lower() != ".json":
+        return read_values(_load(p))
+    d = read_json(p, "start values file")
+    F = Fields(p, "start values file")
+    if not isinstance(d, dict):
+        raise F.fail("parameters", "a JSON object with 'parameters' (a fit.json)", d)
+    where = "parameters"
+    if "parameters" in d:
+        d = F.mapping(d, "parameters")
+    else:
+        where = ""
+    out: dict[str, float] = {}
+    for g in GROUPS:
+        field = f"{where}.{g}" if where else g
+        v = F.array(d, g, field, shape=(len(AXES),), lo=-START_LIMIT, hi=START_LIMIT)
+        out.update({f"{g}.{a}": float(x) for a, x in zip(AXES, v, strict=True)})
+    field = f"{where}.f_T1_hz" if where else "f_T1_hz"
+    out["f_T1_hz"] = float(F.number(d, "f_T1_hz", field, lo=0, lo_open=True, hi=START_LIMIT))
+    return out

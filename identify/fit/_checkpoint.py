@@ -1,12 +1,25 @@
 """Checkpoints: the state of a fit after its last completed iteration, in
-``checkpoint.json``, written atomically after every iteration.
+``checkpoint.json``, written atomically after every iteration, and once before the local
+stages begin (stage ``start``: the start misfit and the global stage done).
 
-A checkpoint names the fit it belongs to (:func:`identity`: the record's contents, the
-angle, the free parameters, the models, the simulated length, ...), so that ``--resume``
-refuses to continue another fit. Resuming from it restores the optimiser's state exactly
-(Levenberg-Marquardt: the point, the damping ``mu`` and its growth factor ``nu``), so a
-resumed fit ends where an uninterrupted one does. The optax methods restart their inner
-state (L-BFGS memory, Adam moments) from the checkpoint's point.
+A checkpoint names the fit it belongs to (:func:`identity`: the record's contents by their
+SHA-256, wherever the file lies and however its path is spelled, the angle, the free
+parameters, the models, the simulated length, ...), so that ``--resume`` refuses to
+continue another fit. Resuming from it restores the optimiser's state exactly
+(Levenberg-Marquardt: the point, the damping ``mu`` and its growth factor ``nu``, the last
+residual and Jacobian), so a resumed fit ends where an uninterrupted one does. The optax
+methods restart their inner state (L-BFGS memory, Adam moments) from the checkpoint's
+point.
+
+A checkpoint is input that a person or a crash may have damaged, so :meth:`Checkpoint.read`
+trusts none of it: every field's type, shape and range is checked, the saved optimiser
+state must agree with itself (the cost is ``0.5 |r|^2`` of the saved residual, the
+gradient norm ``max |J^T r|``), and the file carries the SHA-256 of its own content
+(field ``sha256``), so that an edited or truncated value is refused rather than obeyed.
+The digest is no signature (whoever can compute SHA-256 can forge one), so the fit does not
+take the checkpoint's word for whether a stage has stopped either: the driver derives the
+stop again from the saved state with the stage's own stopping rule
+(:meth:`Checkpoint.stop_inputs`).
 """
 
 from __future__ import annotations
@@ -20,12 +33,21 @@ from typing import Any
 import numpy as np
 
 from .._errors import UserError
-from .._io import write_json_atomic
+from .._io import Fields, read_json, strict, write_json_atomic
+from ..parameters import AXES, GROUPS
 from ._options import FitOptions
 from ._problem import FitProblem
 
 FILENAME = "checkpoint.json"
-SCHEMA = "identify.checkpoint/4"
+SCHEMA = "identify.checkpoint/5"
+STAGES = ("start", "warm", "main")
+"""``start``: the start misfit and the global stage done, ``u`` is where the local stages
+begin; ``warm``, ``main``: an iteration of that stage."""
+MAX_U = 1e6
+"""The largest magnitude of a scaled free parameter a checkpoint may hold (the prior's
+width is one unit)."""
+MAX_HISTORY = 1_000_000
+"""The most history entries a checkpoint may hold."""
 
 
 def record_digest(problem: FitProblem) -> str:
@@ -41,7 +63,8 @@ def identity(problem: FitProblem, opts: FitOptions) -> dict[str, Any]:
     """What makes two fits the same fit (all of it must match to resume)."""
     obj = problem.objective
     return {
-        "record": str(problem.record.path) if problem.record.path else None,
+        # The record by its content: the same samples named by another path (absolute,
+        # from another folder, a copy) are the same fit.
         "record_sha256": record_digest(problem),
         "theta_deg": float(opts.theta_deg),
         "free": list(problem.space.free),
@@ -76,7 +99,7 @@ class Checkpoint:
     identity: dict[str, Any]
     """:func:`identity` of the fit."""
     stage: str
-    """``warm`` or ``main``: the stage the iteration belongs to."""
+    """One of :data:`STAGES`: the stage the iteration belongs to."""
     iteration: int
     """Iterations completed in that stage."""
     u: list[float]
@@ -91,56 +114,238 @@ class Checkpoint:
     """Data misfit at the start of the fit."""
     history: list[dict[str, Any]]
     """One entry per iteration, both stages."""
-    optimiser: dict[str, float] = dataclasses.field(default_factory=dict)
-    """Scalars of the optimiser's state (LM: ``mu``, ``nu``)."""
+    optimiser: dict[str, Any] = dataclasses.field(default_factory=dict)
+    """The optimiser's state (LM: ``mu``, ``nu`` and, after a step, ``state``: the
+    residual ``r``, the Jacobian ``J``, ``cost``, ``ok``, ``grad_norm``)."""
     warm_start: dict[str, Any] | None = None
     """The warm stage's report, once it has ended."""
     global_search: dict[str, Any] | None = None
     """The global stage's report, once it has run."""
     stop_reason: str | None = None
-    """Why the stage stopped at this iteration (``None`` while it goes on)."""
+    """Why the stage stopped at this iteration (``None`` while it goes on); a record of
+    what happened, not obeyed on a resume (:meth:`stop_inputs`)."""
 
     def to_json(self) -> dict[str, Any]:
-        return {"schema": SCHEMA, **dataclasses.asdict(self)}
+        """The file's content: the fields, the schema and ``sha256`` (:func:`content_digest`)."""
+        doc = strict({"schema": SCHEMA, **dataclasses.asdict(self)})
+        return {**doc, "sha256": content_digest(doc)}
 
     def write(self, out_dir: Path) -> None:
         write_json_atomic(Path(out_dir) / FILENAME, self.to_json())
+
+    def stop_inputs(self) -> tuple[dict[str, Any], float | None] | None:
+        """What the stage's stopping rule needs at this checkpoint: the last history entry
+        of its stage (``accepted``, ``note``) and the objective before it (``None`` at the
+        stage's first iteration), or ``None`` where the checkpoint is no iteration."""
+        mine = [h for h in self.history if h.get("stage") == self.stage]
+        if self.stage == "start" or not mine or self.iteration == 0:
+            return None
+        previous = mine[-2]["objective"] if len(mine) > 1 else None
+        return mine[-1], previous
 
     @classmethod
     def read(cls, out_dir: Path, expected_identity: dict[str, Any]) -> Checkpoint | None:
         """The checkpoint in ``out_dir``, or ``None`` if there is none.
 
-        **Raises:** [`identify.UserError`][] for an unreadable checkpoint or one of another fit.
+        **Raises:** [`identify.UserError`][] naming the file and the field for a
+        checkpoint of another fit, one whose content does not match its digest (edited
+        or damaged), and one with any field of the wrong type, shape or range.
         """
         path = Path(out_dir) / FILENAME
         if not path.exists():
             return None
-        try:
-            data = json.loads(path.read_text())
-        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
-            raise UserError(f"{path}: unreadable checkpoint ({e})", source=str(path)) from None
-        if not isinstance(data, dict) or data.get("schema") != SCHEMA:
-            raise UserError(
-                f"{path}: field 'schema': expected {SCHEMA!r}, got "
-                f"{data.get('schema') if isinstance(data, dict) else type(data).__name__!r}",
-                source=str(path),
-                field="schema",
-            )
+        data = read_json(path, "checkpoint")
+        return cls.from_json(data, expected_identity, source=path)
+
+    @classmethod
+    def from_json(cls, data: Any, expected_identity: dict[str, Any], *, source) -> Checkpoint:
+        """The checkpoint of the parsed JSON `data` (from the file `source`), checked as
+        :meth:`read` says."""
+        F = Fields(source, "checkpoint")
+        hint = "drop --resume to start afresh, or use another --out"
+        if not isinstance(data, dict):
+            raise F.fail("schema", f"a JSON object with 'schema': {SCHEMA!r}", data, hint)
+        if data.get("schema") != SCHEMA:
+            raise F.fail("schema", repr(SCHEMA), data.get("schema"), hint)
         found = data.get("identity")
         if found != expected_identity:
             diff = (
-                sorted(k for k in expected_identity if found.get(k) != expected_identity[k])
+                sorted(
+                    k
+                    for k in {*expected_identity, *found}
+                    if found.get(k) != expected_identity.get(k)
+                )
                 if isinstance(found, dict)
                 else ["identity"]
             )
             raise UserError(
-                f"{path}: the checkpoint is of another fit (differs in {', '.join(diff)}); "
-                "use another --out or drop --resume",
-                source=str(path),
+                f"{source}: the checkpoint is of another fit (differs in {', '.join(diff)}); "
+                f"{hint}",
+                source=str(source),
                 field="identity",
             )
+        digest = F.string(data, "sha256")
+        if digest != content_digest({k: v for k, v in data.items() if k != "sha256"}):
+            raise F.fail(
+                "sha256",
+                "the SHA-256 of the checkpoint's content",
+                hint="the file was edited or damaged after it was written; " + hint,
+            )
         fields = {f.name for f in dataclasses.fields(cls)}
-        try:
-            return cls(**{k: v for k, v in data.items() if k in fields})
-        except TypeError as e:
-            raise UserError(f"{path}: incomplete checkpoint ({e})", source=str(path)) from None
+        extra = sorted(set(data) - fields - {"schema", "sha256"})
+        if extra:
+            raise F.fail(extra[0], "no such field in a checkpoint", hint=hint)
+        return cls(**_checked(F, data, expected_identity))
+
+
+def content_digest(doc: dict[str, Any]) -> str:
+    """SHA-256 of `doc` as canonical JSON (sorted keys, no spaces): the checkpoint's
+    ``sha256`` over all its other fields."""
+    text = json.dumps(doc, sort_keys=True, separators=(",", ":"), allow_nan=False)
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+def _checked(F: Fields, data: dict[str, Any], ident: dict[str, Any]) -> dict[str, Any]:
+    """The fields of a checkpoint, each checked against what the fit of `ident` can have
+    written (types, shapes, ranges, and the saved state's agreement with itself)."""
+    n = len(ident["free"])
+    stages = ["start"] + (["warm"] if ident.get("warm_start") else []) + ["main"]
+    stage = F.string(data, "stage", choices=stages)
+    iteration = F.number(data, "iteration", integer=True, lo=0, hi=10**9)
+    if stage == "start" and iteration != 0:
+        raise F.fail("iteration", "0 at stage 'start'", iteration)
+    u = F.array(data, "u", shape=(n,), lo=-MAX_U, hi=MAX_U)
+    best_u = F.array(data, "best_u", shape=(n,), lo=-MAX_U, hi=MAX_U)
+    best_objective = F.number(data, "best_objective", lo=0, nullable=True)
+    initial_misfit = F.number(data, "initial_misfit", lo=0)
+    best_parameters = _nested(F, F.mapping(data, "best_parameters"), "best_parameters")
+    history = _history(F, data, stages)
+    global_enabled = bool(ident.get("global_search", [False])[0])
+    glob = _global_report(F, data, required=global_enabled)
+    warm = F.mapping(data, "warm_start", nullable=True)
+    if warm is not None:
+        F.number(warm, "final_mu", "warm_start.final_mu", lo=0, lo_open=True)
+        F.number(warm, "iterations", "warm_start.iterations", integer=True, lo=-1)
+        F.string(warm, "stop_reason", "warm_start.stop_reason")
+        F.number(
+            warm,
+            "data_misfit_linear_model",
+            "warm_start.data_misfit_linear_model",
+            lo=0,
+            nullable=True,
+        )
+        _nested(F, F.mapping(warm, "parameters", "warm_start.parameters"), "warm_start.parameters")
+    if stage == "main" and "warm" in stages and warm is None:
+        raise F.fail("warm_start", "the warm stage's report (the main stage follows it)", None)
+    optimiser = _optimiser(F, data, stage, n, ident.get("method"))
+    stop_reason = F.string(data, "stop_reason", nullable=True)
+    if stop_reason is not None and (stage == "start" or len(stop_reason) > 500):
+        raise F.fail("stop_reason", "null at stage 'start', else a short text", stop_reason)
+    mine = [h for h in history if h["stage"] == stage]
+    if stage != "start":
+        # (The main stage's first checkpoint after the warm stage has no entry of its own.)
+        handover = not mine and iteration == 0
+        if not handover and (not mine or mine[-1]["iteration"] != iteration):
+            raise F.fail(
+                "history",
+                f"a last entry of stage {stage!r} at iteration {iteration} (field 'iteration')",
+                mine[-1]["iteration"] if mine else None,
+            )
+        if "mu" in optimiser and iteration > 0 and mine[-1].get("mu") != optimiser["mu"]:
+            raise F.fail("optimiser.mu", "the damping of the last history entry", optimiser["mu"])
+    return dict(
+        identity=data["identity"],
+        stage=stage,
+        iteration=iteration,
+        u=u.tolist(),
+        best_u=best_u.tolist(),
+        best_objective=best_objective,
+        best_parameters=best_parameters,
+        initial_misfit=initial_misfit,
+        history=history,
+        optimiser=optimiser,
+        warm_start=warm,
+        global_search=glob,
+        stop_reason=stop_reason,
+    )
+
+
+def _nested(F: Fields, d: dict, field: str) -> dict:
+    for g in GROUPS:
+        F.array(d, g, f"{field}.{g}", shape=(len(AXES),))
+    F.number(d, "f_T1_hz", f"{field}.f_T1_hz", lo=0, lo_open=True)
+    return d
+
+
+def _history(F: Fields, data: dict, stages: list[str]) -> list[dict]:
+    history = F.get(data, "history", "history")
+    if not isinstance(history, list) or len(history) > MAX_HISTORY:
+        raise F.fail("history", f"a list of at most {MAX_HISTORY} entries", history)
+    for k, h in enumerate(history):
+        where = f"history[{k}]"
+        if not isinstance(h, dict):
+            raise F.fail(where, "an object", h)
+        F.number(h, "iteration", f"{where}.iteration", integer=True, lo=0, hi=10**9)
+        F.number(h, "objective", f"{where}.objective", lo=0, nullable=True)
+        F.number(h, "data_misfit", f"{where}.data_misfit", lo=0, nullable=True)
+        F.boolean(h, "accepted", f"{where}.accepted")
+        F.string(h, "note", f"{where}.note")
+        F.string(h, "stage", f"{where}.stage", choices=stages[1:])
+        F.string(h, "model", f"{where}.model", choices=("nonlinear", "linear", "frozen"))
+        if "mu" in h:
+            F.number(h, "mu", f"{where}.mu", lo=0, lo_open=True)
+    return history
+
+
+def _global_report(F: Fields, data: dict, *, required: bool) -> dict | None:
+    g = F.mapping(data, "global_search", nullable=True)
+    if g is None:
+        if required and data.get("stage") in STAGES:
+            raise F.fail("global_search", "the global stage's report (it ran before)", None)
+        return None
+    for key in ("grid_points", "starts_per_point", "fits", "reached_best"):
+        if key in g:
+            F.number(g, key, f"global_search.{key}", integer=True, lo=0, hi=10**7)
+    for key in ("best_mu", "best_objective", "runner_up_objective"):
+        if key in g:
+            F.number(g, key, f"global_search.{key}", lo=0, nullable=True)
+    if "best_values" in g:
+        F.mapping(g, "best_values", "global_search.best_values")
+    if "equivalent" in g:
+        eq = F.mapping(g, "equivalent", "global_search.equivalent", nullable=True)
+        if eq is not None and "spread" in eq:
+            spread = F.mapping(eq, "spread", "global_search.equivalent.spread", nullable=True)
+            for k, v in (spread or {}).items():
+                F.check_number(v, f"global_search.equivalent.spread.{k}", lo=0, nullable=True)
+    return g
+
+
+def _optimiser(F: Fields, data: dict, stage: str, n: int, method) -> dict:
+    opt = F.mapping(data, "optimiser")
+    if stage == "start" or method != "lm" or not opt:
+        if stage == "start" and opt:
+            raise F.fail("optimiser", "an empty object at stage 'start'", opt)
+        return opt
+    extra = sorted(set(opt) - {"mu", "nu", "state"})
+    if extra:
+        raise F.fail(f"optimiser.{extra[0]}", "no such field (mu, nu, state)")
+    F.number(opt, "mu", "optimiser.mu", lo=0, lo_open=True, hi=1e300)
+    if "nu" in opt:
+        F.number(opt, "nu", "optimiser.nu", lo=1, hi=1e300)
+    if "state" not in opt:
+        return opt
+    s = F.mapping(opt, "state", "optimiser.state")
+    r = F.array(s, "r", "optimiser.state.r", shape=(None,))
+    if r.size < n:
+        raise F.fail("optimiser.state.r", f"at least {n} residuals", f"{r.size}")
+    J = F.array(s, "J", "optimiser.state.J", shape=(r.size, n))
+    cost = F.number(s, "cost", "optimiser.state.cost", lo=0)
+    F.boolean(s, "ok", "optimiser.state.ok")
+    grad = F.number(s, "grad_norm", "optimiser.state.grad_norm", lo=0)
+    # The state's parts agree with each other as the step computed them (to rounding).
+    if not np.isclose(cost, 0.5 * float(r @ r), rtol=1e-9, atol=1e-300):
+        raise F.fail("optimiser.state.cost", "0.5 |r|^2 of the saved residual", cost)
+    g = float(np.max(np.abs(J.T @ r))) if n else 0.0
+    if not np.isclose(grad, g, rtol=1e-6, atol=1e-12 * max(1.0, cost)):
+        raise F.fail("optimiser.state.grad_norm", "max |J^T r| of the saved state", grad)
+    return opt

@@ -231,14 +231,25 @@ def _read_npz(path: Path):
         ) from None
     with zf:
         infos = _npz_directory(name, zf, path.stat().st_size)
-        entries = {}
-        for key, info in infos.items():
-            try:
-                entries[key] = _npz_entry(name, zf, key, info)
-            except UserError:
+        headers, entries = {}, {}
+        try:
+            # Every header first: the lengths must agree before any array is inflated.
+            for key, info in infos.items():
+                headers[key] = _npz_header(name, zf, key, info)
+            n = headers[COLUMNS[0]][0][0]
+            for col in COLUMNS[1:]:
+                m = headers[col][0][0]
+                if m != n:
+                    raise UserError(
+                        f"{name}: array {col!r} has {m} samples but 't_s' has {n}; "
+                        "all arrays must have the same length"
+                    )
+            for key, info in infos.items():
+                entries[key] = _npz_data(name, zf, key, info, *headers[key])
+        except (zipfile.BadZipFile, OSError, EOFError, ValueError, zlib.error) as e:
+            if isinstance(e, UserError):
                 raise
-            except (zipfile.BadZipFile, OSError, EOFError, ValueError, zlib.error) as e:
-                raise UserError(f"{name}: entry {key!r}: not a readable array ({e})") from None
+            raise UserError(f"{name}: not a readable .npz file ({e})") from None
     arrays = [entries[col] for col in COLUMNS]
     meta = {}
     for k, v in entries.items():
@@ -312,8 +323,10 @@ def _npz_directory(name: str, zf: zipfile.ZipFile, file_size: int) -> dict[str, 
     return out
 
 
-def _npz_entry(name: str, zf: zipfile.ZipFile, key: str, info: zipfile.ZipInfo) -> np.ndarray:
-    """One array of the archive: its header checked, then exactly its bytes read."""
+def _npz_header(name: str, zf: zipfile.ZipFile, key: str, info: zipfile.ZipInfo):
+    """``(shape, dtype, offset)`` of one array of the archive, from its ``.npy`` header
+    alone, checked against what a record's array or metadata entry may be and against
+    the bytes its entry holds."""
     fmt = np.lib.format
     with zf.open(info) as f:
         version = fmt.read_magic(f)
@@ -347,11 +360,20 @@ def _npz_entry(name: str, zf: zipfile.ZipFile, key: str, info: zipfile.ZipInfo) 
                 f"{name}: entry {key!r}: its header claims shape {shape} of {dtype} "
                 f"({nbytes} bytes), but the entry holds {held} bytes"
             )
+        return shape, dtype, f.tell()
+
+
+def _npz_data(name, zf, key, info, shape, dtype, offset) -> np.ndarray:
+    """The array of one entry whose header :func:`_npz_header` checked: exactly its bytes."""
+    count = math.prod(shape)
+    nbytes = count * dtype.itemsize
+    with zf.open(info) as f:
+        f.read(offset)
         buf = f.read(nbytes)
         if len(buf) != nbytes:
             raise UserError(f"{name}: entry {key!r}: truncated ({len(buf)} of {nbytes} bytes)")
     a = np.frombuffer(buf, dtype=dtype, count=count)
-    if is_column:
+    if key in COLUMNS:
         return a.astype(np.float64)
     return a.reshape(shape)
 
