@@ -17,7 +17,7 @@ linear fast path (the warm start) comes first. The modules:
 - ``_lm``: the Levenberg-Marquardt step;
 - ``_steppers``: the optimisers behind one ``init``/``step``/``terminate`` protocol;
 - ``_driver``: :func:`run_fit`, the one loop (history, progress, checkpoints, interruption);
-- ``_global``: the global stage (a profile along f_T1 and many starts, vmapped);
+- ``_global``: the global stage (a profile along f_T1 and many starts, under ``lax.map``);
 - ``_checkpoint``: :class:`Checkpoint` and the identity of a fit;
 - ``_uncertainty``: standard errors and identifiability;
 - ``_result``: :class:`FitResult` and its files;
