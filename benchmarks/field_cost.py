@@ -116,8 +116,8 @@ def measure(duration: float, repeats: int = 3) -> dict:
     sim_first, _ = seconds(sim)
     jac = jax.jit(jax.jacfwd(attitude))
     jac_first, J = seconds(jac)
-    # The VM's speed drifts by tens of percent within minutes: each Jacobian is timed
-    # between two simulations and compared with their mean.
+    # A shared machine's speed can drift within minutes: each Jacobian is timed between
+    # two simulations and compared with their mean.
     sims, jacs, ratios = [], [], []
     t_sim, _ = seconds(sim)
     for _ in range(repeats):

@@ -126,7 +126,7 @@ def main(argv=None) -> int:
 
     def ratio(name, fn):
         """Median over rounds of the derivative's time over the mean of the simulations
-        timed just before and after it (this VM's speed drifts within minutes)."""
+        timed just before and after it (robust to a machine whose speed drifts)."""
         rs = []
         for _ in range(args.rounds):
             a = timed(f_sim, u0, repeats=1)[1]

@@ -54,7 +54,10 @@ from tests.reference import goes8_numpy as ref  # noqa: E402
 THETA_DEG = 0.0
 FS_HZ = 100.0
 RTOL, ATOL = 1e-7, 1e-13
-RECORDED_SCIPY = {"Radau": 132.0, "BDF": 45.0}  # issue 2, measured on the reference
+RECORDED_SCIPY = {
+    "Radau": 132.0,
+    "BDF": 45.0,
+}  # s for 60 s, the reference baseline with --skip-scipy
 
 
 def machine_info() -> dict:
@@ -323,7 +326,7 @@ def main_benchmark(args) -> dict:
         base_name = "BDF"
         base = RECORDED_SCIPY["BDF"] * (duration / 60.0)
         base_note = (
-            f"SciPy BDF as recorded in issue 2 (45 s for 60 s, scaled to {duration:g} s:"
+            f"SciPy BDF as recorded in RECORDED_SCIPY (45 s for 60 s, scaled to {duration:g} s:"
             f" {base:.1f} s); not measured in this run"
         )
 

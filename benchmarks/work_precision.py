@@ -1,5 +1,5 @@
 """Work-precision of the 60-s stepping simulation: flexjax against CasADi CVODES at matched
-error (issue 13, item 5).
+error.
 
 One tolerance per solver does not compare solvers: CVODES Adams at rtol 1e-7 is about 3x
 more accurate than ``kvaerno5chord`` at rtol 1e-7 on this problem, BDF about 2x less
@@ -183,7 +183,7 @@ def main(argv=None) -> int:
         best = min(fastest, key=lambda m: m["median_s"])
         print(
             f"against the faster CVODES method at matched error: {best['speedup_median_s']:.2f}x "
-            "(issue 13 asks for at least 1.5x)"
+            "(the target: at least 1.5x)"
         )
     result = {
         "machine": info,
