@@ -11,7 +11,7 @@ nonlinear model):
    compile/iteration split is *estimated* from the progress lines (one per iteration, with
    the elapsed seconds; the first two lines of each stage come after the compilation of
    ``lm_init`` and ``lm_step``).
-2. **The same fit in this process** (``identify.fit.run_fit``, no persistent cache), with
+2. **The same fit in this process** (``identify.fit.fit_in_folder``, no persistent cache), with
    the compilation measured exactly: JAX reports the time spans of every trace, lowering
    and XLA compile (``jax.monitoring``); their union inside each iteration is the
    compilation, the rest is running. Also (unless ``--skip-lm-direct``) the LM fit with
@@ -79,7 +79,7 @@ from identify.fit import (  # noqa: E402
     Stopping,
     WarmStart,
     build_problem,
-    run_fit,
+    fit_in_folder,
     with_model,
 )
 from identify.fit import jacobian as _jac  # noqa: E402
@@ -420,7 +420,7 @@ def stage_iterations(history: list[dict], stage: str) -> int:
 
 
 class Recorder:
-    """A ``progress`` for ``run_fit``: time stamps (and compile seconds) of every line."""
+    """A ``progress`` for ``fit_in_folder``: time stamps (and compile seconds) of every line."""
 
     def __init__(self, total: int):
         self.total = total
@@ -445,7 +445,7 @@ def timed_fit(problem, opts, label: str) -> dict:
     print(f"\n[in-process fit: {label}]  (load {load()})", flush=True)
     with tempfile.TemporaryDirectory(prefix="flexjax-fitbench-") as tmp:
         t0 = time.time()
-        res = run_fit(problem, opts, Path(tmp), progress=rec).to_json()
+        res = fit_in_folder(problem, opts, Path(tmp), progress=rec).to_json()
         t1 = time.time()
     marks = rec.marks
     stamps = [t0] + [m["t"] for m in marks] + [t1]

@@ -12,7 +12,7 @@ Two tiers:
 
 - **linear** (``--truths`` per angle): records through flexjax's exact linear fast path,
   following the array's turn (``flexjax.linear_steady_response``), fitted by
-  :func:`identify.fit.run_fit` with the default settings except the local model:
+  :func:`identify.fit.fit_in_folder` with the default settings except the local model:
   ``--model linear`` (the same path; ``--model frozen`` is the global stage's own model,
   the linear model held at the record's mean angle, faster and approximate). The fit does
   not know the truth, the stepping phase or the noise.
@@ -64,7 +64,7 @@ from identify.fit import (  # noqa: E402
     GlobalSearch,
     WarmStart,
     build_problem,
-    run_fit,
+    fit_in_folder,
     silent,
 )
 from identify.objective import mass_matrix_ok  # noqa: E402
@@ -139,7 +139,7 @@ def reference_record(x, theta_deg, seed) -> Record:
 def fit_one(record: Record, nom, x_true, opts: FitOptions, out_dir: Path) -> dict:
     problem = build_problem(record, nom, opts)
     t0 = time.perf_counter()
-    res = run_fit(problem, opts, out_dir, progress=silent)
+    res = fit_in_folder(problem, opts, out_dir, progress=silent)
     wall = time.perf_counter() - t0
     obj = problem.objective
     truth = {n: float(v) for n, v in zip(NAMES, x_true)}

@@ -17,7 +17,7 @@ setup_jax()
 
 from helpers import header_truth  # tests/helpers.py: the truth in a record's header
 
-from identify.fit import FitOptions, build_problem, run_fit, silent
+from identify.fit import FitOptions, build_problem, fit_in_folder, silent
 from identify.records import read_record, record_for_fit
 from identify.spacecraft import load_default_spacecraft
 
@@ -35,7 +35,7 @@ def main() -> None:
             rec = record_for_fit(raw, fs_model_hz=100.0)
             truth = header_truth(raw.meta)
             opts = FitOptions(theta_deg=0.0, model="linear", loss=loss)
-            r = run_fit(
+            r = fit_in_folder(
                 build_problem(rec, base, opts), opts, tmp / f"{loss}_{name}", progress=silent
             )
             u = r.uncertainty

@@ -6,17 +6,63 @@ from __future__ import annotations
 import argparse
 import math
 
+MAX_MAGNITUDE = 1e9
+"""The largest magnitude any numeric flag accepts, in its unit (seconds, hertz, degrees,
+microradians, ...): no flag means anything beyond it, and products of two flags (a
+duration times a rate) stay far from float64 overflow. Flags with a meaning of their own
+have tighter ranges (:func:`in_range`)."""
 
-def _number(text: str, kind):
+MAX_COUNT = 2**32 - 1
+"""The largest integer a count flag accepts (a seed is a 32-bit unsigned integer)."""
+
+
+def _number(text: str, kind, cap: bool = True):
     try:
         x = kind(text)
-    except ValueError:
+    except (ValueError, OverflowError):
         raise argparse.ArgumentTypeError(
             f"expected {'an integer' if kind is int else 'a number'}, got {text!r}"
         ) from None
     if kind is float and not math.isfinite(x):
         raise argparse.ArgumentTypeError(f"expected a finite number, got {text!r}")
+    if cap and kind is float and abs(x) > MAX_MAGNITUDE:
+        raise argparse.ArgumentTypeError(
+            f"expected a number of magnitude at most {MAX_MAGNITUDE:g}, got {text!r}"
+        )
+    if kind is int and abs(x) > MAX_COUNT:
+        raise argparse.ArgumentTypeError(f"expected an integer up to {MAX_COUNT}, got {text!r}")
     return x
+
+
+def in_range(lo: float, hi: float, *, unit: str = "", lo_open: bool = False, kind=float):
+    """An argument type: a number in ``[lo, hi]`` (``(lo, hi]`` with `lo_open`), `unit`
+    named in the message."""
+
+    def parse(text: str):
+        x = _number(text, kind, cap=False)
+        if not ((lo < x) if lo_open else (lo <= x)) or not x <= hi:
+            u = f" {unit}" if unit else ""
+            raise argparse.ArgumentTypeError(
+                f"expected a number in {'(' if lo_open else '['}{lo:g}, {hi:g}]{u}, got {text!r}"
+            )
+        return x
+
+    parse.__name__ = f"number in [{lo:g}, {hi:g}]"
+    return parse
+
+
+angle_deg = in_range(-360.0, 360.0, unit="deg")
+"""An array angle [deg], one turn either way."""
+duration_s = in_range(0.0, 1e6, unit="s", lo_open=True)
+"""A record or simulation length [s], up to 1e6 s (11.6 days)."""
+rate_hz = in_range(0.0, MAX_MAGNITUDE, unit="Hz", lo_open=True)
+"""A sample rate [Hz] (what memory allows is the memory guard's to say)."""
+noise_urad = in_range(0.0, 1e6, unit="microrad")
+"""A white-noise RMS [microrad], up to 1 rad."""
+relative_tolerance = in_range(1e-14, 1e-2)
+"""An integrator's relative tolerance, between float64 resolution and 1 %."""
+absolute_tolerance = in_range(1e-20, 1.0)
+"""An integrator's absolute tolerance [state units]."""
 
 
 def finite(text: str) -> float:
@@ -159,9 +205,19 @@ def display_path(path) -> str:
         return os.fspath(path)
 
 
-def add_theta(p: argparse.ArgumentParser) -> None:
-    """``--theta DEG``, required: the array angle."""
-    p.add_argument("--theta", type=finite, required=True, metavar="DEG", help="array angle [deg]")
+def add_theta(p: argparse.ArgumentParser, required: bool = True) -> None:
+    """``--theta DEG``: the array angle (optional where a record's header gives it)."""
+    if required:
+        p.add_argument(
+            "--theta", type=angle_deg, required=True, metavar="DEG", help="array angle [deg]"
+        )
+    else:
+        p.add_argument(
+            "--theta",
+            type=angle_deg,
+            metavar="DEG",
+            help="array angle [deg] (default: the record's header; a different one is refused)",
+        )
 
 
 def add_memory_argument(p: argparse.ArgumentParser) -> None:
@@ -182,18 +238,28 @@ def add_simulation_arguments(
     (required when `out_default` is None) and ``--plot`` of the commands that simulate."""
     add_model_arguments(p)
     for flag, kind, default, metavar, text in (
-        ("--duration", positive, 80.0, "S", "record length [s]"),
-        ("--fs", positive, 100.0, "HZ", "sample rate [Hz]"),
+        ("--duration", duration_s, 80.0, "S", "record length [s]"),
+        ("--fs", rate_hz, 100.0, "HZ", "sample rate [Hz]"),
         ("--phase", non_negative, 0.0, "S", "time of the first motor step after t = 0 [s]"),
     ):
         p.add_argument(
             flag, type=kind, default=default, metavar=metavar, help=f"{text} (default {default:g})"
         )
     p.add_argument("--solver", default=solver, help=solver_help)
-    for flag, default, text in (("--rtol", 1e-7, "relative"), ("--atol", 1e-13, "absolute")):
+    for flag, kind, default, text in (
+        ("--rtol", relative_tolerance, 1e-7, "relative"),
+        ("--atol", absolute_tolerance, 1e-13, "absolute"),
+    ):
         p.add_argument(
-            flag, type=positive, default=default, help=f"{text} tolerance (default {default:g})"
+            flag, type=kind, default=default, help=f"{text} tolerance (default {default:g})"
         )
+    p.add_argument(
+        "--max-steps",
+        type=positive_count,
+        metavar="N",
+        help="refuse a simulation whose estimated solver steps exceed N, and stop the solver "
+        "there (default 500000)",
+    )
     p.add_argument(
         "--nonlinear-window",
         type=non_negative,
@@ -217,11 +283,12 @@ def add_simulation_arguments(
     p.add_argument("--plot", metavar="FILE.png", help="also plot the time histories")
 
 
-def command(subparsers, name: str, *, help: str, description: str, theta: bool = True):
-    """A sub-command's parser, with ``--theta`` unless ``theta`` is False."""
+def command(subparsers, name: str, *, help: str, description: str, theta: bool | str = True):
+    """A sub-command's parser, with ``--theta`` (required; ``"optional"``: from the
+    record's header when not given) unless ``theta`` is False."""
     p = subparsers.add_parser(name, help=help, description=description)
     if theta:
-        add_theta(p)
+        add_theta(p, required=theta != "optional")
     return p
 
 
@@ -249,6 +316,7 @@ def simulation_settings(args) -> dict:
         params_label=args.params,
         max_memory_gb=args.max_memory_gb,
         nonlinear_window_s=args.nonlinear_window or None,
+        max_steps=args.max_steps,
     )
 
 

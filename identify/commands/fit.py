@@ -17,6 +17,7 @@ def register(subparsers) -> None:
     p = _args.command(
         subparsers,
         "fit",
+        theta="optional",
         help="fit the Table 5 parameters (IP1/T1 momentum coefficients, T1 frequency) to a record",
         description="Gradient-based identification: a global stage finds the basin of the "
         "global minimum, then Levenberg-Marquardt fits the linear fast path and the stiff "
@@ -26,7 +27,8 @@ def register(subparsers) -> None:
     p.add_argument(
         "--record",
         metavar="FILE",
-        help="record (.csv/.npz); default: identify/data/records/goes8_theta<DEG>_table5.csv",
+        help="record (.csv/.npz); default: the bundled record of --theta "
+        "(identify/data/records/goes8_theta<DEG>_table5.csv)",
     )
     p.add_argument(
         "--out", metavar="DIR", help="output folder (default runs/fit_theta<DEG>_<time>)"
@@ -40,6 +42,14 @@ def register(subparsers) -> None:
 
 def add_fit_options(p) -> None:
     """The options that say what a fit does (``identify fit`` and ``identify survey``)."""
+    p.add_argument(
+        "--params",
+        default="nominal",
+        metavar="nominal|table5|FILE",
+        help="the finite-element model, the prior's centre and the fit's start: 'nominal' "
+        "(Tables 1-3 of Tadikonda 1997), 'table5' (Table 5 at the record's angle) or a "
+        "spacecraft TOML file (default nominal)",
+    )
     p.add_argument(
         "--free",
         default="all",
@@ -164,7 +174,7 @@ def check_fit_memory(raw, args, opts: FitOptions, *, share: int = 1, label: str 
         global_search_bytes,
         simulation_bytes,
     )
-    from identify.spacecraft import load_default_spacecraft
+    from identify.spacecraft import load_model
     from identify.synthesis import state_size
 
     if args.window:
@@ -183,7 +193,9 @@ def check_fit_memory(raw, args, opts: FitOptions, *, share: int = 1, label: str 
     n_samples = int(duration * args.fs_model) + 1
     where = f"{label}: " if label else ""
     check_memory(
-        simulation_bytes(n_samples, state_size(load_default_spacecraft()), len(opts.free)),
+        simulation_bytes(
+            n_samples, state_size(load_model(args.params, raw.theta_deg)), len(opts.free)
+        ),
         f"{where}fitting {duration:g} s at {args.fs_model:g} Hz with {len(opts.free)} free "
         "parameters" + (f" ({share} fits at once)" if share > 1 else ""),
         limit_gb=limit,
@@ -201,21 +213,53 @@ def check_fit_memory(raw, args, opts: FitOptions, *, share: int = 1, label: str 
         )
 
 
-def default_record(theta: float) -> Path:
+def default_record(theta: float | None) -> Path:
     """The bundled Table 5 record of the angle ``theta`` [deg]."""
     from identify._runtime import data_dir
 
+    if theta is None:
+        raise UserError(
+            "give the record (--record FILE) or the array angle of a bundled one (--theta DEG)",
+            field="--theta",
+        )
     t = f"{theta:g}"
     p = data_dir() / "records" / f"goes8_theta{t}_table5.csv"
     if not p.exists():
-        raise UserError(f"no bundled record for theta = {t} deg ({p}); give one with --record")
+        raise UserError(
+            f"no bundled record for theta = {t} deg (bundled: -90, 0, 45, 90); give one "
+            "with --record",
+            field="--theta",
+        )
     return p
 
 
+WELCH_SEGMENT_S = 20.48
+"""The Welch segment of the loss [s] (2048 samples at 100 Hz, identify.fit._problem): the
+shortest simulation a fit runs."""
+
+
+def announce_overrides(args) -> None:
+    """Say on stderr which options the fit will not use as given."""
+    if args.sim_duration is not None and args.sim_duration < WELCH_SEGMENT_S:
+        print(
+            f"note: --sim-duration {args.sim_duration:g} is raised to {WELCH_SEGMENT_S:g} s, "
+            "one Welch segment of the loss",
+            file=sys.stderr,
+        )
+    if args.global_search == "none" and args.starts != _GLOBAL.starts:
+        print(
+            f"note: --starts {args.starts} is not used: it sets the global stage, and "
+            "--global none skips it",
+            file=sys.stderr,
+        )
+
+
 def options_from_args(args, theta_deg: float | None = None) -> FitOptions:
-    """The :class:`FitOptions` of the parsed options (at ``theta_deg``, default ``--theta``)."""
+    """The :class:`FitOptions` of the parsed options (at ``theta_deg``, default ``--theta``;
+    ``None``: the record's header)."""
     from identify.parameters import expand_names
 
+    announce_overrides(args)
     return FitOptions(
         theta_deg=args.theta if theta_deg is None else theta_deg,
         free=expand_names(args.free, flag="--free"),
@@ -237,62 +281,137 @@ def options_from_args(args, theta_deg: float | None = None) -> FitOptions:
     )
 
 
-def run(args) -> int:
-    from identify.fit import FitInterrupted, Progress, build_problem, prepare_output_dir, run_fit
-    from identify.records import read_record, record_for_fit
-    from identify.spacecraft import load_default_spacecraft, read_start_values
+def source_from_args(args, record: Path):
+    """The :class:`identify.fit.RecordSource` of `record` and the parsed options."""
+    from identify.fit import RecordSource
 
-    opts = options_from_args(args)
+    return RecordSource(
+        record=str(record),
+        window=args.window,
+        fs_model_hz=args.fs_model,
+        params=args.params,
+        start=args.start,
+    )
+
+
+def run(args) -> int:
+    from identify.fit import FitInterrupted, Progress, fit_angle, fit_record
+    from identify.records import read_record
+
     rec_path = Path(args.record) if args.record else default_record(args.theta)
     raw = read_record(rec_path)
+    theta = fit_angle(raw.theta_deg, args.theta, str(rec_path))
+    opts = options_from_args(args, theta_deg=theta)
     check_fit_memory(raw, args, opts)
-    record = record_for_fit(raw, window_text=args.window, fs_model_hz=args.fs_model)
     out = (
         Path(args.out)
         if args.out
-        else Path("runs")
-        / (f"fit_theta{args.theta:g}_" + datetime.now(UTC).strftime("%Y%m%dT%H%M%S"))
+        else Path("runs") / (f"fit_theta{theta:g}_" + datetime.now(UTC).strftime("%Y%m%dT%H%M%S"))
     )
     if args.resume and not (out / "checkpoint.json").exists():
         print(f"--resume: no checkpoint in {out}; starting afresh", file=sys.stderr)
-    prepare_output_dir(out)
-    problem = build_problem(
-        record, load_default_spacecraft(), opts, start_values=read_start_values(args.start)
-    )
     free = opts.free
     print(
         f"fitting {len(free)} parameters ({', '.join(free) if len(free) < 13 else 'all 13'}) "
-        f"to {_args.display_path(rec_path)} at theta = {args.theta:g} deg: {args.method}, {args.model} model, "
-        f"{problem.objective.duration_s:g} s simulated; output in {out}",
+        f"to {_args.display_path(rec_path)} at theta = {theta:g} deg ({args.params} model "
+        f"as prior): {args.method}, {args.model} model; output in {out}",
         file=sys.stderr,
     )
     try:
-        result = run_fit(
-            problem,
+        problem, result, files = fit_record(
+            source_from_args(args, rec_path),
             opts,
             out,
             resume=args.resume,
             progress=Progress(opts.stopping.max_iter, enabled=not args.quiet),
+            plots=not args.no_plots,
         )
     except FitInterrupted as e:
+        resumable = (e.result.interrupted or {}).get("resumable", True)
         print(
             f"interrupted ({e.signal_name}): best parameters so far written to {out / 'fit.json'}; "
-            f"the checkpoint holds the last completed iteration: continue with --resume --out {out}",
+            + (
+                f"the checkpoint holds the last completed iteration: continue with --resume --out {out}"
+                if resumable
+                else "no checkpoint yet (the first is written when the local stages begin): "
+                "run the fit again"
+            ),
             file=sys.stderr,
         )
         summary(e.result, out)
         return 143 if e.signal_name == "SIGTERM" else 130
-    if not args.no_plots:
-        from identify.plot_fit import plot_fit_results
-
-        for f in plot_fit_results(problem, result, out):
-            print(f"wrote {f}", file=sys.stderr)
-    summary(result, out)
+    for f in files[2:]:
+        print(f"wrote {f}", file=sys.stderr)
+    summary(
+        result,
+        out,
+        reference=reference_values(raw, theta, args.params),
+        system_hz=fitted_system_frequencies(problem, result),
+    )
     return 0
 
 
-def summary(result, out: Path) -> None:
-    """The end of a fit on stderr: the misfit, why it stopped, a table of the parameters."""
+REFERENCE_TEXT = {
+    "truth": "the values in the record's header (truth_*)",
+    "table5": "Tadikonda (1997) Table 5 at this angle",
+}
+
+
+def unit_of(name: str) -> str:
+    """The unit of a parameter: alpha [sqrt(kg)], h [sqrt(kg) m], frequencies [Hz]."""
+    if name.endswith("_hz"):
+        return "Hz"
+    return "sqrt(kg)" if name.startswith("alpha") else "sqrt(kg) m"
+
+
+def reference_values(raw, theta_deg: float, params: str):
+    """``(name, values)`` to show beside a fit: the truth in the record's header
+    (``truth_*`` lines, as the bundled synthetic records have), else Tadikonda's Table 5
+    at a Table 5 angle when the fit's prior is the nominal model; ``None`` otherwise."""
+    from identify.parameters import GROUPS, NAMES, read_values
+
+    meta = getattr(raw, "meta", None) or {}
+    try:
+        vals = {}
+        for g in GROUPS:
+            for a, v in zip("xyz", str(meta[f"truth_{g}"]).split(","), strict=True):
+                vals[f"{g}.{a}"] = float(v)
+        vals["f_T1_hz"] = float(meta["truth_f_T1_hz"])
+        return "truth", vals
+    except (KeyError, ValueError):
+        pass
+    if params != "nominal":
+        return None
+    from identify.spacecraft import load_model
+
+    try:
+        table5 = read_values(load_model("table5", theta_deg))
+    except UserError:
+        return None  # not an angle of Table 5
+    nominal = read_values(load_model("nominal", theta_deg))
+    if all(table5[n] == nominal[n] for n in NAMES):
+        return None
+    return "table5", table5
+
+
+def fitted_system_frequencies(problem, result) -> list[float]:
+    """The system frequencies [Hz] of the fitted model at the fit's angle, joint locked."""
+    import math
+
+    import numpy as np
+
+    import flexjax as fj
+    from identify.parameters import NAMES, with_values
+
+    sc = with_values(problem.space.base, [result.parameters[n] for n in NAMES])
+    theta = np.full(sc.n_joints, math.radians(result.theta_deg))
+    return [float(f) for f in np.asarray(fj.system_modes(sc, theta, locked=True).frequencies_hz)]
+
+
+def summary(result, out: Path, *, reference=None, system_hz=None) -> None:
+    """The end of a fit on stderr: the misfit, why it stopped, a table of the parameters
+    (with `reference`, ``(name, values)``, beside them) and the fitted model's system
+    frequencies `system_hz` [Hz]."""
     from identify.parameters import NAMES
 
     print(
@@ -323,9 +442,11 @@ def summary(result, out: Path) -> None:
     unc = result.uncertainty
     if unc.error:
         print(unc.error, file=sys.stderr)
+    ref_name, ref = reference or (None, {})
+    ref_head = f" {ref_name:>10}" if ref_name else ""
     print(
-        f"{'parameter':<12} {'start':>10} {'fitted':>10} {'std err':>10} {'prior':>6}  "
-        "identifiable",
+        f"{'parameter':<12} {'unit':<10} {'start':>10} {'fitted':>10} {'std err':>10}"
+        f"{ref_head} {'prior':>6}  identifiable",
         file=sys.stderr,
     )
     for n in NAMES:
@@ -334,23 +455,34 @@ def summary(result, out: Path) -> None:
         se_text = f"{se:10.3g}" if se is not None else f"{'-':>10}"
         share = unc.prior_share.get(n)
         share_text = f"{100 * share:5.0f}%" if share is not None else f"{'-':>6}"
+        ref_text = f" {ref[n]:10.4f}" if ref_name else ""
         print(
-            f"{n:<12} {result.initial_parameters[n]:10.4f} {result.parameters[n]:10.4f} "
-            f"{se_text} {share_text}  {status}",
+            f"{n:<12} {unit_of(n):<10} {result.initial_parameters[n]:10.4f} "
+            f"{result.parameters[n]:10.4f} {se_text}{ref_text} {share_text}  {status}",
             file=sys.stderr,
         )
     print(
         "(std err: after the profile check; prior: the part of the variance that comes from "
-        "the finite-element prior; identifiable: std err below 10 % of the value)",
+        "the finite-element prior; identifiable: std err below 10 % of the value"
+        + (f"; {ref_name}: {REFERENCE_TEXT[ref_name]}" if ref_name else "")
+        + ")",
         file=sys.stderr,
     )
+    if system_hz is not None:
+        print(
+            "system frequencies of the fitted model, joint locked [Hz]: "
+            + ", ".join(f"{f:.4f}" for f in system_hz),
+            file=sys.stderr,
+        )
     print(f"results: {out / 'fit.json'}, {out / 'fitted_spacecraft.toml'}", file=sys.stderr)
+    from identify.fit._uncertainty import tail_probability_text
+
     q = unc.fit_quality
     if q is not None and unc.adequate is False:
         print(
             f"warning: the fit does not explain the record: its misfit is {q['ratio']:.3g} times "
             f"what noise alone gives at the fitted model (tail probability "
-            f"{q['tail_probability']:.2g}). Likely causes: another basin (try --starts 16 or a wider --seed search), "
+            f"{tail_probability_text(q)}). Likely causes: another basin (try --starts 16 or a wider --seed search), "
             "content the model does not have (disturbances, lines not at the step harmonics, "
             "other modes: see the PSD figure), too few free parameters (--free), or a wrong "
             "setting (--theta, the record's sensor, --fs-model). The standard errors assume a "

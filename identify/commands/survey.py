@@ -77,7 +77,7 @@ def register(subparsers) -> None:
     )
     p.add_argument("--no-plots", action="store_true", help="skip the figures")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
-    p.set_defaults(func=run, theta=0.0)
+    p.set_defaults(func=run, theta=None)
 
 
 def _names(text: str, flag: str) -> tuple[str, ...]:
@@ -88,10 +88,10 @@ def _names(text: str, flag: str) -> tuple[str, ...]:
 
 def run(args) -> int:
     from identify.records import read_record
-    from identify.survey import JointSpec, RecordTask, SurveyInterrupted, run_survey
+    from identify.survey import JointSpec
 
     t0 = time.perf_counter()
-    opts = options_from_args(args, theta_deg=0.0)
+    opts = options_from_args(args)
     spec = None
     if args.joint:
         spec = JointSpec(
@@ -109,7 +109,16 @@ def run(args) -> int:
     import os
 
     paths = [Path(r) for r in args.records]
-    n_local = args.workers or min(os.cpu_count() or 1, len(paths))
+    cores = os.cpu_count() or 1
+    n_local = min(args.workers or cores, cores, len(paths))
+    if args.workers and args.workers > n_local and not args.scheduler:
+        # More processes than cores or records only compete for them.
+        print(
+            f"note: --workers {args.workers} lowered to {n_local} (one per core, at most one "
+            f"per record: {cores} cores, {len(paths)} records)",
+            file=sys.stderr,
+        )
+        args.workers = n_local
     seen: dict[str, Path] = {}
     for p in paths:
         # Every record is read and its fit's memory estimated before any work: a bad
@@ -128,16 +137,31 @@ def run(args) -> int:
     from identify.fit import prepare_output_dir
 
     prepare_output_dir(out)
+    from identify._io import OutputLock
+
+    # One survey per folder: a second one into it is refused while this one runs.
+    with OutputLock(out, "identify survey"):
+        return _survey(args, opts, spec, paths, n_local, out, t0)
+
+
+def _survey(args, opts, spec, paths, n_local, out: Path, t0: float) -> int:
+    """The survey of `paths` into `out`, once the folder is this run's (:func:`run`)."""
+    from identify.fit import RecordSource
+    from identify.survey import RecordTask, SurveyInterrupted, run_survey
+
     names = _folder_names(paths)
     tasks = [
         RecordTask(
             # Absolute paths: a cluster's workers need not share this process's folder.
-            record=str(p.resolve()),
+            source=RecordSource(
+                record=str(p.resolve()),
+                window=args.window,
+                fs_model_hz=args.fs_model,
+                params=_absolute_model(args.params),
+                start=str(Path(args.start).resolve()) if args.start else None,
+            ),
             out_dir=str((out / "records" / name).resolve()),
             options=opts,
-            window=args.window,
-            fs_model_hz=args.fs_model,
-            start=str(Path(args.start).resolve()) if args.start else None,
             plots=not args.no_plots,
         )
         for p, name in zip(paths, names)
@@ -201,27 +225,23 @@ def run(args) -> int:
     return 0 if all(r.get("status") == "ok" for r in rows) else 1
 
 
-def _joint(rows, tasks, opts, spec, out: Path, *, quiet: bool):
-    import dataclasses
+def _absolute_model(params: str) -> str:
+    return params if params in ("nominal", "table5") else str(Path(params).resolve())
 
+
+def _joint(rows, tasks, opts, spec, out: Path, *, quiet: bool):
     from identify._io import write_json_atomic
-    from identify.fit import build_problem
-    from identify.records import read_record, record_for_fit
-    from identify.spacecraft import load_default_spacecraft, read_start_values
+    from identify.fit import problem_for
     from identify.survey import joint_fit
 
     by_record = {r["record"]: r for r in rows}
     used, problems, fitted = [], [], []
-    base = load_default_spacecraft()
-    start = read_start_values(tasks[0].start)
     for t in tasks:
         r = by_record.get(t.record)
         if r is None or r.get("status") != "ok":
             continue
-        raw = read_record(t.record)
-        o = dataclasses.replace(opts, theta_deg=float(raw.theta_deg))
-        rec = record_for_fit(raw, window_text=t.window, fs_model_hz=t.fs_model_hz)
-        problems.append(build_problem(rec, base, o, start_values=start))
+        problem, _ = problem_for(t.source, opts)
+        problems.append(problem)
         fitted.append(r)
         used.append(t.record)
     left = len(rows) - len(used)

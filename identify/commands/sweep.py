@@ -9,15 +9,20 @@ import time
 from datetime import UTC, datetime
 from pathlib import Path
 
-from identify._errors import UserError
+from identify._errors import ResourceError, UserError
 from identify.commands import _args
-from identify.commands._args import positive, positive_count
+from identify.commands._args import positive_count
+
+MAX_POINTS = 100_000
+"""The largest grid ``identify sweep`` evaluates without ``--max-points``: each point is a
+simulation and its gradient."""
 
 
 def register(subparsers) -> None:
     p = _args.command(
         subparsers,
         "sweep",
+        theta="optional",
         help="data misfit and its gradient over a 1-D or 2-D grid of parameters",
         description="Evaluate the PSD-matching data misfit and its gradient on a grid of one or "
         "two of the fit parameters (others at their start values), write CSV and a plot.",
@@ -37,7 +42,18 @@ def register(subparsers) -> None:
         help="values of the matching --param: A:B:N or v1,v2,... (negative values are fine: "
         "--values -3:0:50)",
     )
-    p.add_argument("--record", metavar="FILE", help="record (default: the bundled Table 5 record)")
+    p.add_argument(
+        "--record",
+        metavar="FILE",
+        help="record (default: the bundled Table 5 record of --theta)",
+    )
+    p.add_argument(
+        "--params",
+        default="nominal",
+        metavar="nominal|table5|FILE",
+        help="the model whose other values stay fixed: 'nominal' (Tables 1-3), 'table5' "
+        "(Table 5 at the record's angle) or a spacecraft TOML file (default nominal)",
+    )
     p.add_argument(
         "--start",
         metavar="FILE",
@@ -51,16 +67,23 @@ def register(subparsers) -> None:
     )
     p.add_argument(
         "--sim-duration",
-        type=positive,
+        type=_args.duration_s,
         metavar="S",
         help="simulated length [s] (default: the record's)",
     )
     p.add_argument("--out", metavar="DIR", help="output folder (default runs/sweep_<time>)")
     p.add_argument(
         "--chunk",
-        type=positive_count,
+        type=_args.in_range(1, 65536, kind=int),
         default=256,
-        help="grid points per compiled chunk (default 256)",
+        help="grid points per compiled chunk, 1 to 65536 (default 256)",
+    )
+    p.add_argument(
+        "--max-points",
+        type=positive_count,
+        default=MAX_POINTS,
+        metavar="N",
+        help=f"refuse a grid of more points than this (default {MAX_POINTS})",
     )
     _args.add_memory_argument(p)
     p.set_defaults(func=run)
@@ -88,10 +111,8 @@ def run(args) -> int:
     import numpy as np
 
     from identify.commands.fit import default_record
-    from identify.fit import FitOptions, build_problem, prepare_output_dir
+    from identify.fit import FitOptions, RecordSource, prepare_output_dir, problem_for
     from identify.parameters import expand_names, read_values
-    from identify.records import read_record, require_step_resolution
-    from identify.spacecraft import load_default_spacecraft, read_start_values
     from identify.sweep import (
         SweepInterrupted,
         grid_size,
@@ -120,14 +141,22 @@ def run(args) -> int:
         limit_gb=args.max_memory_gb,
         hint="use fewer points in --values",
     )
+    if npts > args.max_points:
+        raise ResourceError(
+            f"a grid of {npts} points ({' x '.join(args.values)}) exceeds the limit of "
+            f"{args.max_points} points; use fewer points in --values, or raise the limit "
+            "with --max-points",
+            field="--values",
+        )
     grids = [parse_values(v) for v in args.values]
     rec_path = Path(args.record) if args.record else default_record(args.theta)
-    record = require_step_resolution(read_record(rec_path))
-    base = load_default_spacecraft()
     opts = FitOptions(
         theta_deg=args.theta, free=tuple(names), model=args.model, sim_duration_s=args.sim_duration
     )
-    problem = build_problem(record, base, opts, start_values=read_start_values(args.start))
+    source = RecordSource(
+        record=str(rec_path), fs_model_hz=None, params=args.params, start=args.start
+    )
+    problem, opts = problem_for(source, opts)
     out = (
         Path(args.out)
         if args.out
@@ -139,7 +168,7 @@ def run(args) -> int:
         f"{args.model} model, record {rec_path}",
         file=sys.stderr,
     )
-    header = f"# theta_deg: {args.theta!r}\n# record: {rec_path}\n# model: {args.model}\n"
+    header = f"# theta_deg: {opts.theta_deg!r}\n# record: {rec_path}\n# model: {args.model}\n"
 
     def progress(done, total):
         print(f"  {done}/{total} points, {time.perf_counter() - t0:.1f} s", file=sys.stderr)

@@ -16,7 +16,10 @@ linear fast path (the warm start) comes first. The modules:
 - ``_problem``: :func:`build_problem`, :class:`FitProblem`;
 - ``_lm``: the Levenberg-Marquardt step;
 - ``_steppers``: the optimisers behind one ``init``/``step``/``terminate`` protocol;
-- ``_driver``: :func:`run_fit`, the one loop (history, progress, checkpoints, interruption);
+- ``_driver``: :func:`run_fit`, the one loop (history, progress, checkpoints and
+  interruption as callbacks; no files);
+- ``_record_fit``: :func:`fit_record`, one record file fitted with its files at the edge
+  (``identify fit``, the survey's workers, the joint fit);
 - ``_global``: the global stage (a profile along f_T1 and many starts, under ``lax.map``);
 - ``_checkpoint``: :class:`Checkpoint` and the identity of a fit;
 - ``_uncertainty``: standard errors and identifiability;
@@ -27,7 +30,6 @@ linear fast path (the warm start) comes first. The modules:
 from ._checkpoint import Checkpoint as Checkpoint
 from ._checkpoint import identity as identity
 from ._driver import FitInterrupted as FitInterrupted
-from ._driver import prepare_output_dir as prepare_output_dir
 from ._driver import run_fit as run_fit
 from ._global import global_search as global_search
 from ._lm import LMState as LMState
@@ -48,6 +50,13 @@ from ._problem import default_loss_settings as default_loss_settings
 from ._problem import with_model as with_model
 from ._progress import Progress as Progress
 from ._progress import silent as silent
+from ._record_fit import RecordSource as RecordSource
+from ._record_fit import fit_angle as fit_angle
+from ._record_fit import fit_in_folder as fit_in_folder
+from ._record_fit import fit_record as fit_record
+from ._record_fit import prepare_output_dir as prepare_output_dir
+from ._record_fit import problem_for as problem_for
+from ._record_fit import write_result as write_result
 from ._result import FitResult as FitResult
 from ._uncertainty import Uncertainty as Uncertainty
 from ._uncertainty import uncertainty as uncertainty

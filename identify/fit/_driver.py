@@ -1,33 +1,32 @@
 """The fit: the global stage, the linear warm stage, the main stage, the results.
 
-One loop (:func:`_Fit._stage`) drives every optimiser through the protocol of
-:mod:`._steppers` and, after every iteration, records the history, prints progress and
-writes the checkpoint. Ctrl-C (and SIGTERM, which the CLI turns into
-:class:`identify._errors.Terminated`) leaves the checkpoint at the last completed
-iteration and writes ``fit.json`` with the best parameters found so far, then raises
-:class:`FitInterrupted`; ``resume=True`` continues from the checkpoint and ends where the
-uninterrupted fit ends.
+:func:`run_fit` is computation only: it reads and writes no files. One loop
+(:func:`_Fit._stage`) drives every optimiser through the protocol of :mod:`._steppers`
+and, after every iteration, records the history and hands the progress and a
+:class:`Checkpoint` to the caller's callbacks. Ctrl-C (and SIGTERM, which the CLI turns
+into :class:`identify._errors.Terminated`) raises :class:`FitInterrupted` with the best
+parameters found so far; a fit given the last checkpoint continues from it and ends where
+the uninterrupted fit ends. Files (``fit.json``, ``checkpoint.json``) are written at the
+edge, by :func:`identify.fit.fit_record` and the command line.
 """
 
 from __future__ import annotations
 
 import math
-import os
 import time
 from collections.abc import Callable
-from pathlib import Path
 
 import jax.numpy as jnp
 import numpy as np
 
-from .._errors import FitFailed, Terminated, UserError
+from .._errors import FitFailed, Terminated
+from .._signals import call_interruptibly
 from ..lines import step_rate_of
 from ..parameters import values_to_nested
 from ._checkpoint import Checkpoint, identity
 from ._global import GlobalPlan, global_search
 from ._options import FitOptions
 from ._problem import FitProblem, with_model
-from ._progress import Progress
 from ._result import FitResult
 from ._steppers import StepInfo, stepper_for
 from ._uncertainty import Uncertainty, uncertainty
@@ -42,63 +41,48 @@ class FitInterrupted(Exception):
         self.signal_name = signal_name
 
 
-def prepare_output_dir(out_dir: Path) -> None:
-    """Create ``out_dir`` and make sure files can be written there, before any work.
-
-    **Raises:** [`identify.UserError`][] naming the folder.
-    """
-    out_dir = Path(out_dir)
-    if out_dir.exists() and not out_dir.is_dir():
-        raise UserError(f"--out {out_dir}: exists and is not a folder", source=str(out_dir))
-    try:
-        out_dir.mkdir(parents=True, exist_ok=True)
-        probe = out_dir / f".write-test-{os.getpid()}"
-        probe.write_text("")
-        probe.unlink()
-    except OSError as e:
-        raise UserError(
-            f"--out {out_dir}: cannot write there ({e.strerror or e})", source=str(out_dir)
-        ) from None
+def no_checkpoints(ckpt: Checkpoint) -> None:
+    """The default ``on_checkpoint``: keep none."""
 
 
 def run_fit(
     problem: FitProblem,
     opts: FitOptions,
-    out_dir: Path,
     *,
-    resume: bool = False,
+    checkpoint: Checkpoint | None = None,
     progress: Callable | None = None,
+    on_checkpoint: Callable[[Checkpoint], None] = no_checkpoints,
 ) -> FitResult:
-    """Run the fit of `problem` and write its results to `out_dir`.
+    """Fit `problem` (computation only: nothing is read or written).
 
     **Arguments:**
 
     - `problem`: from [`identify.fit.build_problem`][].
     - `opts`: the fit's settings (the same as `problem` was built with).
-    - `out_dir`: folder for ``fit.json``, ``fitted_spacecraft.toml``, ``checkpoint.json``.
-    - `resume`: continue from the checkpoint in `out_dir` (a fit without one starts
-      afresh; ``FitResult.resumed`` says which).
+    - `checkpoint`: a checkpoint of this very fit to continue from (``FitResult.resumed``
+      says one was given); read it with [`identify.fit.Checkpoint.read`][], which checks
+      that it belongs to ``identity(problem, opts)``.
     - `progress`: called as ``progress(iteration, misfit, start_misfit, note)`` after
-      every iteration (default :class:`Progress` on stderr).
+      every iteration; its ``message(text)`` method, if it has one, receives the stages'
+      announcements (default :func:`identify.fit.silent`).
+    - `on_checkpoint`: called with the :class:`Checkpoint` after every iteration (write it
+      to continue an interrupted fit later).
 
-    **Returns:** the [`identify.fit.FitResult`][] (also written to ``fit.json``).
+    **Returns:** the [`identify.fit.FitResult`][].
 
-    **Raises:** [`identify.fit.FitInterrupted`][] on Ctrl-C or SIGTERM (the best state
-    so far written); [`identify.UserError`][] for an output folder that cannot be written
-    or a checkpoint of another fit; [`identify.FitFailed`][] when the model is invalid at
-    the start point.
+    **Raises:** [`identify.fit.FitInterrupted`][] on Ctrl-C or SIGTERM, with the best
+    state so far; [`identify.FitFailed`][] when the model is invalid at the start point.
     """
-    out_dir = Path(out_dir)
-    prepare_output_dir(out_dir)
+    from ._progress import silent
+
     ident = identity(problem, opts)
-    ckpt = Checkpoint.read(out_dir, ident) if resume else None
-    fit = _Fit(problem, opts, out_dir, ident, progress or Progress(opts.stopping.max_iter), ckpt)
+    fit = _Fit(problem, opts, ident, progress or silent, checkpoint, on_checkpoint)
     return fit.run()
 
 
 class _Fit:
-    def __init__(self, problem, opts, out_dir, ident, progress, ckpt):
-        self.problem, self.opts, self.out_dir = problem, opts, out_dir
+    def __init__(self, problem, opts, ident, progress, ckpt, on_checkpoint):
+        self.problem, self.opts, self.on_checkpoint = problem, opts, on_checkpoint
         self.ident, self.progress, self.ckpt = ident, progress, ckpt
         self.history: list[dict] = list(ckpt.history) if ckpt else []
         self.warm = ckpt.warm_start if ckpt else None
@@ -110,6 +94,7 @@ class _Fit:
         # "start" until a stage begins (the start misfit), "global" during the global
         # stage: what an interruption reports; checkpoints are written from "warm" on.
         self.stage_name = ckpt.stage if ckpt else "start"
+        self.checkpointed = ckpt is not None
         self.J = None
         self.t0 = time.perf_counter()
 
@@ -127,9 +112,7 @@ class _Fit:
             reason, converged = self._run_stages()
         except KeyboardInterrupt as e:
             name = "SIGTERM" if isinstance(e, Terminated) else "SIGINT"
-            result = self._interrupted_result(name)
-            result.write(self.out_dir, self.problem.space.spacecraft(jnp.asarray(result_u(self))))
-            raise FitInterrupted(result, name) from None
+            raise FitInterrupted(self._interrupted_result(name), name) from None
         u = jnp.asarray(self.best_u)
         say = getattr(self.progress, "message", None)
         if say is not None:
@@ -139,17 +122,13 @@ class _Fit:
             glob = self.glob or {}
             spread = (glob.get("equivalent") or {}).get("spread")
             batch = glob.get("grid_points", 1) * glob.get("starts_per_point", 1)
-            unc = uncertainty(
-                self.problem, u, self.J, equivalent_spread=spread, profile_batch=batch
+            unc = call_interruptibly(
+                uncertainty, self.problem, u, self.J, equivalent_spread=spread, profile_batch=batch
             )
         except KeyboardInterrupt as e:
             name = "SIGTERM" if isinstance(e, Terminated) else "SIGINT"
-            result = self._interrupted_result(name)
-            result.write(self.out_dir, self.problem.space.spacecraft(u))
-            raise FitInterrupted(result, name) from None
-        result = self._result(u, final, converged, reason, unc)
-        result.write(self.out_dir, self.problem.space.spacecraft(u))
-        return result
+            raise FitInterrupted(self._interrupted_result(name), name) from None
+        return self._result(u, final, converged, reason, unc)
 
     def _run_stages(self) -> tuple[str, bool]:
         obj, opts, ck = self.problem.objective, self.opts, self.ckpt
@@ -170,7 +149,7 @@ class _Fit:
         if hasattr(main, "compile_ahead"):
             main.compile_ahead(after=warm)
         if not ck:
-            m0, ok0 = obj.data_misfit(u)
+            m0, ok0 = call_interruptibly(obj.data_misfit, u)
             if not bool(ok0):
                 raise FitFailed(
                     f"the {obj.model} model is invalid at the start point (theta = "
@@ -187,7 +166,7 @@ class _Fit:
                         "(frozen linear model, line spectrum)"
                     )
                 self.stage_name = "global"
-                u, self.glob = global_search(obj, opts, plan)
+                u, self.glob = call_interruptibly(global_search, obj, opts, plan)
                 b = self.glob
                 runner = b.get("runner_up_objective")
                 self.progress(
@@ -202,6 +181,10 @@ class _Fit:
                         else ""
                     ),
                 )
+        if not ck:
+            # The start misfit and the global stage are done: an interruption from here on
+            # resumes at the first local stage (a checkpoint of stage "start").
+            self._checkpoint(u, 0, {}, stage="start")
         reason = "iteration limit"
         for stage in stages:
             resume = ck if ck and ck.stage == stage else None
@@ -254,7 +237,10 @@ class _Fit:
                 )
                 if opts.method == "lm":
                     self.J = np.asarray(state.J)
-        converged = reason.startswith(main.converging) and info.valid
+        # A non-finite misfit is never converged (a record beyond float64's range).
+        converged = (
+            reason.startswith(main.converging) and info.valid and math.isfinite(info.data_misfit)
+        )
         accepted = any(h["accepted"] for h in self.history if h["iteration"] > 0)
         if converged and not accepted and not reason.startswith("gradient"):
             converged = False
@@ -272,7 +258,7 @@ class _Fit:
         it = 0
         if resume is not None:
             u, it, optimiser = jnp.asarray(resume.u), resume.iteration, resume.optimiser
-        state = stepper.init(u, optimiser)
+        state = call_interruptibly(stepper.init, u, optimiser)
         info = stepper.info(state, None)
         self._track_best(info)
         if not any(h.get("stage") == stage for h in self.history):
@@ -281,11 +267,15 @@ class _Fit:
             self.progress(it, info.data_misfit, self.misfit0, f"start {tag}")
         reason = "iteration limit"
         if resume is not None and resume.stop_reason:
-            return state, info, resume.stop_reason
+            # Not the checkpoint's word: the stop derived again from the saved state with
+            # this stage's own rule (a stage whose state says go on goes on).
+            stop = _stop_again(stepper, info, resume, opts.stopping)
+            if stop:
+                return state, info, stop
         while it < max_iter:
             it += 1
             previous = info
-            state = stepper.step(state)
+            state = call_interruptibly(stepper.step, state)
             info = stepper.info(state, previous)
             self._record(it, info, info.note, stage, obj.model)
             self._track_best(info)
@@ -317,11 +307,12 @@ class _Fit:
             self.best_u, self.best_objective = np.asarray(info.u), info.objective
             self.best_misfit = info.data_misfit
 
-    def _checkpoint(self, u, it, optimiser, stop_reason=None):
+    def _checkpoint(self, u, it, optimiser, stop_reason=None, stage=None):
         best = np.asarray(self.best_u if self.best_u is not None else u)
-        Checkpoint(
+        self.checkpointed = True
+        ckpt = Checkpoint(
             identity=self.ident,
-            stage=self.stage_name,
+            stage=stage or self.stage_name,
             iteration=it,
             u=np.asarray(u).tolist(),
             best_u=best.tolist(),
@@ -333,7 +324,8 @@ class _Fit:
             warm_start=self.warm,
             global_search=self.glob,
             stop_reason=stop_reason,
-        ).write(self.out_dir)
+        )
+        self.on_checkpoint(ckpt)
 
     # ---- results
 
@@ -386,13 +378,38 @@ class _Fit:
                 if stage == "start"
                 else f"in the {stage} stage ({model} model)"
             )
-            + "; continue with --resume",
+            + (
+                "; continue with --resume"
+                if self.checkpointed
+                else "; no checkpoint yet (none is written before the local stages): "
+                "run the fit again"
+            ),
             Uncertainty.unavailable(
                 self.problem.space.free,
                 "interrupted: standard errors are computed when a fit ends; continue with --resume",
             ),
-            interrupted={"signal": signal_name, "stage": stage, "model": model},
+            interrupted={
+                "signal": signal_name,
+                "stage": stage,
+                "model": model,
+                "resumable": self.checkpointed,
+            },
         )
+
+
+def _stop_again(stepper, info: StepInfo, ckpt: Checkpoint, stopping) -> str | None:
+    """Why the stage stops at the checkpoint `ckpt`, by the stepper's own rule from the
+    state it saved (`info`, from ``stepper.init``) and its history (the last iteration's
+    ``accepted`` and ``note``, the objective before it); ``None``: the stage goes on."""
+    import dataclasses
+
+    inputs = ckpt.stop_inputs()
+    if inputs is None or inputs[1] is None:
+        return None
+    last, previous_objective = inputs
+    now = dataclasses.replace(info, accepted=bool(last["accepted"]), note=str(last["note"]))
+    before = dataclasses.replace(info, objective=float(previous_objective))
+    return stepper.terminate(now, before, stopping)
 
 
 def result_u(fit: _Fit) -> np.ndarray:

@@ -154,7 +154,8 @@ class FitOptions(eqx.Module):
 
     **Arguments:**
 
-    - `theta_deg`: array angle of the record [deg].
+    - `theta_deg`: array angle of the record [deg]; ``None`` takes the record's header
+      (:func:`identify.fit.problem_for`).
     - `free`: the free parameters (names of :data:`identify.parameters.NAMES`).
     - `method`: one of :data:`METHODS`.
     - `model`: ``nonlinear`` (the stiff simulation) or ``linear`` (the exact linear fast path).
@@ -175,7 +176,7 @@ class FitOptions(eqx.Module):
     - `solver`: the integrator of the nonlinear model.
     """
 
-    theta_deg: float
+    theta_deg: float | None = None
     free: tuple[str, ...] = NAMES
     method: str = "lm"
     model: str = "nonlinear"
@@ -191,7 +192,12 @@ class FitOptions(eqx.Module):
     solver: fj.SolverConfig = eqx.field(default_factory=fj.SolverConfig)
 
     def __check_init__(self):
-        _check(_finite(self.theta_deg), "theta_deg", "a finite angle [deg]", self.theta_deg)
+        _check(
+            self.theta_deg is None or _finite(self.theta_deg),
+            "theta_deg",
+            "a finite angle [deg] or None",
+            self.theta_deg,
+        )
         _check(len(self.free) > 0, "free", "at least one parameter", self.free)
         unknown = [n for n in self.free if n not in NAMES]
         _check(not unknown, "free", f"names from {', '.join(NAMES)}", unknown)

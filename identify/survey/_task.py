@@ -1,8 +1,9 @@
 """One record of a survey: the fit a worker runs, and the row it returns.
 
-A task is a plain, picklable description (paths and :class:`identify.fit.FitOptions`), so
-that Dask can send it to a worker process on this machine or another. The worker fits the
-record at the angle in its header, exactly as ``identify fit`` would, into the record's own
+A task is a plain, picklable description (:class:`identify.fit.RecordSource` and
+:class:`identify.fit.FitOptions`), so that Dask can send it to a worker process on this
+machine or another. The worker fits the record at the angle in its header with
+:func:`identify.fit.fit_record`, exactly as ``identify fit`` does, into the record's own
 folder, and returns one row (:data:`identify.survey.COLUMNS`). A task is idempotent: a
 record whose folder already holds the finished row of the same task (same record bytes,
 same options) is not fitted again, and a fit that was cut off (a killed worker, a killed
@@ -23,7 +24,7 @@ from typing import Any
 
 from .._errors import FitFailed, UserError
 from .._io import write_json_atomic
-from ..fit import FitOptions
+from ..fit import FitOptions, RecordSource
 from ..parameters import NAMES
 
 ROW_FILE = "row.json"
@@ -40,32 +41,34 @@ class RecordTask:
 
     **Arguments:**
 
-    - `record`: the record's path (read on the worker: a cluster needs a shared file system).
+    - `source`: the record and model (:class:`identify.fit.RecordSource`; its files are
+      read on the worker: a cluster needs a shared file system).
     - `out_dir`: the record's own folder (``fit.json``, ``checkpoint.json``, figures, ``row.json``).
-    - `options`: the fit's settings; `theta_deg` is replaced by the record's angle.
-    - `window`: ``START:END`` [s] part of the record, or ``None``.
-    - `fs_model_hz`: the rate the model runs at [Hz].
-    - `start`: start values (a ``fit.json`` or spacecraft TOML), or ``None``.
+    - `options`: the fit's settings; the array angle is the record's (its header).
     - `plots`: write the fit's figures.
     """
 
-    record: str
+    source: RecordSource
     out_dir: str
     options: FitOptions
-    window: str | None = None
-    fs_model_hz: float = 100.0
-    start: str | None = None
     plots: bool = True
 
+    @property
+    def record(self) -> str:
+        return self.source.record
+
     def key(self) -> str:
-        """What makes two tasks the same fit: the record's bytes and every setting."""
+        """What makes two tasks the same fit: the bytes of the record and of the model
+        and start files, and every setting."""
+        src = self.source
         h = hashlib.sha256()
-        h.update(Path(self.record).read_bytes())
-        opts = dataclasses.replace(self.options, theta_deg=0.0)
-        settings = [_canonical(opts), self.window, repr(float(self.fs_model_hz))]
+        h.update(Path(src.record).read_bytes())
+        opts = dataclasses.replace(self.options, theta_deg=None)
+        settings = [_canonical(opts), src.window, repr(float(src.fs_model_hz)), src.params]
         h.update(json.dumps(settings, sort_keys=True).encode())
-        if self.start:
-            h.update(Path(self.start).read_bytes())
+        for extra in (src.start, None if src.params in ("nominal", "table5") else src.params):
+            if extra:
+                h.update(Path(extra).read_bytes())
         return h.hexdigest()[:16]
 
 
@@ -143,34 +146,15 @@ def fit_record(task: RecordTask) -> dict[str, Any]:
 
 
 def _fit(task: RecordTask) -> dict[str, Any]:
-    from ..fit import Checkpoint, build_problem, identity, prepare_output_dir, run_fit, silent
-    from ..records import read_record, record_for_fit
-    from ..spacecraft import load_default_spacecraft, read_start_values
+    from ..fit import fit_record
 
-    raw = read_record(task.record)
-    opts = dataclasses.replace(task.options, theta_deg=float(raw.theta_deg))
-    record = record_for_fit(raw, window_text=task.window, fs_model_hz=task.fs_model_hz)
     out = Path(task.out_dir)
-    prepare_output_dir(out)
-    problem = build_problem(
-        record, load_default_spacecraft(), opts, start_values=read_start_values(task.start)
-    )
     resume = (out / "checkpoint.json").exists()
-    if resume:
-        # A checkpoint of this fit continues; one of other settings (a survey resumed with
-        # new options) or a damaged one is set aside, and the record is fitted afresh.
-        try:
-            Checkpoint.read(out, identity(problem, opts))
-        except UserError:
-            os.replace(out / "checkpoint.json", out / "checkpoint.json.other")
-            resume = False
     _log_attempt(out, "resume" if resume else "start")
-    result = run_fit(problem, opts, out, resume=resume, progress=silent)
-    if task.plots:
-        from ..plot_fit import plot_fit_results
-
-        plot_fit_results(problem, result, out)
-    return row_of(result, resumed=resume)
+    # A checkpoint of this very fit continues; one of other settings (a survey resumed
+    # with new options) or a damaged one is set aside, and the record is fitted afresh.
+    _, result, _ = fit_record(task.source, task.options, out, resume=None, plots=task.plots)
+    return row_of(result, resumed=result.resumed)
 
 
 def row_of(result, *, resumed: bool = False) -> dict[str, Any]:

@@ -6,7 +6,8 @@ import math
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from helpers import goes8, header_truth, linear_record as _linear_record
+from helpers import goes8, header_truth
+from helpers import linear_record as _linear_record
 
 import flexjax as fj
 from identify.fit import (
@@ -15,7 +16,7 @@ from identify.fit import (
     Stopping,
     WarmStart,
     build_problem,
-    run_fit,
+    fit_in_folder,
     silent,
 )
 from identify.loss import LossSettings
@@ -68,7 +69,7 @@ def _problem(truth_record, perturb=(0.9, 1.1, 0.98)):
 
 def test_recovers_parameters_from_perturbed_start(truth_record, tmp_path):
     problem, opts, truth = _problem(truth_record)
-    result = run_fit(problem, opts, tmp_path, progress=silent)
+    result = fit_in_folder(problem, opts, tmp_path, progress=silent)
     p = result.to_json()["parameters"]
     assert result.final_misfit < 1e-4 * result.initial_misfit
     assert p["h_IP1"][0] == pytest.approx(truth["h_IP1.x"], rel=2e-3)
@@ -145,9 +146,11 @@ def test_global_stage_finds_the_basin_the_local_fit_misses(tmp_path):
     truth = header_truth(raw.meta)
     opts = FitOptions(theta_deg=90.0, model="frozen", stopping=Stopping(max_iter=60))
     base = load_default_spacecraft()
-    with_global = run_fit(build_problem(rec, base, opts), opts, tmp_path / "g", progress=silent)
+    with_global = fit_in_folder(
+        build_problem(rec, base, opts), opts, tmp_path / "g", progress=silent
+    )
     local = dataclasses.replace(opts, global_search=GlobalSearch(enabled=False))
-    without = run_fit(build_problem(rec, base, local), local, tmp_path / "l", progress=silent)
+    without = fit_in_folder(build_problem(rec, base, local), local, tmp_path / "l", progress=silent)
     g = with_global.global_search
     assert g["fits"] == 41 * 4 and g["reached_best"] >= 1
     assert with_global.parameters["f_T1_hz"] == pytest.approx(truth["f_T1_hz"], rel=1e-3)
@@ -197,7 +200,7 @@ def test_standard_errors_match_the_spread_over_noise_seeds(tmp_path, loss):
     for seed in range(12):
         _, rec = _linear_record(sc, 0.0, 40.0, 50.0, 0.02, seed)
         prob = build_problem(rec, base, opts, settings=settings)
-        res = run_fit(prob, opts, tmp_path / str(seed), progress=silent).to_json()
+        res = fit_in_folder(prob, opts, tmp_path / str(seed), progress=silent).to_json()
         adequate.append(res["adequate"])
         p, s, sf = res["parameters"], res["standard_errors"], res["standard_errors_fisher"]
         est.append([p["h_IP1"][0], p["h_T1"][1], p["f_T1_hz"]])
@@ -246,7 +249,7 @@ def uninterrupted(truth_record, tmp_path_factory):
     problem, opts = _two_stage(truth_record)
     rec = _Interrupt()
     folder = tmp_path_factory.mktemp("full")
-    result = run_fit(problem, opts, folder, progress=rec)
+    result = fit_in_folder(problem, opts, folder, progress=rec)
     assert result.iterations_by_stage == {"main": 4, "warm": 6}
     return result, rec.seen, folder
 
@@ -260,7 +263,7 @@ def test_interrupted_fit_resumes_to_the_uninterrupted_answer(
     full, _, _ = uninterrupted
     problem, opts = _two_stage(truth_record)
     with pytest.raises(FitInterrupted) as e:
-        run_fit(problem, opts, tmp_path, progress=_Interrupt(stage, 3))
+        fit_in_folder(problem, opts, tmp_path, progress=_Interrupt(stage, 3))
     # fit.json holds the best point so far (not the start), strict JSON
     fit = json.loads(
         (tmp_path / "fit.json").read_text(), parse_constant=lambda c: pytest.fail(f"bare {c}")
@@ -276,7 +279,7 @@ def test_interrupted_fit_resumes_to_the_uninterrupted_answer(
     )
     # resume: no finished iteration redone, the same answer as without the interruption
     rec = _Interrupt()
-    resumed = run_fit(problem, opts, tmp_path, resume=True, progress=rec)
+    resumed = fit_in_folder(problem, opts, tmp_path, resume=True, progress=rec)
     assert resumed.resumed
     redone = [(s, it) for s, it, start in rec.seen if not start and s == stage and it <= 3]
     assert not redone, redone
@@ -300,7 +303,7 @@ def test_converged_is_false_when_no_step_succeeds(truth_record, tmp_path):
     opts = dataclasses.replace(
         opts, model="linear", lm=LMSettings(max_step=1e-300), stopping=Stopping(max_iter=40)
     )
-    result = run_fit(problem, opts, tmp_path, progress=silent)
+    result = fit_in_folder(problem, opts, tmp_path, progress=silent)
     # ... (1e-300 added to O(1) values leaves them unchanged), so all are rejected
     assert not [h for h in result.history if h["iteration"] > 0 and h["accepted"]]
     assert not result.converged
@@ -318,7 +321,7 @@ def test_invalid_start_is_refused(truth_record, tmp_path):
         truth_record[1], problem.space.base, opts, start_values=bad, settings=SETTINGS
     )
     with pytest.raises(FitFailed, match="invalid at the start point"):
-        run_fit(prob, opts, tmp_path, progress=silent)
+        fit_in_folder(prob, opts, tmp_path, progress=silent)
 
 
 @pytest.mark.parametrize("method", ["lbfgs", pytest.param("adam", marks=pytest.mark.slow)])
@@ -346,7 +349,7 @@ def test_optax_methods_recover_parameters(truth_record, tmp_path, method):
         optax=OptaxSettings(learning_rate=0.02),
     )
     problem = build_problem(rec, base, opts, settings=SETTINGS)
-    result = run_fit(problem, opts, tmp_path, progress=silent)
+    result = fit_in_folder(problem, opts, tmp_path, progress=silent)
     assert result.final_misfit < 1e-3 * result.initial_misfit
     tol = {"lbfgs": 2e-3, "adam": 1e-2}[method]
     for n in FREE:
@@ -370,7 +373,7 @@ def test_checkpoint_of_another_fit_is_refused(truth_record, uninterrupted):
     ):
         prob = build_problem(truth_record[1], problem.space.base, other, settings=SETTINGS)
         with pytest.raises(Exception, match=f"checkpoint is of another fit.*{differs}"):
-            run_fit(prob, other, folder, resume=True, progress=silent)
+            fit_in_folder(prob, other, folder, resume=True, progress=silent)
 
 
 @pytest.mark.parametrize(

@@ -61,7 +61,7 @@ def test_profile_check_agrees_with_the_quadratic_where_the_record_determines_a_p
     import jax.numpy as jnp
 
     import flexjax as fj
-    from identify.fit import FitOptions, GlobalSearch, build_problem, run_fit, silent
+    from identify.fit import FitOptions, GlobalSearch, build_problem, fit_in_folder, silent
     from identify.parameters import read_values
     from identify.records import Record
     from identify.spacecraft import load_model
@@ -76,7 +76,7 @@ def test_profile_check_agrees_with_the_quadratic_where_the_record_determines_a_p
     rec = Record(np.arange(att.shape[0]) / 100.0, att, 100.0, 0.0, "corrected", {})
     opts = FitOptions(theta_deg=0.0, model="linear", global_search=GlobalSearch(enabled=False))
     problem = build_problem(rec, nom, opts)
-    res = run_fit(problem, opts, tmp_path, progress=silent)
+    res = fit_in_folder(problem, opts, tmp_path, progress=silent)
     prof = res.uncertainty.profile
     for name in ("h_T1.y", "h_IP1.y", "h_IP1.x", "alpha_IP1.z"):
         assert res.uncertainty.prior_share[name] < 0.2, name
