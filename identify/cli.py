@@ -18,10 +18,6 @@ import sys
 # be set before equinox is imported.
 os.environ.setdefault("EQX_ON_ERROR", "nan")
 
-from flexjax.xla import apply_xla_workarounds  # noqa: E402  (after EQX_ON_ERROR)
-
-apply_xla_workarounds()  # before the first computation
-
 
 def _commands():
     # Each module exposes ``register(subparsers)``, which adds one sub-command and sets
@@ -54,6 +50,11 @@ def _version() -> str:
         return "unknown (not installed)"
 
 
+SAVES_ON_INTERRUPT = ("fit", "sweep", "survey")
+"""Commands that write what they have computed when a signal interrupts them (their
+work runs in an :func:`identify._signals.interruptible` region)."""
+
+
 def _raise_terminated(signum, frame):
     from identify._errors import Terminated
 
@@ -61,8 +62,32 @@ def _raise_terminated(signum, frame):
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Run one sub-command; returns its exit code (the process's, for ``argv=None``)."""
-    rc = _run(argv)
+    """Run one sub-command; returns its exit code (the process's, for ``argv=None``).
+
+    For ``argv=None`` (the process's own command) the signal handling of
+    :mod:`identify._signals` is installed first, before JAX is imported: SIGINT and
+    SIGTERM end the process within about a second, with exit code 130 or 143.
+    """
+    from identify import _signals
+
+    if argv is None:
+        _signals.install()
+        if len(sys.argv) > 1 and not sys.argv[1].startswith("-"):
+            _signals.set_command(sys.argv[1])
+    try:
+        from flexjax.xla import apply_xla_workarounds
+
+        apply_xla_workarounds()  # before the first computation
+        rc = _run(argv)
+    except KeyboardInterrupt as e:  # before or after the command (imports, parsing)
+        if argv is not None:
+            raise
+        rc = _interrupted(e, _signals._State.command)
+    if argv is None and _signals.received() is not None:
+        # Never the interpreter's shutdown after a signal: XLA's threads may still run
+        # the abandoned computation, and the shutdown then crashes or waits for it.
+        _signals.mark_done()
+        _signals.finish(_signals.exit_code() if rc == 0 else rc)
     if argv is None and _compiling_in_background():
         # An interrupted or failed fit can leave a step compiling in a daemon thread
         # (identify.fit._lm.StepAhead). When XLA hands that thread back to Python during
@@ -84,17 +109,22 @@ def _compiling_in_background() -> bool:
 
 
 def _run(argv: list[str] | None) -> int:
-    from identify._errors import FitFailed, ResourceError, Terminated, UserError
+    from identify import _signals
+    from identify._errors import FitFailed, ResourceError, UserError
     from identify._runtime import setup_jax
     from identify.commands._args import join_dash_values
 
     parser = build_parser()
     args = parser.parse_args(join_dash_values(list(sys.argv[1:] if argv is None else argv)))
     setup_jax()
-    in_main_thread = hasattr(signal, "SIGTERM") and _is_main_thread()
+    # In the process's own command SIGTERM is _signals' already.
+    in_main_thread = hasattr(signal, "SIGTERM") and _is_main_thread() and not _signals.installed()
     if in_main_thread:
         previous = signal.signal(signal.SIGTERM, _raise_terminated)
     try:
+        if args.command in SAVES_ON_INTERRUPT:
+            with _signals.interruptible():
+                return int(args.func(args) or 0)
         return int(args.func(args) or 0)
     except ResourceError as e:
         print(f"identify {args.command}: refused: {e}", file=sys.stderr)
@@ -110,19 +140,30 @@ def _run(argv: list[str] | None) -> int:
     except OSError as e:
         print(f"identify {args.command}: error: {e}", file=sys.stderr)
         return 1
-    except Terminated:
-        print(f"identify {args.command}: terminated", file=sys.stderr)
-        return 143
-    except KeyboardInterrupt:
-        print(f"identify {args.command}: interrupted", file=sys.stderr)
-        return 130
+    except KeyboardInterrupt as e:  # Terminated (SIGTERM) too
+        return _interrupted(e, f"identify {args.command}")
+    except Exception as e:
+        if _signals.received() is None:
+            raise
+        # e.g. an ImportError made of a KeyboardInterrupt inside an import
+        return _interrupted(e, f"identify {args.command}")
     finally:
         if in_main_thread:
             signal.signal(signal.SIGTERM, previous)
         if argv is None:
-            # The work is done: a Ctrl-C while the interpreter exits (JAX's atexit
-            # callbacks) ends the process quietly instead of printing a traceback.
-            signal.signal(signal.SIGINT, signal.SIG_DFL)
+            # The work is done: a signal from now on (JAX's atexit callbacks) ends the
+            # process at once and quietly.
+            _signals.mark_done()
+
+
+def _interrupted(e: BaseException, command: str) -> int:
+    from identify import _signals
+    from identify._errors import Terminated
+
+    term = isinstance(e, Terminated) or _signals.received() == signal.SIGTERM
+    print(f"{command}: {'terminated' if term else 'interrupted'}", file=sys.stderr)
+    _signals.mark_reported()
+    return 143 if term else 130
 
 
 def _is_main_thread() -> bool:

@@ -1,8 +1,10 @@
-"""Memory estimates made before a run starts, so that a run that would not fit the
-machine is refused with the estimate, instead of being killed by the kernel."""
+"""Memory and work estimates made before a run starts, so that a run that would not fit
+the machine, or would not end in reasonable time, is refused with the estimate and the
+flag that raises the limit, instead of being killed by the kernel or running for days."""
 
 from __future__ import annotations
 
+import math
 import os
 
 from ._errors import ResourceError
@@ -59,3 +61,57 @@ def global_search_bytes(fits: int, n_free: int, n_residuals: int = 64) -> int:
     start)."""
     per_fit = 8 * 4 * (n_residuals * (n_free + 2) + 4 * n_free)
     return int(fits * per_fit + 50 * fits * n_free * 8)
+
+
+STEPS_PER_CYCLE = 25.0
+"""Solver steps per period of the fastest motion at ``rtol = 1e-7``: an implicit 5(4)
+method resolving an oscillation to the tolerance takes a number of steps per period that
+grows as ``rtol ** (-1/5)``. Checked against the solver's own count by
+tests/identify/test_limits.py (within a factor of 3 for the GOES-8 model)."""
+STEPS_PER_MOTOR_STEP = 30.0
+"""Solver steps after each motor step (the integrator stops at the step and starts again
+with a small step, the torque's jump)."""
+MAX_SOLVER_STEPS = 500_000
+"""The largest estimate a simulation may have without ``--max-steps`` (the solver's own
+default step limit, flexjax.SolverConfig.max_steps)."""
+
+
+def fastest_motion_hz(sc) -> float:
+    """The highest frequency [Hz] in the model's data: its modes and its motors' joint
+    bandwidths (``omega / 2 pi``)."""
+    f = [float(x) for a in sc.appendages for x in list(a.frequency_hz)]
+    f += [float(a.motor.omega) / (2 * math.pi) for a in sc.articulated]
+    return max(f, default=1.0)
+
+
+def solver_steps(sc, duration_s: float, rtol: float = 1e-7) -> float:
+    """Estimated solver steps of simulating `duration_s` [s] of `sc` at tolerance `rtol`:
+    the periods of the fastest motion (:func:`fastest_motion_hz`) times
+    :data:`STEPS_PER_CYCLE`, scaled by ``(rtol / 1e-7) ** (-1/5)``, plus
+    :data:`STEPS_PER_MOTOR_STEP` per motor step (one step period more: the steady start
+    integrates one period first)."""
+    per_cycle = STEPS_PER_CYCLE * (rtol / 1e-7) ** -0.2
+    steps = duration_s * fastest_motion_hz(sc) * per_cycle
+    periods = [float(a.motor.period) for a in sc.articulated]
+    if periods:
+        steps += (duration_s / min(periods) + 1) * STEPS_PER_MOTOR_STEP
+    return steps
+
+
+def check_steps(
+    estimate: float, what: str, *, limit: float | None, flag: str = "--max-steps", hint: str
+) -> None:
+    """Refuse `what` when its estimated solver steps exceed `limit` (default
+    :data:`MAX_SOLVER_STEPS`).
+
+    **Raises:** [`identify.ResourceError`][] with the estimate, the limit, `hint` and
+    the flag that raises the limit.
+    """
+    limit = MAX_SOLVER_STEPS if limit is None else limit
+    if not estimate <= limit:
+        raise ResourceError(
+            f"{what} needs about {estimate:.3g} solver steps, more than the limit of "
+            f"{limit:.3g} ({flag}); {hint}; or raise the limit with {flag} if you know "
+            "better",
+            field=flag,
+        )

@@ -25,10 +25,10 @@ def register(subparsers) -> None:
     )
     p.add_argument(
         "--noise-urad",
-        type=_args.non_negative,
+        type=_args.noise_urad,
         default=0.02,
         metavar="X",
-        help="white noise RMS [microrad] (default 0.02)",
+        help="white noise RMS [microrad], 0 to 1e6 (default 0.02)",
     )
     p.add_argument(
         "--sensor",
