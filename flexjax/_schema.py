@@ -220,8 +220,20 @@ class SchemaReader:
         return table[key]
 
     def number(
-        self, table, key, where, *, positive=False, nonneg=False, default: Any = _REQUIRED
+        self,
+        table,
+        key,
+        where,
+        *,
+        positive=False,
+        nonneg=False,
+        below: float | None = None,
+        at_least: float | None = None,
+        at_most: float | None = None,
+        default: Any = _REQUIRED,
     ) -> float:
+        """A finite number; with `positive`/`nonneg` > 0 / >= 0; below `below`, and in
+        ``[at_least, at_most]`` where they are given."""
         v = self.get(table, key, where, default)
         field = f"{where}{key}"
         if isinstance(v, bool) or not isinstance(v, int | float):
@@ -233,6 +245,12 @@ class SchemaReader:
             self.fail(field, f"expected a positive number, got {v!r}")
         if nonneg and v < 0:
             self.fail(field, f"expected a non-negative number, got {v!r}")
+        if below is not None and not v < below:
+            self.fail(field, f"expected a number below {below:g}, got {v!r}")
+        if at_least is not None and not v >= at_least:
+            self.fail(field, f"expected a number of at least {at_least:g}, got {v!r}")
+        if at_most is not None and not v <= at_most:
+            self.fail(field, f"expected a number of at most {at_most:g}, got {v!r}")
         return v
 
     def integer(self, table, key, where, *, lo: int | None = None, default: Any = _REQUIRED):
@@ -280,4 +298,14 @@ class SchemaReader:
         if not is_positive_definite(a):
             ev = np.linalg.eigvalsh(a)
             self.fail(field, f"expected a positive definite {what}, eigenvalues {ev.tolist()}")
+        # A body's principal moments obey the triangle inequality (I1 <= I2 + I3: the mass
+        # distribution's second moments are non-negative), to the rounding of data given
+        # to 6-7 digits (a thin plate lies on the bound).
+        ev = np.linalg.eigvalsh(a)
+        if ev[2] > (ev[0] + ev[1]) + 1e-6 * ev[2]:
+            self.fail(
+                field,
+                f"principal moments {ev.tolist()} break the triangle inequality "
+                f"({ev[2]:g} > {ev[0]:g} + {ev[1]:g}): no body has this {what}",
+            )
         return a

@@ -68,7 +68,13 @@ def _parse_band(text: str) -> tuple[float, float]:
 def load_records(files, window_text, min_samples=2):
     """Read records, apply an optional ``START:END`` window and refuse records too short
     to resolve the step harmonics: ``[(label, Record)]``."""
-    from identify.records import parse_window, read_record, require_step_resolution, window
+    from identify.records import (
+        parse_window,
+        read_record,
+        require_physical,
+        require_step_resolution,
+        window,
+    )
 
     win = parse_window(window_text) if window_text else None
     out = []
@@ -76,7 +82,7 @@ def load_records(files, window_text, min_samples=2):
         rec = read_record(path, min_samples=min_samples)
         if win is not None:
             rec = window(rec, *win)
-        out.append((rec.label, require_step_resolution(rec)))
+        out.append((rec.label, require_physical(require_step_resolution(rec), nyquist=False)))
     return out
 
 

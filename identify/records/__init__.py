@@ -48,6 +48,7 @@ from ._windows import MIN_STEP_PERIODS as MIN_STEP_PERIODS
 from ._windows import STEP_PERIOD_S as STEP_PERIOD_S
 from ._windows import parse_window as parse_window
 from ._windows import record_for_fit as record_for_fit
+from ._windows import require_physical as require_physical
 from ._windows import require_step_resolution as require_step_resolution
 from ._windows import resample as resample
 from ._windows import window as window

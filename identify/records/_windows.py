@@ -101,8 +101,11 @@ def window(record: Record, start_s: float, end_s: float) -> Record:
         raise UserError(f"{record.name}: window {start_s:g}:{end_s:g} must have START < END")
     n = record.n_samples
     t0 = record.t_s[0]
-    i0 = 0 if start_s == -math.inf else math.ceil((start_s - t0) * record.fs_hz - 1e-6)
-    i1 = n if end_s == math.inf else math.ceil((end_s - t0) * record.fs_hz - 1e-6)
+    # Clipped to a sample beyond the record first: a bound of 1e308 s overflows otherwise.
+    span = n / record.fs_hz
+    a, b = max(start_s, t0 - span), min(end_s, t0 + 2 * span)
+    i0 = math.ceil((a - t0) * record.fs_hz - 1e-6)
+    i1 = math.ceil((b - t0) * record.fs_hz - 1e-6)
     i0, i1 = max(i0, 0), min(i1, n)
     if i1 - i0 < 2:
         raise UserError(
@@ -155,14 +158,63 @@ def require_step_resolution(record: Record, step_period_s: float = STEP_PERIOD_S
     return record
 
 
+MIN_NYQUIST_HZ = 2.0
+"""The lowest Nyquist frequency [Hz] of a record a fit reads: above the T1 mode (1.83 Hz,
+Table 5 of Tadikonda 1997) with its 5 % prior width."""
+MAX_ATTITUDE_URAD = 2e6 * math.pi
+"""The largest attitude excursion [microrad] of a physical record: one turn."""
+MIN_ATTITUDE_URAD = 1e-6
+"""The smallest peak-to-peak attitude [microrad] a fit reads: far below any sensor's
+resolution, where the loss's squares approach float64 underflow."""
+
+
+def require_physical(record: Record, *, nyquist: bool = True) -> Record:
+    """``record``, if its attitude lies within the physical scale
+    (:data:`MIN_ATTITUDE_URAD` to :data:`MAX_ATTITUDE_URAD`) and, with `nyquist`, its
+    Nyquist frequency above the T1 mode (:data:`MIN_NYQUIST_HZ`).
+
+    **Raises:** [`identify.UserError`][] naming the file and what is wrong.
+    """
+    if nyquist and record.fs_hz / 2 < MIN_NYQUIST_HZ:
+        raise UserError(
+            f"{record.name}: sampled at {record.fs_hz:g} Hz, its Nyquist frequency "
+            f"{record.fs_hz / 2:g} Hz lies below the T1 mode (about 1.83 Hz); a fit needs a "
+            f"rate of at least {2 * MIN_NYQUIST_HZ:g} Hz",
+            source=record.name,
+            field="fs_hz",
+        )
+    att = record.attitude_urad
+    with np.errstate(invalid="ignore"):
+        peak = float(np.nanmax(np.abs(att - np.nanmean(att, axis=0))))
+        pp = float(np.nanmax(np.nanmax(att, axis=0) - np.nanmin(att, axis=0)))
+    if not peak <= MAX_ATTITUDE_URAD:
+        raise UserError(
+            f"{record.name}: attitude excursions of {peak:.3g} microrad, beyond the physical "
+            f"scale (at most one turn, {MAX_ATTITUDE_URAD:.3g} microrad); check the units "
+            "(the record is in microradians)",
+            source=record.name,
+            field="attitude",
+        )
+    if not pp >= MIN_ATTITUDE_URAD:
+        raise UserError(
+            f"{record.name}: peak-to-peak attitude {pp:.3g} microrad, below "
+            f"{MIN_ATTITUDE_URAD:g} microrad: no signal to fit; check the units (the record "
+            "is in microradians)",
+            source=record.name,
+            field="attitude",
+        )
+    return record
+
+
 def record_for_fit(
     record: Record, *, window_text: str | None = None, fs_model_hz: float | None = None
 ) -> Record:
     """The part of `record` a fit uses: the ``START:END`` window `window_text` [s],
     resampled to the model's rate `fs_model_hz` [Hz] (anti-alias filtered), checked to
-    resolve the steps."""
+    resolve the steps and to lie within the physical scale (:func:`require_physical`)."""
     if window_text:
         record = window(record, *parse_window(window_text))
+    require_physical(require_step_resolution(record))
     if fs_model_hz is not None and abs(record.fs_hz - fs_model_hz) > 1e-9 * fs_model_hz:
         record = resample(record, fs_model_hz)
     return require_step_resolution(record)
