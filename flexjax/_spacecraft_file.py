@@ -45,6 +45,19 @@ _APPENDAGE_KEYS = (
     "damping_ratio",
     "modes",
 )
+# Physical ranges of the fields (beyond them a file describes no spacecraft, and the
+# simulation's work grows without bound: steps per motor step, per mode period).
+MAX_OMEGA_RAD_S = 1e4
+"""The motor's joint bandwidth [rad/s] (``omega_rad_s``) at most."""
+MAX_MOTOR_ZETA = 100.0
+"""The motor's damping ratio (``zeta``) at most."""
+MAX_STEP_DEG = 90.0
+"""A motor step [deg] (``step_deg``) of at most a quarter turn either way."""
+MIN_PERIOD_S, MAX_PERIOD_S = 1e-3, 1e7
+"""The motor's step period [s] (``period_s``): at most 1000 steps a second."""
+MAX_MODE_HZ = 1e4
+"""A mode's frequency [Hz] at most."""
+
 _MOTOR_KEYS = ("omega_rad_s", "zeta", "step_deg", "period_s", "inertia_kg_m2")
 _MODE_DATA_KEYS = ("alpha", "h", "frequency_hz", "damping_ratio")
 _MODE_KEYS = ("name", *_MODE_DATA_KEYS)
@@ -129,10 +142,14 @@ def spacecraft_from_dict(
             mw = f"{w}motor."
             default_inertia = float(axis @ inertia @ axis)
             motor = Motor(
-                omega=_f(r.number(m, "omega_rad_s", mw, positive=True)),
-                zeta=_f(r.number(m, "zeta", mw, nonneg=True)),
-                step=_f(math.radians(r.number(m, "step_deg", mw))),
-                period=r.number(m, "period_s", mw, positive=True),
+                omega=_f(r.number(m, "omega_rad_s", mw, positive=True, at_most=MAX_OMEGA_RAD_S)),
+                zeta=_f(r.number(m, "zeta", mw, nonneg=True, at_most=MAX_MOTOR_ZETA)),
+                step=_f(
+                    math.radians(
+                        r.number(m, "step_deg", mw, at_least=-MAX_STEP_DEG, at_most=MAX_STEP_DEG)
+                    )
+                ),
+                period=r.number(m, "period_s", mw, at_least=MIN_PERIOD_S, at_most=MAX_PERIOD_S),
                 inertia=_f(
                     r.number(m, "inertia_kg_m2", mw, positive=True, default=default_inertia)
                 ),
@@ -141,7 +158,7 @@ def spacecraft_from_dict(
             for k in ("axis", "motor"):
                 if k in a:
                     r.fail(f"{w}{k}", "only read with joint = 'revolute' (this joint is 'fixed')")
-        zeta_default = r.number(a, "damping_ratio", w, nonneg=True, default=0.005)
+        zeta_default = r.number(a, "damping_ratio", w, nonneg=True, below=1.0, default=0.005)
         if damping_ratio is not None:
             zeta_default = float(damping_ratio)
         modes_t = a.get("modes", [])
@@ -162,8 +179,8 @@ def spacecraft_from_dict(
             names.append(mname)
             alphas.append(r.array(md, "alpha", mw, (3,)))
             hs.append(r.array(md, "h", mw, (3,)))
-            fs.append(r.number(md, "frequency_hz", mw, positive=True))
-            z = r.number(md, "damping_ratio", mw, nonneg=True, default=zeta_default)
+            fs.append(r.number(md, "frequency_hz", mw, positive=True, at_most=MAX_MODE_HZ))
+            z = r.number(md, "damping_ratio", mw, nonneg=True, below=1.0, default=zeta_default)
             zs.append(zeta_default if damping_ratio is not None else z)
         if len(set(names)) != len(names):
             r.fail(f"{w}modes", f"mode names must be unique, got {names}")

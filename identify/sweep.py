@@ -17,6 +17,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ._errors import UserError
+from ._signals import call_interruptibly
 from .objective import Objective, value_and_grad
 
 
@@ -138,7 +139,7 @@ def landscape(obj: Objective, grids: Sequence[np.ndarray], chunk: int = 256, pro
             k = blk.shape[0]
             if k < size:
                 blk = np.concatenate([blk, np.repeat(blk[-1:], size - k, axis=0)])
-            m, g, v = _batch_value_and_grad(obj, jnp.asarray(blk))
+            m, g, v = call_interruptibly(_batch_value_and_grad, obj, jnp.asarray(blk))
             misfit[a : a + k] = np.asarray(m)[:k]
             grad[a : a + k] = np.asarray(g)[:k]
             ok[a : a + k] = np.asarray(v)[:k]

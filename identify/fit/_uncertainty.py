@@ -23,6 +23,14 @@ ADEQUATE_TAIL_PROBABILITY = 0.01
 """A fit is adequate when at least 1 % of the noise draws give a misfit as large as its own."""
 
 
+def tail_probability_text(quality: dict[str, Any]) -> str:
+    """The tail probability of a ``fit_quality``, ``"< 0.005"`` where no noise draw was
+    as large as the misfit (the draws resolve it no further), else ``"0.03"``."""
+    p = quality["tail_probability"]
+    bound = quality.get("tail_probability_is_bound")
+    return f"< {p:.2g}" if bound else f"{p:.2g}"
+
+
 @dataclasses.dataclass
 class Uncertainty:
     """What :func:`uncertainty` returns. Parameters are named as in
@@ -63,8 +71,10 @@ class Uncertainty:
     fit_quality: dict[str, Any] | None = None
     """The misfit against what noise alone gives at the fitted model: ``misfit``,
     ``expected_misfit_from_noise`` (mean over the noise draws), their ``ratio``,
-    ``tail_probability`` (the share of draws at least as large, ``(k + 1) / (n + 1)``)
-    and ``draws``; ``None`` where there were no draws."""
+    ``tail_probability`` (the share of draws at least as large, ``(k + 1) / (n + 1)``),
+    ``tail_probability_is_bound`` (no draw was as large: the probability is at most
+    ``1 / (n + 1)``, printed as ``< 1/(n + 1)``, :func:`tail_probability_text`) and
+    ``draws``; ``None`` where there were no draws."""
     error: str | None = None
     """Why some of the above could not be computed (``None`` when all was)."""
 
@@ -207,11 +217,14 @@ def _uncertainty(
     quality = None
     if rss_noise > 1e-30:
         rss = np.sum(draws**2, axis=1)
+        k = int(np.sum(rss >= float(r @ r)))
         quality = {
             "misfit": 0.5 * float(r @ r),
             "expected_misfit_from_noise": 0.5 * rss_noise,
             "ratio": float(r @ r) / rss_noise,
-            "tail_probability": float((np.sum(rss >= float(r @ r)) + 1) / (n_draws + 1)),
+            "tail_probability": float((k + 1) / (n_draws + 1)),
+            # No draw as large: the draws resolve the probability no further than this.
+            "tail_probability_is_bound": k == 0,
             "draws": n_draws,
         }
         inflation = max(1.0, float(r @ r) / rss_noise)

@@ -445,7 +445,9 @@ def _validate(
             "time must be strictly increasing"
         )
     med = float(np.median(dt))
-    tol = _UNIFORM_REL * med + _UNIFORM_ABS_S
+    # Plus the float64 rounding of the stamps themselves: two ulps of the largest |t|
+    # (1.2e-7 s per step at Unix epoch seconds, t ~ 1e9 s).
+    tol = _UNIFORM_REL * med + _UNIFORM_ABS_S + 2 * float(np.spacing(np.abs(t).max()))
     # A gap in the time stamps is a whole number k of steps, to within k tolerances.
     steps = np.maximum(np.rint(dt / med), 1.0)
     off = np.flatnonzero(np.abs(dt - steps * med) > steps * tol)
@@ -455,7 +457,7 @@ def _validate(
             raise UserError(
                 f"{where(i, 0)}: time step {dt[i - 1]:.9g} s differs from the median step "
                 f"{med:.9g} s; samples must be uniformly spaced "
-                f"(|dt - median dt| <= 1e-6 * median dt + 1e-9 s)"
+                f"(|dt - median dt| <= 1e-6 * median dt + 1e-9 s + 2 ulp of |t|)"
             )
         raise UserError(
             f"{where(i, 0)}: time step {dt[i - 1]:.9g} s is not a whole number of median "
