@@ -34,7 +34,7 @@ import numpy as np
 
 from .._errors import UserError
 from .._io import Fields, read_json, strict, write_json_atomic
-from ..parameters import AXES, GROUPS
+from ..parameters import AXES, GOES8, ParameterSet
 from ._options import FitOptions
 from ._problem import FitProblem
 
@@ -144,7 +144,9 @@ class Checkpoint:
         return mine[-1], previous
 
     @classmethod
-    def read(cls, out_dir: Path, expected_identity: dict[str, Any]) -> Checkpoint | None:
+    def read(
+        cls, out_dir: Path, expected_identity: dict[str, Any], pset: ParameterSet = GOES8
+    ) -> Checkpoint | None:
         """The checkpoint in ``out_dir``, or ``None`` if there is none.
 
         **Raises:** [`identify.UserError`][] naming the file and the field for a
@@ -155,10 +157,17 @@ class Checkpoint:
         if not path.exists():
             return None
         data = read_json(path, "checkpoint")
-        return cls.from_json(data, expected_identity, source=path)
+        return cls.from_json(data, expected_identity, source=path, pset=pset)
 
     @classmethod
-    def from_json(cls, data: Any, expected_identity: dict[str, Any], *, source) -> Checkpoint:
+    def from_json(
+        cls,
+        data: Any,
+        expected_identity: dict[str, Any],
+        *,
+        source,
+        pset: ParameterSet = GOES8,
+    ) -> Checkpoint:
         """The checkpoint of the parsed JSON `data` (from the file `source`), checked as
         :meth:`read` says."""
         F = Fields(source, "checkpoint")
@@ -185,7 +194,11 @@ class Checkpoint:
                 field="identity",
             )
         digest = F.string(data, "sha256")
-        if digest != content_digest({k: v for k, v in data.items() if k != "sha256"}):
+        try:
+            expected = content_digest({k: v for k, v in data.items() if k != "sha256"})
+        except (TypeError, ValueError):  # not JSON (a document built in memory)
+            expected = None
+        if digest != expected:
             raise F.fail(
                 "sha256",
                 "the SHA-256 of the checkpoint's content",
@@ -195,7 +208,7 @@ class Checkpoint:
         extra = sorted(set(data) - fields - {"schema", "sha256"})
         if extra:
             raise F.fail(extra[0], "no such field in a checkpoint", hint=hint)
-        return cls(**_checked(F, data, expected_identity))
+        return cls(**_checked(F, data, expected_identity, pset))
 
 
 def content_digest(doc: dict[str, Any]) -> str:
@@ -205,9 +218,12 @@ def content_digest(doc: dict[str, Any]) -> str:
     return hashlib.sha256(text.encode()).hexdigest()
 
 
-def _checked(F: Fields, data: dict[str, Any], ident: dict[str, Any]) -> dict[str, Any]:
-    """The fields of a checkpoint, each checked against what the fit of `ident` can have
-    written (types, shapes, ranges, and the saved state's agreement with itself)."""
+def _checked(
+    F: Fields, data: dict[str, Any], ident: dict[str, Any], pset: ParameterSet = GOES8
+) -> dict[str, Any]:
+    """The fields of a checkpoint, each checked against what the fit of `ident` (with the
+    parameter set `pset`) can have written (types, shapes, ranges, and the saved state's
+    agreement with itself)."""
     n = len(ident["free"])
     stages = ["start"] + (["warm"] if ident.get("warm_start") else []) + ["main"]
     stage = F.string(data, "stage", choices=stages)
@@ -218,8 +234,8 @@ def _checked(F: Fields, data: dict[str, Any], ident: dict[str, Any]) -> dict[str
     best_u = F.array(data, "best_u", shape=(n,), lo=-MAX_U, hi=MAX_U)
     best_objective = F.number(data, "best_objective", lo=0, nullable=True)
     initial_misfit = F.number(data, "initial_misfit", lo=0)
-    best_parameters = _nested(F, F.mapping(data, "best_parameters"), "best_parameters")
-    history = _history(F, data, stages)
+    best_parameters = _nested(F, F.mapping(data, "best_parameters"), "best_parameters", pset)
+    history = _history(F, data, stages, ident)
     global_enabled = bool(ident.get("global_search", [False])[0])
     glob = _global_report(F, data, required=global_enabled)
     warm = F.mapping(data, "warm_start", nullable=True)
@@ -234,10 +250,19 @@ def _checked(F: Fields, data: dict[str, Any], ident: dict[str, Any]) -> dict[str
             lo=0,
             nullable=True,
         )
-        _nested(F, F.mapping(warm, "parameters", "warm_start.parameters"), "warm_start.parameters")
+        _nested(
+            F, F.mapping(warm, "parameters", "warm_start.parameters"), "warm_start.parameters", pset
+        )
     if stage == "main" and "warm" in stages and warm is None:
         raise F.fail("warm_start", "the warm stage's report (the main stage follows it)", None)
     optimiser = _optimiser(F, data, stage, n, ident.get("method"))
+    if ident.get("method") == "lm":
+        nu = _damping_path(F, history)
+        if nu is not None and "nu" in optimiser and stage != "start" and iteration > 0:
+            if abs(optimiser["nu"] - nu) > 1e-9 * nu:
+                raise F.fail(
+                    "optimiser.nu", f"{nu:g}, as the history's steps give", optimiser["nu"]
+                )
     stop_reason = F.string(data, "stop_reason", nullable=True)
     if stop_reason is not None and (stage == "start" or len(stop_reason) > 500):
         raise F.fail("stop_reason", "null at stage 'start', else a short text", stop_reason)
@@ -270,14 +295,15 @@ def _checked(F: Fields, data: dict[str, Any], ident: dict[str, Any]) -> dict[str
     )
 
 
-def _nested(F: Fields, d: dict, field: str) -> dict:
-    for g in GROUPS:
+def _nested(F: Fields, d: dict, field: str, pset: ParameterSet = GOES8) -> dict:
+    for g in pset.coefficient_groups:
         F.array(d, g, f"{field}.{g}", shape=(len(AXES),))
-    F.number(d, "f_T1_hz", f"{field}.f_T1_hz", lo=0, lo_open=True)
+    for g in pset.frequencies:
+        F.number(d, g, f"{field}.{g}", lo=0, lo_open=True)
     return d
 
 
-def _history(F: Fields, data: dict, stages: list[str]) -> list[dict]:
+def _history(F: Fields, data: dict, stages: list[str], ident: dict[str, Any]) -> list[dict]:
     history = F.get(data, "history", "history")
     if not isinstance(history, list) or len(history) > MAX_HISTORY:
         raise F.fail("history", f"a list of at most {MAX_HISTORY} entries", history)
@@ -292,9 +318,44 @@ def _history(F: Fields, data: dict, stages: list[str]) -> list[dict]:
         F.string(h, "note", f"{where}.note")
         F.string(h, "stage", f"{where}.stage", choices=stages[1:])
         F.string(h, "model", f"{where}.model", choices=("nonlinear", "linear", "frozen"))
+        model = {"warm": "linear", "main": ident.get("model")}[h["stage"]]
+        if h["model"] != model:
+            raise F.fail(f"{where}.model", f"{model!r} in the {h['stage']} stage", h["model"])
         if "mu" in h:
-            F.number(h, "mu", f"{where}.mu", lo=0, lo_open=True)
+            F.number(h, "mu", f"{where}.mu", lo=0, lo_open=True, hi=1e300)
     return history
+
+
+def _damping_path(F: Fields, history: list[dict]) -> float | None:
+    """Check that the damping of a stage's LM iterations follows the update rule of
+    :func:`identify.fit._lm.lm_update`: an accepted step scales ``mu`` by a factor in
+    [1/3, 2) and resets ``nu`` to 2; a rejected one scales ``mu`` by ``nu`` and doubles
+    it. So no checkpoint reaches the damping limit (a stop) without the rejections that
+    lead there. Returns the ``nu`` the rule gives after the last entry (``None``: no
+    entry with a damping)."""
+    nu, prev = None, None
+    for k, h in enumerate(history):
+        if h["iteration"] == 0 or "mu" not in h:
+            nu, prev = 2.0, None  # a stage starts with nu = 2
+            continue
+        if nu is None:
+            continue
+        if prev is not None and prev["stage"] == h["stage"]:
+            ratio = h["mu"] / prev["mu"]
+            if h["accepted"]:
+                ok = (1 / 3) * (1 - 1e-9) <= ratio <= 2 * (1 + 1e-9)
+            else:
+                ok = abs(ratio - nu) <= 1e-9 * nu
+            if not ok:
+                raise F.fail(
+                    f"history[{k}].mu",
+                    "the previous damping times a factor in [1/3, 2] after an accepted "
+                    f"step, or times nu = {nu:g} after a rejected one",
+                    h["mu"],
+                )
+        nu = 2.0 if h["accepted"] else 2.0 * nu
+        prev = h
+    return nu
 
 
 def _global_report(F: Fields, data: dict, *, required: bool) -> dict | None:

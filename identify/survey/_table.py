@@ -4,17 +4,11 @@ after every record so that an interrupted survey loses nothing it finished."""
 
 from __future__ import annotations
 
-import csv
-import io
-import json
 import math
 from pathlib import Path
 from typing import Any
 
-from flexjax import write_text_atomic
-
-from .._errors import UserError
-from .._io import write_json_atomic
+from .._io import Fields, read_json, write_csv_atomic, write_json_atomic
 from ..parameters import NAMES
 
 SCHEMA = "identify.survey/1"
@@ -58,12 +52,7 @@ def write_table(out_dir: Path, rows: list[dict[str, Any]], meta: dict[str, Any])
     record); returns the paths."""
     out_dir = Path(out_dir)
     rows = sorted(rows, key=lambda r: (_angle(r), r["record"]))
-    buf = io.StringIO()
-    w = csv.DictWriter(buf, fieldnames=COLUMNS, extrasaction="ignore", lineterminator="\n")
-    w.writeheader()
-    for r in rows:
-        w.writerow({c: _cell(r.get(c)) for c in COLUMNS})
-    write_text_atomic(out_dir / "survey.csv", buf.getvalue())
+    write_csv_atomic(out_dir / "survey.csv", COLUMNS, rows)
     doc = {
         "schema": SCHEMA,
         **meta,
@@ -77,42 +66,52 @@ def write_table(out_dir: Path, rows: list[dict[str, Any]], meta: dict[str, Any])
     return [out_dir / "survey.csv", out_dir / "survey.json"]
 
 
-def read_rows(out_dir: Path) -> list[dict[str, Any]]:
-    """The rows of ``survey.json`` in `out_dir` (none if there is no file).
+_BOOLEAN = {"adequate", "converged", "resumed", "reused", *(f"{n}_identifiable" for n in NAMES)}
+_TEXT = {"record", "stop_reason", "worker", "finished_utc", "fit_dir", "error", "key", "status"}
 
-    **Raises:** [`identify.UserError`][] naming the file when it is not a survey table.
+
+def read_rows(out_dir: Path) -> list[dict[str, Any]]:
+    """The rows of ``survey.json`` in `out_dir` (none if there is no file), each checked:
+    ``record`` a text, ``status`` ``ok`` or ``failed``, and every other column of
+    :data:`COLUMNS` a number, a truth value or a text as it is written (or ``null``).
+
+    **Raises:** [`identify.UserError`][] naming the file and the field when it is not a
+    survey table.
     """
     p = Path(out_dir) / "survey.json"
     if not p.exists():
         return []
-    try:
-        doc = json.loads(p.read_text())
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
-        raise UserError(f"{p}: not readable as JSON ({e}); move it away to start afresh") from None
-    if (
-        not isinstance(doc, dict)
-        or doc.get("schema") != SCHEMA
-        or not isinstance(doc.get("rows"), list)
-    ):
-        raise UserError(
-            f"{p}: field 'schema': expected {SCHEMA!r} with a list of 'rows'",
-            source=str(p),
-            field="schema",
-        )
-    return doc["rows"]
+    hint = "move it away to start afresh"
+    doc = read_json(p, "survey table")
+    F = Fields(p, "survey table")
+    if not isinstance(doc, dict) or doc.get("schema") != SCHEMA:
+        got = doc.get("schema") if isinstance(doc, dict) else doc
+        raise F.fail("schema", repr(SCHEMA), got, hint)
+    rows = F.get(doc, "rows", "rows")
+    if not isinstance(rows, list):
+        raise F.fail("rows", "a list of rows", rows, hint)
+    for k, row in enumerate(rows):
+        where = f"rows[{k}]"
+        if not isinstance(row, dict):
+            raise F.fail(where, "an object", row, hint)
+        F.string(row, "record", f"{where}.record")
+        F.string(row, "status", f"{where}.status", choices=("ok", "failed"))
+        for c, v in row.items():
+            if v is None or c in ("record", "status"):
+                continue
+            field = f"{where}.{c}"
+            if c in _BOOLEAN:
+                F.boolean(row, c, field)
+            elif c in _TEXT:
+                F.string(row, c, field)
+            elif c in COLUMNS:
+                F.check_number(v, field)
+    return rows
 
 
 def _angle(row) -> float:
     t = row.get("theta_deg")
     return t if isinstance(t, int | float) and math.isfinite(t) else math.inf
-
-
-def _cell(v):
-    if v is None:
-        return ""
-    if isinstance(v, float):
-        return repr(v) if math.isfinite(v) else ""
-    return v
 
 
 def load_table(path) -> list[dict[str, Any]]:
