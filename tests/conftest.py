@@ -10,14 +10,14 @@ from pathlib import Path
 
 import pytest
 
+from flexjax.xla import apply_xla_workarounds
+
+apply_xla_workarounds()  # before the first computation
+
 _TESTS = Path(__file__).resolve().parent
 for p in (_TESTS, _TESTS.parent):  # ``helpers`` and ``tests.reference``
     if str(p) not in sys.path:
         sys.path.insert(0, str(p))
-
-from flexjax.xla import apply_xla_workarounds
-
-apply_xla_workarounds()
 
 import jax  # noqa: E402
 

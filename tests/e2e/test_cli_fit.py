@@ -8,8 +8,8 @@ import signal
 import subprocess
 
 import pytest
-from helpers import ROOT
-from helpers import EXE, run_identify as _run
+from helpers import EXE, ROOT
+from helpers import run_identify as _run
 
 from identify.parameters import NAMES
 from identify.records import read_record

@@ -5,6 +5,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from helpers import array_parameters
 from scipy.integrate import cumulative_simpson
 from scipy.spatial.transform import Rotation
 
@@ -117,14 +118,11 @@ def test_extended_response_refuses_a_short_window():
 def test_extended_response_derivative_against_central_differences(responses):
     """The jvp of the extended response in one parameter (the T1 frequency, through the
     window's forward mode and the linear path) against central differences."""
-    sc = responses[0]
-    from identify.parameters import parameter_space
-
-    space = parameter_space(sc, ("f_T1_hz",))
+    spacecraft = array_parameters(responses[0], ("f_T1_hz",))
 
     def f(u):
         return fj.extended_response(
-            space.spacecraft(u), 0.0, duration_s=40.0, fs_hz=FS, window_s=WINDOW
+            spacecraft(u), 0.0, duration_s=40.0, fs_hz=FS, window_s=WINDOW
         ).attitude_urad
 
     f = jax.jit(f)
@@ -136,33 +134,3 @@ def test_extended_response_derivative_against_central_differences(responses):
     rel = np.abs(tangent - fd).max() / np.abs(fd).max()
     print(f"jvp against central differences: {rel:.2e}")
     assert rel < 1e-3, rel
-
-
-def test_fit_uses_the_extension_only_beyond_its_window():
-    """``FitOptions.nonlinear_window_s`` reaches the objective, which extends only a
-    nonlinear model longer than the window; a window too short for the correction is
-    refused with the field's name."""
-    import dataclasses
-
-    from identify import UserError
-    from identify.fit import FitOptions
-    from identify.objective import Objective
-
-    with pytest.raises(UserError, match="nonlinear_window_s"):
-        FitOptions(theta_deg=0.0, nonlinear_window_s=5.0)
-    assert FitOptions(theta_deg=0.0).nonlinear_window_s == 20.0
-    fields = {f.name: None for f in dataclasses.fields(Objective)}
-    fields.update(model="nonlinear", duration_s=600.0, fs_hz=100.0, nonlinear_window_s=90.0)
-    assert Objective(**fields).extended
-    assert not Objective(**{**fields, "duration_s": 80.0}).extended
-    assert not Objective(**{**fields, "nonlinear_window_s": None}).extended
-    assert not Objective(**{**fields, "model": "linear"}).extended
-
-
-def test_simulate_record_refuses_the_extension_from_rest():
-    from identify import UserError
-    from identify.synthesis import simulate_record
-
-    sc = fj.load_spacecraft("identify/data/goes8.toml")
-    with pytest.raises(UserError, match="--start steady"):
-        simulate_record(sc, 0.0, duration_s=600.0, fs_hz=FS, start="rest", nonlinear_window_s=90.0)

@@ -1,9 +1,7 @@
 """System level (Section 2): unconstrained modes, inertance and modal gains, stored
-angular momentum; and the `identify fem` command end to end."""
+angular momentum."""
 
-import argparse
 import dataclasses
-import json
 import tomllib
 from pathlib import Path
 
@@ -13,7 +11,6 @@ import pytest
 
 import flexjax as fj
 from flexjax import fem
-from identify.commands import fem as fem_cmd
 
 CTS_INPUT = Path(__file__).parents[2] / "identify" / "data" / "cts_like_array.toml"
 
@@ -84,37 +81,6 @@ def test_stored_angular_momentum_limits(result):
     assert np.any(np.abs(fm[(fm > 1e-2) & (fm < 100)][: len(fu)] - fu) > 1e-6)
 
 
-def test_identify_fem_end_to_end(tmp_path, capsys):
-    out, png = tmp_path / "cts.toml", tmp_path / "modes.png"
-    ap = argparse.ArgumentParser()
-    fem_cmd.register(ap.add_subparsers())
-    src = tmp_path / "in.toml"
-    text = CTS_INPUT.read_text()
-    src.write_text(
-        text.replace("n_along = 20", "n_along = 8").replace("n_across = 4", "n_across = 2")
-    )
-    args = ap.parse_args(["fem", str(src), "--modes", "4", "--out", str(out), "--plot", str(png)])
-    assert args.func(args) == 0
-    summary = json.loads(capsys.readouterr().out)
-    craft = tomllib.loads(out.read_text())
-    assert png.stat().st_size > 1000
-    assert [a["name"] for a in craft["appendages"]] == ["array_north", "array_south"]
-    n, s = craft["appendages"]
-    assert n["joint"] == s["joint"] == "revolute" and n["axis"] == [0.0, 1.0, 0.0]
-    assert (
-        len(n["modes"]) == 4
-        and n["modes"][0]["frequency_hz"] == summary["component"]["frequency_hz"][0]
-    )
-    # the south array is the north one turned about x: y and z components change sign
-    np.testing.assert_allclose(s["r_c_m"], np.array(n["r_c_m"]) * [1, -1, -1])
-    np.testing.assert_allclose(s["modes"][1]["h"], np.array(n["modes"][1]["h"]) * [1, -1, -1])
-    # Bad input names the file and the field.
-    src.write_text(text.replace("tension_n = 20.0", "tension_n = -1.0"))
-    args = ap.parse_args(["fem", str(src), "--out", str(out)])
-    with pytest.raises(fem_cmd.UserError, match="array.tension_n"):
-        args.func(args)
-
-
 def _fem_error(tmp_path, text, *fragments):
     src = tmp_path / "in.toml"
     src.write_text(text)
@@ -155,7 +121,7 @@ def test_fem_input_refuses_unknown_keys_with_the_nearest_name(tmp_path):
     )
 
 
-def test_fem_input_bundled_file_and_the_command_reports_schema_errors(tmp_path):
+def test_fem_input_bundled_file():
     inp = fem.load_cts_input(CTS_INPUT)
     assert inp.name == "CTS-like" and [a["name"] for a in inp.arrays] == [
         "array_north",
@@ -165,11 +131,3 @@ def test_fem_input_bundled_file_and_the_command_reports_schema_errors(tmp_path):
     np.testing.assert_array_equal(inp.bus["wheel"], [0.0, -20.0, 0.0])
     from_dict = fem.cts_input_from_dict(tomllib.loads(CTS_INPUT.read_text()))
     assert from_dict.source == "<fem input>" and from_dict.array == inp.array
-    src = tmp_path / "in.toml"
-    src.write_text(CTS_INPUT.read_text().replace("[bus]", "[buss]"))
-    ap = argparse.ArgumentParser()
-    fem_cmd.register(ap.add_subparsers())
-    args = ap.parse_args(["fem", str(src), "--out", str(tmp_path / "out.toml")])
-    with pytest.raises(fem_cmd.UserError, match=r"field 'buss': unknown key; did you mean 'bus'\?"):
-        args.func(args)
-    assert not (tmp_path / "out.toml").exists()

@@ -9,10 +9,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from helpers import array_parameters, goes8
 
 import flexjax as fj
-from identify.parameters import parameter_space
-from identify.spacecraft import load_model
 
 DURATION = 4.0
 """Three motor steps (0, 1.69, 3.38 s), one of them on a sample (1.69 s)."""
@@ -25,12 +24,11 @@ EVERY = 5
 
 @pytest.fixture(scope="module")
 def problem():
-    sc = load_model("nominal", 0.0)
-    space = parameter_space(sc, FREE)
+    spacecraft = array_parameters(goes8(theta_deg=0.0), FREE)
 
     def attitude(u, config=None, adjoint=None):
         return fj.simulate(
-            space.spacecraft(u),
+            spacecraft(u),
             0.0,
             duration_s=DURATION,
             fs_hz=100.0,
@@ -94,7 +92,7 @@ def test_replay_gradient_does_not_depend_on_the_checkpoints(problem, replay_grad
 
 
 def test_replay_adjoint_refuses_a_phase_derivative():
-    sc = load_model("nominal", 0.0)
+    sc = goes8(theta_deg=0.0)
 
     def f(phase):
         return fj.simulate(
@@ -112,7 +110,7 @@ def test_replay_adjoint_refuses_a_phase_derivative():
 
 
 def test_replay_adjoint_only_for_kvaerno5chord():
-    sc = load_model("nominal", 0.0)
+    sc = goes8(theta_deg=0.0)
     with pytest.raises(ValueError, match="kvaerno5chord"):
         fj.simulate(
             sc,
@@ -124,41 +122,3 @@ def test_replay_adjoint_only_for_kvaerno5chord():
         )
     with pytest.raises(ValueError, match="checkpoint_every"):
         fj.ReplayAdjoint(checkpoint_every=0)
-
-
-@pytest.mark.slow
-def test_objective_gradient_in_reverse_mode_matches_forward_mode():
-    # identify's optax steppers and sweeps take the nonlinear model's gradient in reverse
-    # mode (ReplayAdjoint) now; the forward tangents are the reference.
-    from helpers import goes8
-    from helpers import linear_record as _linear_record
-
-    from identify.fit import FitOptions, GlobalSearch, build_problem
-    from identify.loss import LossSettings
-    from identify.objective import value_and_grad
-
-    sc = goes8(variant="table5", theta_deg=0.0)
-    _, rec = _linear_record(sc, 0.0, 10.24, 50.0, 0.0, seed=1)
-    opts = FitOptions(
-        theta_deg=0.0,
-        free=FREE,
-        model="nonlinear",
-        loss="welch",
-        global_search=GlobalSearch(enabled=False),
-    )
-    obj = build_problem(rec, sc, opts, settings=LossSettings(nperseg=256)).objective
-
-    def make_f(forward_mode):
-        def f(u):
-            r, ok = obj.data_residuals(u, forward_mode=forward_mode)
-            return 0.5 * jnp.sum(r**2)
-
-        return f
-
-    u = jnp.asarray([0.05, -0.05, 0.02])
-    value, reverse = jax.jit(value_and_grad(obj, make_f))(u)
-    forward = jax.jit(jax.jacfwd(make_f(True)))(u)
-    err = float(jnp.abs(reverse - forward).max() / jnp.abs(forward).max())
-    print("objective gradient, reverse against forward:", err, np.asarray(reverse))
-    assert np.isfinite(float(value))
-    assert err < 1e-6, err

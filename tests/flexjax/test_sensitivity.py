@@ -7,10 +7,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from helpers import array_parameters, goes8
 
 import flexjax as fj
-from identify.parameters import parameter_space
-from identify.spacecraft import load_model
 
 DURATION = 12.0
 FREE = ("alpha_T1.y", "h_T1.y", "f_T1_hz")
@@ -20,13 +19,12 @@ FREE = ("alpha_T1.y", "h_T1.y", "f_T1_hz")
 
 @pytest.fixture(scope="module")
 def jacobians():
-    sc = load_model("nominal", 0.0)
-    space = parameter_space(sc, FREE)
+    spacecraft = array_parameters(goes8(theta_deg=0.0), FREE)
     u0 = jnp.zeros(len(FREE))
 
     def attitude(u, config=None, adjoint=None):
         return fj.simulate(
-            space.spacecraft(u),
+            spacecraft(u),
             0.0,
             duration_s=DURATION,
             fs_hz=100.0,
@@ -66,7 +64,7 @@ def test_stage_sensitivities_leave_the_simulation_unchanged(jacobians):
 
 
 def test_stage_sensitivities_refuse_a_phase_tangent():
-    sc = load_model("nominal", 0.0)
+    sc = goes8(theta_deg=0.0)
 
     def f(phase):
         return fj.simulate(
@@ -84,7 +82,7 @@ def test_stage_sensitivities_refuse_a_phase_tangent():
 
 
 def test_stage_sensitivities_only_for_kvaerno5chord():
-    sc = load_model("nominal", 0.0)
+    sc = goes8(theta_deg=0.0)
     with pytest.raises(ValueError, match="kvaerno5chord"):
         fj.simulate(
             sc,
