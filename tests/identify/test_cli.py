@@ -1,14 +1,12 @@
-"""End to end: the installed ``identify`` command, its JSON, its records and its errors."""
+"""The ``identify`` command line in process (``identify.cli.main``): its JSON, its records
+and its errors (the console script itself: tests/e2e/test_console_script.py)."""
 
 import json
-import shutil
-import subprocess
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
-from helpers import EXE, ROOT, TABLE4_PRESENT, run_identify as _run
+from helpers import TABLE4_PRESENT
+from helpers import cli as _run
 
 from identify.records import read_record
 

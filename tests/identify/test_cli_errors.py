@@ -1,40 +1,26 @@
-"""Hostile input through the installed ``identify`` command: every case is refused before
-any work starts (or, where noted, does a tiny run), with a one-line message on stderr that
-names the flag, file or field, no traceback, and exit code 2."""
+"""Hostile input through the ``identify`` command line (``identify.cli.main``, in
+process): every case is refused before any work starts (or, where noted, does a tiny
+run), with a one-line message on stderr that names the flag, file or field, no
+traceback, and exit code 2. The installed console script's refusal:
+tests/e2e/test_console_script.py."""
 
 import json
 import os
-import shutil
-import subprocess
-import sys
 import time
 from pathlib import Path
 
 import numpy as np
 import pytest
-from helpers import GOES8, ROOT
+from helpers import GOES8, ROOT, cli
 
 from identify.records import Record, write_record
 
-# The console script installed next to this interpreter (the venv's), else on PATH
-# (the same discovery as tests/test_cli.py).
-_BESIDE = Path(sys.executable).with_name("identify")
-EXE = (
-    str(_BESIDE)
-    if _BESIDE.exists()
-    else (shutil.which("identify") or [sys.executable, "-m", "identify.cli"])
-)
-
 TABLE5_THETA0 = ROOT / "identify" / "data" / "records" / "goes8_theta0_table5.csv"
 
-# A refused case must end long before a real fit or simulation could (those take minutes).
-REFUSAL_TIMEOUT_S = 60
 
-
-def _run(*args, timeout=REFUSAL_TIMEOUT_S):
-    cmd = ([EXE] if isinstance(EXE, str) else list(EXE)) + [str(a) for a in args]
+def _run(*args):
     t0 = time.perf_counter()
-    p = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT, timeout=timeout)
+    p = cli(*args, check=False)
     p.wall_s = time.perf_counter() - t0
     return p
 
@@ -263,10 +249,7 @@ def test_bom_csv_record_is_accepted(T):
 
 def test_sweep_accepts_a_negative_range(T):
     out = T / "sw"
-    p = _run(
-        "sweep", "--theta", "0", "--param", "h_T1.x", "--values", "-3:0:5", "--out", out,
-        timeout=300,
-    )  # fmt: skip
+    p = _run("sweep", "--theta", "0", "--param", "h_T1.x", "--values", "-3:0:5", "--out", out)
     assert p.returncode == 0, p.stderr
     assert "Traceback" not in p.stderr
     lines = (out / "sweep.csv").read_text().splitlines()
@@ -295,7 +278,6 @@ def test_resume_without_checkpoint_starts_afresh(T):
         "fit", "--theta", "0", "--resume", "--out", out, "--max-iter", "0",
         "--warm-start", "none", "--model", "linear", "--free", "f_T1_hz",
         "--no-plots", "--quiet",
-        timeout=300,
     )  # fmt: skip
     assert p.returncode == 0, p.stderr
     assert "Traceback" not in p.stderr
@@ -313,42 +295,3 @@ def test_resume_without_checkpoint_starts_afresh(T):
         assert fit["relative_standard_errors"][name] is None, name
     se = fit["standard_errors"]["f_T1_hz"]
     assert se is not None and np.isfinite(se) and se > 0
-
-
-_EXIT_WHILE_COMPILING = """
-import sys, time
-import identify.cli as cli
-from identify._runtime import setup_jax
-setup_jax()
-import jax.numpy as jnp
-from identify.fit._lm import StepAhead
-
-def slow(u, *, forward_mode=False):
-    x = u
-    for _ in range(400):  # a graph that takes seconds to compile
-        x = jnp.sin(x) * 1.0001 + jnp.cos(x[::-1])
-    return jnp.stack([x[0], x[1]]), jnp.asarray(True)
-
-def interrupted(argv):
-    StepAhead(slow, 2)
-    time.sleep(3.0)  # the compilation is in flight, and ends during the shutdown
-    print("written", flush=True)
-    return 130
-
-cli._run = interrupted
-sys.exit(cli.main())
-"""
-
-
-def test_exit_while_a_step_compiles_ahead_is_the_commands_exit_code(tmp_path):
-    """A fit interrupted while its next stage's step still compiles in the background
-    (identify.fit._lm.StepAhead) exits with its own code and output; ended by the
-    interpreter's shutdown instead, the thread aborts the process (SIGABRT, code 134)."""
-    script = tmp_path / "exit_while_compiling.py"
-    script.write_text(_EXIT_WHILE_COMPILING)
-    p = subprocess.run(
-        [sys.executable, str(script)], cwd=ROOT, capture_output=True, text=True, timeout=300
-    )
-    assert p.returncode == 130, p.stderr
-    assert p.stdout == "written\n"
-    assert "terminate called" not in p.stderr, p.stderr

@@ -117,9 +117,15 @@ def test_raw_ads_record_compares_raw_to_raw(rec):
     assert float(loss(attitude(0.9), rs, FS, s)) < 1e-3
     # comparing the true attitude to the raw record directly would not
     assert float(loss(attitude(0.9), raw, FS, s)) > 1.0
-    y = prepare_model_output(jnp.asarray(rec), "raw-ads", FS)
+    y = np.asarray(prepare_model_output(jnp.asarray(rec), "raw-ads", FS))
     assert y.shape == rec.shape
-    assert prepare_model_output(rec, "corrected", FS) is not None
+    # the trend is removed before the ADS (degree 2): another drift, the same output
+    t = np.arange(rec.shape[0]) / FS
+    drift = np.outer(3.0 - 0.5 * t + 2e-3 * t**2, [1.0, 1.0, -1.0])
+    y2 = np.asarray(prepare_model_output(jnp.asarray(rec + drift), "raw-ads", FS))
+    np.testing.assert_allclose(y2, y, rtol=0, atol=1e-9 * np.abs(y).max())
+    # a corrected record: the model output is compared as it is
+    np.testing.assert_array_equal(np.asarray(prepare_model_output(rec, "corrected", FS)), rec)
     with pytest.raises(UserError, match="unknown sensor"):
         prepare_model_output(rec, "ads", FS)
 
