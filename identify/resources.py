@@ -39,6 +39,20 @@ def simulation_bytes(n_samples: int, n_state: int, n_tangents: int = 0) -> int:
     return int(n_samples * per_sample * (1 + n_tangents)) + (300 << 20)
 
 
+FIT_PROCESS_BYTES = 600 << 20
+"""Memory [bytes] a fit process holds beyond its simulation's arrays: JAX's runtime, the
+compiled programs of the warm, global and main stages and their work buffers. The peak
+resident memory of ``identify fit --theta 0`` (GNU time's maximum resident set size) is
+about twice :func:`simulation_bytes` of its simulation; this is the difference, rounded
+up."""
+
+
+def fit_bytes(n_samples: int, n_state: int, n_free: int) -> int:
+    """Estimated peak memory [bytes] of one fit process: its simulation with ``n_free``
+    tangents (:func:`simulation_bytes`) and :data:`FIT_PROCESS_BYTES`."""
+    return simulation_bytes(n_samples, n_state, n_free) + FIT_PROCESS_BYTES
+
+
 def check_memory(estimate_bytes: int, what: str, *, limit_gb: float | None, hint: str) -> None:
     """Refuse ``what`` when its estimate exceeds ``limit_gb`` (default: 80 % of the memory
     available now).

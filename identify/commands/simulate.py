@@ -34,14 +34,17 @@ def register(subparsers) -> None:
 
 
 def run(args) -> int:
+    from identify.resources import solver_steps
     from identify.synthesis import simulate_record
 
     settings = _args.simulation_settings(args)
     sc = _args.model_from_args(args, args.theta)
+    integrated = min(args.duration, args.nonlinear_window or args.duration)
     print(
         f"simulating {args.duration:g} s at theta = {args.theta:g} deg ({args.params}, "
         f"{', '.join(f'{a.name} {a.n_modes} modes' for a in sc.appendages)}, {args.solver}, "
-        f"start {args.start}) ...",
+        f"start {args.start}; about {solver_steps(sc, integrated, args.rtol):.2g} solver "
+        "steps) ...",
         file=sys.stderr,
     )
     rec, sim, wall = simulate_record(sc, args.theta, start=args.start, **settings)
