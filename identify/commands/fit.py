@@ -171,8 +171,8 @@ def check_fit_memory(raw, args, opts: FitOptions, *, share: int = 1, label: str 
     from identify.resources import (
         available_memory_bytes,
         check_memory,
+        fit_bytes,
         global_search_bytes,
-        simulation_bytes,
     )
     from identify.spacecraft import load_model
     from identify.synthesis import state_size
@@ -193,9 +193,7 @@ def check_fit_memory(raw, args, opts: FitOptions, *, share: int = 1, label: str 
     n_samples = int(duration * args.fs_model) + 1
     where = f"{label}: " if label else ""
     check_memory(
-        simulation_bytes(
-            n_samples, state_size(load_model(args.params, raw.theta_deg)), len(opts.free)
-        ),
+        fit_bytes(n_samples, state_size(load_model(args.params, raw.theta_deg)), len(opts.free)),
         f"{where}fitting {duration:g} s at {args.fs_model:g} Hz with {len(opts.free)} free "
         "parameters" + (f" ({share} fits at once)" if share > 1 else ""),
         limit_gb=limit,
