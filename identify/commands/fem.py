@@ -19,6 +19,7 @@ import json
 from pathlib import Path
 
 from identify._errors import UserError
+from identify.commands._args import in_range
 
 
 def register(subparsers) -> None:
@@ -32,9 +33,9 @@ def register(subparsers) -> None:
     )
     p.add_argument(
         "--modes",
-        type=int,
+        type=in_range(1, 100, kind=int),
         default=None,
-        help="modes to keep per array (default: [modal].default_modes)",
+        help="modes to keep per array, 1 to 100 (default: [modal].default_modes)",
     )
     p.add_argument("--out", required=True, help="spacecraft file to write (TOML, GOES-8 schema)")
     p.add_argument("--plot", default=None, help="write a PNG of the mode shapes")

@@ -8,7 +8,7 @@ import sys
 import numpy as np
 
 from identify._errors import UserError
-from identify.commands._args import positive, positive_count
+from identify.commands._args import in_range, positive, positive_count
 
 HELP = "PSDs of attitude records (per axis, with the peaks at the step harmonics)"
 
@@ -43,7 +43,7 @@ def register(subparsers) -> None:
     )
     p.add_argument(
         "--harmonics",
-        type=positive_count,
+        type=in_range(1, 1000, kind=int),
         default=3,
         metavar="K",
         help="harmonics reported (default 3)",
