@@ -74,6 +74,7 @@ import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
 import flexjax as fj  # noqa: E402
+from identify import ProgressMeter  # noqa: E402
 from identify.fit import (  # noqa: E402
     FitOptions,
     Stopping,
@@ -188,7 +189,8 @@ CLOCK = CompileClock()
 # ---------------------------------------------------------------------------------------
 
 PROGRESS = re.compile(
-    r"iter\s+(\d+)/(\d+)\s+misfit (\S+)\s+\(/(\S+) of start\)\s+([\d.]+) s\s+(.*)$"
+    r"iter\s+(\d+)/(\d+)\s+([\d.]+) s(?: \(about \d+ s left\))?\s+misfit (\S+)\s+"
+    r"\(/(\S+) of start\)\s+(.*)$"
 )
 
 
@@ -214,8 +216,8 @@ def parse_progress(stderr: str) -> list[dict]:
         rows.append(
             {
                 "iteration": int(m.group(1)),
-                "misfit": float(m.group(3)),
-                "elapsed_s": float(m.group(5)),
+                "misfit": float(m.group(4)),
+                "elapsed_s": float(m.group(3)),
                 "stage": stage,
                 "note": note,
             }
@@ -419,20 +421,22 @@ def stage_iterations(history: list[dict], stage: str) -> int:
     return max(its) - min(its) if its else 0
 
 
-class Recorder:
-    """A ``progress`` for ``fit_in_folder``: time stamps (and compile seconds) of every line."""
+class Recorder(ProgressMeter):
+    """The progress of ``fit_in_folder``: time stamps (and compile seconds) of every line."""
 
     def __init__(self, total: int):
         self.total = total
         self.marks: list[dict] = []
 
-    def __call__(self, it, misfit, start, note=""):
+    def update(self, it, total, text=""):
+        misfit = float(text.split()[1])
+        note = text.split("of start)", 1)[1].strip()
         stage = note.split()[1] if note.startswith("start ") else note.split()[0]
         self.marks.append(
             {
                 "t": time.time(),
                 "iteration": it,
-                "misfit": float(misfit),
+                "misfit": misfit,
                 "stage": stage,
                 "note": note,
             }

@@ -17,6 +17,8 @@ The public API, by module (each one concept):
 - :mod:`identify.resources`: memory estimates made before a run;
 - :mod:`identify.plots`, :mod:`identify.plot_fit`, :mod:`identify.plot_bode`: figures;
 - :mod:`identify.cli` and :mod:`identify.commands`: the ``identify`` command line;
+- ``ProgressMeter`` and ``TextProgress``: the one progress protocol of every long loop
+  (``update(done, total, text)``, ``message(text)``);
 - ``setup_jax``: what the CLI sets up in a process, for notebooks and scripts (float64
   and JAX's persistent compilation cache in ``~/.cache/flexjax/jax``, or the folder
   ``FLEXJAX_CACHE_DIR`` names).
@@ -30,4 +32,6 @@ from ._errors import FitFailed as FitFailed
 from ._errors import ResourceError as ResourceError
 from ._errors import Terminated as Terminated
 from ._errors import UserError as UserError
+from ._progress import ProgressMeter as ProgressMeter
+from ._progress import TextProgress as TextProgress
 from ._runtime import setup_jax as setup_jax

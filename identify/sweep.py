@@ -17,6 +17,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ._errors import UserError
+from ._progress import ProgressMeter, silent
 from ._signals import call_interruptibly
 from .objective import Objective, value_and_grad
 
@@ -92,7 +93,12 @@ def _batch_value_and_grad(obj: Objective, U):
     return jax.lax.map(one, U)
 
 
-def landscape(obj: Objective, grids: Sequence[np.ndarray], chunk: int = 256, progress=None):
+def landscape(
+    obj: Objective,
+    grids: Sequence[np.ndarray],
+    chunk: int = 256,
+    progress: ProgressMeter = silent,
+):
     """The data misfit over a tensor grid of the free parameters.
 
     **Arguments:**
@@ -101,7 +107,7 @@ def landscape(obj: Objective, grids: Sequence[np.ndarray], chunk: int = 256, pro
     - `grids`: one array of values [their units] per free parameter of ``obj.space``, in
       the order of ``obj.space.free``.
     - `chunk`: grid points per compiled batch.
-    - `progress`: called as ``progress(points_done, points_total)`` after every batch.
+    - `progress`: a :class:`identify.ProgressMeter`, updated after every batch.
 
     **Returns:** ``(mesh, misfit, grad, ok)``: the meshgrid, the misfit [-] (NaN where the
     model is invalid), its gradient with respect to the swept parameters [1/unit] and
@@ -144,8 +150,7 @@ def landscape(obj: Objective, grids: Sequence[np.ndarray], chunk: int = 256, pro
             grad[a : a + k] = np.asarray(g)[:k]
             ok[a : a + k] = np.asarray(v)[:k]
             computed[a : a + k] = True
-            if progress is not None:
-                progress(a + k, n)
+            progress.update(a + k, n)
     except KeyboardInterrupt:
         raise SweepInterrupted(result(), computed.reshape(shape)) from None
     return result()

@@ -54,7 +54,8 @@ def add_fit_options(p) -> None:
         "--free",
         default="all",
         metavar="LIST",
-        help="free parameters, e.g. h_T1,f_T1_hz or h_IP1.x,h_T1 (default all 13)",
+        help="free parameters of the model's parameter set (its file's [identify] table; "
+        "GOES-8: the 13 of Table 5), e.g. h_T1,f_T1_hz or h_IP1.x,h_T1 (default all)",
     )
     p.add_argument(
         "--start",
@@ -202,7 +203,7 @@ def check_fit_memory(raw, args, opts: FitOptions, *, share: int = 1, label: str 
     )
     g = opts.global_search
     if g.enabled:
-        fits = g.starts * (g.grid if "f_T1_hz" in opts.free else 1)
+        fits = g.starts * (g.grid if any(n.endswith("_hz") for n in opts.free or ("_hz",)) else 1)
         check_memory(
             global_search_bytes(fits, len(opts.free)),
             f"the global stage's {fits} fits ({g.grid} f_T1 values x --starts {g.starts})",
@@ -252,15 +253,16 @@ def announce_overrides(args) -> None:
         )
 
 
-def options_from_args(args, theta_deg: float | None = None) -> FitOptions:
+def options_from_args(args, theta_deg: float | None = None, pset=None) -> FitOptions:
     """The :class:`FitOptions` of the parsed options (at ``theta_deg``, default ``--theta``;
-    ``None``: the record's header)."""
+    ``None``: the record's header), ``--free`` read against the parameter set `pset`
+    (default GOES-8's, :data:`identify.parameters.GOES8`)."""
     from identify.parameters import expand_names
 
     announce_overrides(args)
     return FitOptions(
         theta_deg=args.theta if theta_deg is None else theta_deg,
-        free=expand_names(args.free, flag="--free"),
+        free=expand_names(args.free, flag="--free", pset=pset),
         method=args.method,
         model=args.model,
         prior_width=args.prior_width,
@@ -293,13 +295,17 @@ def source_from_args(args, record: Path):
 
 
 def run(args) -> int:
-    from identify.fit import FitInterrupted, Progress, fit_angle, fit_record
+    from identify.fit import FitInterrupted, TextProgress, fit_angle, fit_record
     from identify.records import read_record
 
     rec_path = Path(args.record) if args.record else default_record(args.theta)
     raw = read_record(rec_path)
     theta = fit_angle(raw.theta_deg, args.theta, str(rec_path))
-    opts = options_from_args(args, theta_deg=theta)
+    from identify.parameters import parameter_set_of
+    from identify.spacecraft import load_model
+
+    pset = parameter_set_of(load_model(args.params, theta))
+    opts = options_from_args(args, theta_deg=theta, pset=pset)
     check_fit_memory(raw, args, opts)
     out = (
         Path(args.out)
@@ -310,7 +316,8 @@ def run(args) -> int:
         print(f"--resume: no checkpoint in {out}; starting afresh", file=sys.stderr)
     free = opts.free
     print(
-        f"fitting {len(free)} parameters ({', '.join(free) if len(free) < 13 else 'all 13'}) "
+        f"fitting {len(free)} parameters "
+        f"({', '.join(free) if len(free) < pset.size else f'all {pset.size}'}) "
         f"to {_args.display_path(rec_path)} at theta = {theta:g} deg ({args.params} model "
         f"as prior): {args.method}, {args.model} model; output in {out}",
         file=sys.stderr,
@@ -321,7 +328,7 @@ def run(args) -> int:
             opts,
             out,
             resume=args.resume,
-            progress=Progress(opts.stopping.max_iter, enabled=not args.quiet),
+            progress=TextProgress("iter", enabled=not args.quiet),
             plots=not args.no_plots,
         )
     except FitInterrupted as e:
@@ -343,7 +350,7 @@ def run(args) -> int:
     summary(
         result,
         out,
-        reference=reference_values(raw, theta, args.params),
+        reference=reference_values(raw, theta, args.params, pset),
         system_hz=fitted_system_frequencies(problem, result),
     )
     return 0
@@ -359,22 +366,25 @@ def unit_of(name: str) -> str:
     """The unit of a parameter: alpha [sqrt(kg)], h [sqrt(kg) m], frequencies [Hz]."""
     if name.endswith("_hz"):
         return "Hz"
-    return "sqrt(kg)" if name.startswith("alpha") else "sqrt(kg) m"
+    return "sqrt(kg)" if name.rsplit(".", 2)[-2].startswith("alpha") else "sqrt(kg) m"
 
 
-def reference_values(raw, theta_deg: float, params: str):
+def reference_values(raw, theta_deg: float, params: str, pset=None):
     """``(name, values)`` to show beside a fit: the truth in the record's header
-    (``truth_*`` lines, as the bundled synthetic records have), else Tadikonda's Table 5
-    at a Table 5 angle when the fit's prior is the nominal model; ``None`` otherwise."""
-    from identify.parameters import GROUPS, NAMES, read_values
+    (``truth_<group>`` lines, as the bundled synthetic records have), else Tadikonda's
+    Table 5 at a Table 5 angle when the fit's prior is the nominal model; ``None``
+    otherwise. `pset`: the parameter set (default GOES-8's)."""
+    from identify.parameters import GOES8, NAMES, read_values
 
+    pset = pset or GOES8
     meta = getattr(raw, "meta", None) or {}
     try:
         vals = {}
-        for g in GROUPS:
+        for g in pset.coefficient_groups:
             for a, v in zip("xyz", str(meta[f"truth_{g}"]).split(","), strict=True):
                 vals[f"{g}.{a}"] = float(v)
-        vals["f_T1_hz"] = float(meta["truth_f_T1_hz"])
+        for g in pset.frequencies:
+            vals[g] = float(meta[f"truth_{g}"])
         return "truth", vals
     except (KeyError, ValueError):
         pass
@@ -399,9 +409,9 @@ def fitted_system_frequencies(problem, result) -> list[float]:
     import numpy as np
 
     import flexjax as fj
-    from identify.parameters import NAMES, with_values
 
-    sc = with_values(problem.space.base, [result.parameters[n] for n in NAMES])
+    pset = problem.space.pset
+    sc = pset.with_values(problem.space.base, [result.parameters[n] for n in pset.names])
     theta = np.full(sc.n_joints, math.radians(result.theta_deg))
     return [float(f) for f in np.asarray(fj.system_modes(sc, theta, locked=True).frequencies_hz)]
 
@@ -410,8 +420,8 @@ def summary(result, out: Path, *, reference=None, system_hz=None) -> None:
     """The end of a fit on stderr: the misfit, why it stopped, a table of the parameters
     (with `reference`, ``(name, values)``, beside them) and the fitted model's system
     frequencies `system_hz` [Hz]."""
-    from identify.parameters import NAMES
-
+    names = result.parameter_set.names
+    w = max(12, *(len(n) for n in names))
     print(
         f"data misfit {result.initial_misfit:.4e} -> {result.final_misfit:.4e} "
         f"(/{result.loss_reduction:.3g}) in {result.iterations} iterations, "
@@ -443,11 +453,11 @@ def summary(result, out: Path, *, reference=None, system_hz=None) -> None:
     ref_name, ref = reference or (None, {})
     ref_head = f" {ref_name:>10}" if ref_name else ""
     print(
-        f"{'parameter':<12} {'unit':<10} {'start':>10} {'fitted':>10} {'std err':>10}"
+        f"{'parameter':<{w}} {'unit':<10} {'start':>10} {'fitted':>10} {'std err':>10}"
         f"{ref_head} {'prior':>6}  identifiable",
         file=sys.stderr,
     )
-    for n in NAMES:
+    for n in names:
         se = unc.standard_errors[n]
         status = "fixed" if n in unc.fixed else ("yes" if n in unc.identifiable else "no")
         se_text = f"{se:10.3g}" if se is not None else f"{'-':>10}"
@@ -455,7 +465,7 @@ def summary(result, out: Path, *, reference=None, system_hz=None) -> None:
         share_text = f"{100 * share:5.0f}%" if share is not None else f"{'-':>6}"
         ref_text = f" {ref[n]:10.4f}" if ref_name else ""
         print(
-            f"{n:<12} {unit_of(n):<10} {result.initial_parameters[n]:10.4f} "
+            f"{n:<{w}} {unit_of(n):<10} {result.initial_parameters[n]:10.4f} "
             f"{result.parameters[n]:10.4f} {se_text}{ref_text} {share_text}  {status}",
             file=sys.stderr,
         )

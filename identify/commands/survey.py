@@ -80,23 +80,25 @@ def register(subparsers) -> None:
     p.set_defaults(func=run, theta=None)
 
 
-def _names(text: str, flag: str) -> tuple[str, ...]:
+def _names(text: str, flag: str, pset=None) -> tuple[str, ...]:
     from identify.parameters import expand_names
 
-    return () if text.strip().lower() == "none" else expand_names(text, flag=flag)
+    return () if text.strip().lower() == "none" else expand_names(text, flag=flag, pset=pset)
 
 
 def run(args) -> int:
     from identify.records import read_record
+    from identify.spacecraft import parameter_set_for
     from identify.survey import JointSpec
 
     t0 = time.perf_counter()
-    opts = options_from_args(args)
+    pset = parameter_set_for(args.params)
+    opts = options_from_args(args, pset=pset)
     spec = None
     if args.joint:
         spec = JointSpec(
-            shared=_names(args.joint_shared, "--joint-shared"),
-            fourier=_names(args.joint_fourier, "--joint-fourier"),
+            shared=_names(args.joint_shared, "--joint-shared", pset),
+            fourier=_names(args.joint_fourier, "--joint-fourier", pset),
             order=args.fourier_order,
             max_iter=args.joint_max_iter,
         )
@@ -190,7 +192,9 @@ def _survey(args, opts, spec, paths, n_local, out: Path, t0: float) -> int:
         f"output in {out}",
         file=sys.stderr,
     )
-    bar = _Bar(len(tasks), enabled=not args.quiet)
+    from identify import TextProgress
+
+    bar = TextProgress("records", enabled=not args.quiet)
     try:
         run_ = run_survey(
             tasks,
@@ -250,9 +254,9 @@ def _joint(rows, tasks, opts, spec, out: Path, *, quiet: bool):
         + (f" ({left} failed records left out)" if left else ""),
         file=sys.stderr,
     )
-    doc = joint_fit(
-        problems, fitted, spec, progress=None if quiet else lambda s: print(s, file=sys.stderr)
-    )
+    from identify import TextProgress
+
+    doc = joint_fit(problems, fitted, spec, progress=TextProgress("iter", enabled=not quiet))
     doc["record_paths"] = used
     write_json_atomic(out / "joint.json", doc)
     _write_joint_csv(doc, out / "joint.csv")
@@ -261,53 +265,17 @@ def _joint(rows, tasks, opts, spec, out: Path, *, quiet: bool):
 
 
 def _write_joint_csv(doc, path: Path) -> None:
-    import csv
-    import io
-
-    from flexjax import write_text_atomic
+    from identify._io import write_csv_atomic
     from identify.parameters import NAMES
 
     cols = ["record", "theta_deg", *(c for n in NAMES for c in (n, f"{n}_se"))]
-    buf = io.StringIO()
-    w = csv.DictWriter(buf, fieldnames=cols, extrasaction="ignore", lineterminator="\n")
-    w.writeheader()
-    for r in doc["per_record"]:
-        w.writerow({c: "" if r.get(c) is None else r.get(c) for c in cols})
-    write_text_atomic(path, buf.getvalue())
+    write_csv_atomic(path, cols, doc["per_record"])
 
 
 def _folder_names(paths: list[Path]) -> list[str]:
     """A folder name per record: its file name without suffix, numbered where two agree."""
     stems = [p.stem for p in paths]
     return [s if stems.count(s) == 1 else f"{s}_{i}" for i, s in enumerate(stems)]
-
-
-class _Bar:
-    """One line per finished record: a bar over the records, the record, its verdict."""
-
-    def __init__(self, total: int, enabled: bool = True):
-        self.total, self.enabled, self.t0 = total, enabled, time.perf_counter()
-
-    def __call__(self, done: int, total: int, row: dict | None) -> None:
-        if not self.enabled:
-            return
-        width = 20
-        k = min(width, round(width * done / max(total, 1)))
-        bar = f"[{'#' * k}{'.' * (width - k)}] {done}/{total} records  {time.perf_counter() - self.t0:6.1f} s"
-        if row is None:
-            print(f"{bar}  fitting ...", file=sys.stderr, flush=True)
-            return
-        name = Path(row.get("record", "?")).name
-        if row.get("status") == "ok":
-            what = (
-                f"theta {row['theta_deg']:g} deg, misfit {row['misfit']:.4g}, "
-                f"{'adequate' if row.get('adequate') else 'NOT adequate'}, "
-                f"{row.get('wall_s', float('nan')):.0f} s"
-                + (" (kept from before)" if row.get("reused") else "")
-            )
-        else:
-            what = f"FAILED: {row.get('error')}"
-        print(f"{bar}  {name}: {what}", file=sys.stderr, flush=True)
 
 
 def _summary(rows, out: Path, wall_s: float, workers: int, joint) -> None:

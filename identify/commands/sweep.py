@@ -123,9 +123,12 @@ def run(args) -> int:
 
     if len(args.param) != len(args.values) or len(args.param) not in (1, 2):
         raise UserError("give one or two --param, each followed by its --values")
+    from identify.spacecraft import parameter_set_for
+
+    pset = parameter_set_for(args.params)
     names = []
     for n in args.param:
-        e = expand_names(n, flag="--param")
+        e = expand_names(n, flag="--param", pset=pset)
         if len(e) != 1:
             raise UserError(f"--param {n!r}: give a single component, e.g. {e[0]}")
         names.append(e[0])
@@ -170,9 +173,9 @@ def run(args) -> int:
     )
     header = f"# theta_deg: {opts.theta_deg!r}\n# record: {rec_path}\n# model: {args.model}\n"
 
-    def progress(done, total):
-        print(f"  {done}/{total} points, {time.perf_counter() - t0:.1f} s", file=sys.stderr)
+    from identify import TextProgress
 
+    progress = TextProgress("points")
     t0 = time.perf_counter()
     try:
         mesh, misfit, grad, ok = landscape(

@@ -24,9 +24,11 @@ linear fast path (the warm start) comes first. The modules:
 - ``_checkpoint``: :class:`Checkpoint` and the identity of a fit;
 - ``_uncertainty``: standard errors and identifiability;
 - ``_result``: :class:`FitResult` and its files;
-- ``_progress``: terminal progress lines.
 """
 
+from .._progress import ProgressMeter as ProgressMeter
+from .._progress import TextProgress as TextProgress
+from .._progress import silent as silent
 from ._checkpoint import Checkpoint as Checkpoint
 from ._checkpoint import identity as identity
 from ._driver import FitInterrupted as FitInterrupted
@@ -48,8 +50,6 @@ from ._problem import FitProblem as FitProblem
 from ._problem import build_problem as build_problem
 from ._problem import default_loss_settings as default_loss_settings
 from ._problem import with_model as with_model
-from ._progress import Progress as Progress
-from ._progress import silent as silent
 from ._record_fit import RecordSource as RecordSource
 from ._record_fit import fit_angle as fit_angle
 from ._record_fit import fit_in_folder as fit_in_folder

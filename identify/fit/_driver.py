@@ -20,10 +20,10 @@ import jax.numpy as jnp
 import numpy as np
 
 from .._errors import FitFailed, Terminated
+from .._progress import ProgressMeter, silent
 from .._signals import call_interruptibly
 from ..lines import step_rate_of
-from ..parameters import values_to_nested
-from ._checkpoint import Checkpoint, identity
+from ._checkpoint import Checkpoint, check_point, identity
 from ._global import GlobalPlan, global_search
 from ._options import FitOptions
 from ._problem import FitProblem, with_model
@@ -41,6 +41,16 @@ class FitInterrupted(Exception):
         self.signal_name = signal_name
 
 
+def _best_f_text(report) -> str:
+    """``f_T1 = 0.1234 Hz, `` of the global stage's best basin (its profiled frequency),
+    or nothing for a set without frequencies."""
+    named = [(k, v) for k, v in report["best_values"].items() if k.endswith("_hz")]
+    if not named:
+        return ""
+    k, v = named[0]
+    return f"{k.removesuffix('_hz')} = {v:.4f} Hz, "
+
+
 def no_checkpoints(ckpt: Checkpoint) -> None:
     """The default ``on_checkpoint``: keep none."""
 
@@ -50,7 +60,7 @@ def run_fit(
     opts: FitOptions,
     *,
     checkpoint: Checkpoint | None = None,
-    progress: Callable | None = None,
+    progress: ProgressMeter = silent,
     on_checkpoint: Callable[[Checkpoint], None] = no_checkpoints,
 ) -> FitResult:
     """Fit `problem` (computation only: nothing is read or written).
@@ -62,9 +72,10 @@ def run_fit(
     - `checkpoint`: a checkpoint of this very fit to continue from (``FitResult.resumed``
       says one was given); read it with [`identify.fit.Checkpoint.read`][], which checks
       that it belongs to ``identity(problem, opts)``.
-    - `progress`: called as ``progress(iteration, misfit, start_misfit, note)`` after
-      every iteration; its ``message(text)`` method, if it has one, receives the stages'
-      announcements (default :func:`identify.fit.silent`).
+    - `progress`: a :class:`identify.ProgressMeter`: ``update(iteration, iteration
+      limit, text)`` after every iteration (the text holds the data misfit, its
+      reduction from the start and what the step did), ``message(text)`` for the stages'
+      announcements (default: none).
     - `on_checkpoint`: called with the :class:`Checkpoint` after every iteration (write it
       to continue an interrupted fit later).
 
@@ -73,10 +84,8 @@ def run_fit(
     **Raises:** [`identify.fit.FitInterrupted`][] on Ctrl-C or SIGTERM, with the best
     state so far; [`identify.FitFailed`][] when the model is invalid at the start point.
     """
-    from ._progress import silent
-
     ident = identity(problem, opts)
-    fit = _Fit(problem, opts, ident, progress or silent, checkpoint, on_checkpoint)
+    fit = _Fit(problem, opts, ident, progress, checkpoint, on_checkpoint)
     return fit.run()
 
 
@@ -94,6 +103,7 @@ class _Fit:
         # "start" until a stage begins (the start misfit), "global" during the global
         # stage: what an interruption reports; checkpoints are written from "warm" on.
         self.stage_name = ckpt.stage if ckpt else "start"
+        self._max_iter = opts.stopping.max_iter
         self.checkpointed = ckpt is not None
         self.J = None
         self.t0 = time.perf_counter()
@@ -102,9 +112,8 @@ class _Fit:
 
     def run(self) -> FitResult:
         obj = self.problem.objective
-        say = getattr(self.progress, "message", None)
-        if say is not None and obj.extended:
-            say(
+        if obj.extended:
+            self.progress.message(
                 f"nonlinear model: the first {obj.nonlinear_window_s:g} s integrated, extended "
                 f"over {obj.duration_s:g} s (flexjax.extended_response; --nonlinear-window)"
             )
@@ -114,9 +123,7 @@ class _Fit:
             name = "SIGTERM" if isinstance(e, Terminated) else "SIGINT"
             raise FitInterrupted(self._interrupted_result(name), name) from None
         u = jnp.asarray(self.best_u)
-        say = getattr(self.progress, "message", None)
-        if say is not None:
-            say(f"{reason}; computing the standard errors (200 noise draws)")
+        self.progress.message(f"{reason}; computing the standard errors (200 noise draws)")
         try:
             final = float(self.problem.objective.data_misfit(u)[0])
             glob = self.glob or {}
@@ -158,22 +165,19 @@ class _Fit:
                 )
             self.misfit0 = float(m0)
             if opts.global_search.enabled:
-                say = getattr(self.progress, "message", None)
-                if say is not None:
-                    g = opts.global_search
-                    say(
-                        f"global stage: {g.grid} f_T1 values x {g.starts} starts "
-                        "(frozen linear model, line spectrum)"
-                    )
+                g = opts.global_search
+                self.progress.message(
+                    f"global stage: {g.grid} f_T1 values x {g.starts} starts "
+                    "(frozen linear model, line spectrum)"
+                )
                 self.stage_name = "global"
                 u, self.glob = call_interruptibly(global_search, obj, opts, plan)
                 b = self.glob
                 runner = b.get("runner_up_objective")
-                self.progress(
+                self._update(
                     0,
                     float(obj.data_misfit(u)[0]),
-                    self.misfit0,
-                    f"global stage: best basin f_T1 = {b['best_values'].get('f_T1_hz', math.nan):.4f} Hz, "
+                    f"global stage: best basin {_best_f_text(b)}"
                     f"reached by {b['reached_best']} of {b['fits']} fits"
                     + (
                         f"; runner-up objective {runner / b['best_objective']:.3g}x the best"
@@ -201,7 +205,9 @@ class _Fit:
                 u = state.u
                 self.warm = {
                     "model": "linear",
-                    "parameters": values_to_nested(self.problem.space.as_dict(u)),
+                    "parameters": self.problem.space.pset.values_to_nested(
+                        self.problem.space.as_dict(u)
+                    ),
                     # From the stage's own last residual: a separate evaluation would
                     # compile the linear model's output for this one number.
                     "data_misfit_linear_model": info.data_misfit,
@@ -253,10 +259,10 @@ class _Fit:
         opts = self.opts
         tag = f"{stage} ({obj.model} model)"
         self.stage_name = stage
-        if hasattr(self.progress, "total"):
-            self.progress.total = max_iter
+        self._max_iter = max_iter
         it = 0
         if resume is not None:
+            check_point(obj, resume)  # the saved state is the model's at its point
             u, it, optimiser = jnp.asarray(resume.u), resume.iteration, resume.optimiser
         state = call_interruptibly(stepper.init, u, optimiser)
         info = stepper.info(state, None)
@@ -264,7 +270,7 @@ class _Fit:
         if not any(h.get("stage") == stage for h in self.history):
             self._record(it, info, f"start {tag}", stage, obj.model)
             self._checkpoint(info.u, it, info.optimiser or optimiser)
-            self.progress(it, info.data_misfit, self.misfit0, f"start {tag}")
+            self._update(it, info.data_misfit, f"start {tag}")
         reason = "iteration limit"
         if resume is not None and resume.stop_reason:
             # Not the checkpoint's word: the stop derived again from the saved state with
@@ -281,13 +287,17 @@ class _Fit:
             self._track_best(info)
             stop = stepper.terminate(info, previous, opts.stopping)
             self._checkpoint(info.u, it, info.optimiser, stop_reason=stop)
-            self.progress(
-                it, info.data_misfit, self.misfit0, f"{tag}: {stepper.progress_note(info)}"
-            )
+            self._update(it, info.data_misfit, f"{tag}: {stepper.progress_note(info)}")
             if stop:
                 reason = stop
                 break
         return state, info, reason
+
+    def _update(self, it: int, misfit: float, note: str) -> None:
+        ratio = self.misfit0 / misfit if misfit > 0 else math.inf
+        self.progress.update(
+            it, self._max_iter, f"misfit {misfit:.4e}  (/{ratio:.3g} of start)  {note}"
+        )
 
     def _record(self, it, info: StepInfo, note, stage, model):
         entry = {
@@ -317,7 +327,9 @@ class _Fit:
             u=np.asarray(u).tolist(),
             best_u=best.tolist(),
             best_objective=self.best_objective,
-            best_parameters=values_to_nested(self.problem.space.as_dict(jnp.asarray(best))),
+            best_parameters=self.problem.space.pset.values_to_nested(
+                self.problem.space.as_dict(jnp.asarray(best))
+            ),
             initial_misfit=self.misfit0,
             history=self.history,
             optimiser=dict(optimiser),
@@ -337,6 +349,7 @@ class _Fit:
             model=opts.model,
             method=opts.method,
             free=tuple(p.space.free),
+            parameter_set=p.space.pset,
             parameters=p.space.as_dict(u),
             initial_parameters=dict(p.initial_values),
             prior_parameters=dict(p.prior_values),
@@ -387,6 +400,7 @@ class _Fit:
             Uncertainty.unavailable(
                 self.problem.space.free,
                 "interrupted: standard errors are computed when a fit ends; continue with --resume",
+                self.problem.space.names,
             ),
             interrupted={
                 "signal": signal_name,

@@ -13,11 +13,11 @@ from __future__ import annotations
 
 import dataclasses
 import os
-from collections.abc import Callable
 from pathlib import Path
 
 from .._errors import UserError
 from .._io import OutputLock
+from .._progress import ProgressMeter, silent
 from ._checkpoint import Checkpoint, identity
 from ._driver import FitInterrupted, run_fit
 from ._options import FitOptions
@@ -81,7 +81,9 @@ def problem_for(source: RecordSource, opts: FitOptions) -> tuple[FitProblem, Fit
     opts = dataclasses.replace(opts, theta_deg=theta)
     record = record_for_fit(raw, window_text=source.window, fs_model_hz=source.fs_model_hz)
     base = load_model(source.params, theta)
-    start = read_start_values(source.start)
+    from ..parameters import parameter_set_of
+
+    start = read_start_values(source.start, parameter_set_of(base))
     return build_problem(record, base, opts, start_values=start), opts
 
 
@@ -106,10 +108,9 @@ def prepare_output_dir(out_dir: Path) -> None:
 
 def write_result(result: FitResult, problem: FitProblem, out_dir: Path) -> list[Path]:
     """``fit.json`` and ``fitted_spacecraft.toml`` of `result` in `out_dir`."""
-    from ..parameters import NAMES, with_values
-
-    x = [result.parameters[n] for n in NAMES]
-    return result.write(out_dir, with_values(problem.space.base, x))
+    pset = problem.space.pset
+    x = [result.parameters[n] for n in pset.names]
+    return result.write(out_dir, pset.with_values(problem.space.base, x))
 
 
 def fit_in_folder(
@@ -118,7 +119,7 @@ def fit_in_folder(
     out_dir: Path,
     *,
     resume: bool | None = False,
-    progress: Callable | None = None,
+    progress: ProgressMeter = silent,
 ) -> FitResult:
     """:func:`identify.fit.run_fit` with its files in `out_dir`: the checkpoint after
     every iteration, ``fit.json`` and ``fitted_spacecraft.toml`` at the end and on an
@@ -134,7 +135,7 @@ def fit_in_folder(
     ckpt = None
     if resume is None:
         try:
-            ckpt = Checkpoint.read(out_dir, identity(problem, opts))
+            ckpt = Checkpoint.read(out_dir, identity(problem, opts), problem.space.pset)
         except UserError:
             os.replace(out_dir / "checkpoint.json", out_dir / "checkpoint.json.other")
     elif resume:
@@ -160,7 +161,7 @@ def fit_record(
     out_dir: Path,
     *,
     resume: bool | None = False,
-    progress: Callable | None = None,
+    progress: ProgressMeter = silent,
     plots: bool = True,
 ) -> tuple[FitProblem, FitResult, list[Path]]:
     """Fit the record of `source` with `opts`, with its files in `out_dir`

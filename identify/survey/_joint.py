@@ -36,7 +36,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from typing import Any
 
 import equinox as eqx
@@ -45,6 +45,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .._errors import FitFailed, UserError
+from .._progress import ProgressMeter, silent
 from ..fit._lm import LMState, lm_propose, lm_update
 from ..fit._options import LMSettings, Stopping
 from ..fit._steppers import LMStepper, StepInfo, gauss_newton_decrease, lm_note, lm_stop_reason
@@ -169,7 +170,7 @@ def joint_fit(
     rows: Sequence[dict[str, Any]],
     spec: JointSpec,
     *,
-    progress: Callable[[str], None] | None = None,
+    progress: ProgressMeter = silent,
 ) -> dict[str, Any]:
     """Fit `problems` (one :class:`identify.fit.FitProblem` per record, all with the same
     free parameters, start and scales) jointly, from their per-record fits `rows`
@@ -184,7 +185,6 @@ def joint_fit(
     model is invalid at the start.
     """
     t0 = time.perf_counter()
-    say = progress or (lambda s: None)
     n_rec = len(problems)
     if n_rec < 2:
         raise UserError(f"joint fit: needs at least 2 fitted records, got {n_rec}")
@@ -257,7 +257,7 @@ def joint_fit(
     separate_data = sum(0.5 * float(r @ r) for r in sep)
     separate_prior = 0.5 * float(np.sum(((U - u_prior) / w) ** 2))
 
-    say(f"joint fit: {n_rec} records, {lay.n_g} unknowns ({_kinds_text(lay)})")
+    progress.message(f"joint fit: {n_rec} records, {lay.n_g} unknowns ({_kinds_text(lay)})")
     rs, Js, ok = residual_and_jacobian(g0)
     if not ok:
         raise FitFailed("joint fit: the model is invalid at the start (the per-record fits)")
@@ -301,11 +301,12 @@ def joint_fit(
         s = lm_update(s, delta, pred, jnp.asarray(R_new), jnp.asarray(ok_new), jacobian_at)
         info = _step_info(s, previous)
         history.append({"iteration": it, "objective": info.objective, "accepted": info.accepted})
-        if info.accepted:
-            say(
-                f"joint fit: iteration {it}, objective {info.objective:.6g} (start "
-                f"{cost0:.6g}), mu {info.optimiser['mu']:.2g}"
-            )
+        progress.update(
+            it,
+            spec.max_iter,
+            f"joint fit: objective {info.objective:.6g} (start {cost0:.6g}), "
+            f"mu {info.optimiser['mu']:.2g}; {info.note}",
+        )
         reason = lm_stop_reason(info, previous, stopping)
         if reason:
             stop = reason

@@ -15,11 +15,12 @@ import logging
 import os
 import sys
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 from .._errors import Terminated, UserError
+from .._progress import ProgressMeter, silent
 from ._table import read_rows, write_table
 from ._task import RecordTask, fit_record
 
@@ -84,7 +85,7 @@ def run_survey(
     scheduler: str | None = None,
     resume: bool = False,
     meta: dict[str, Any] | None = None,
-    progress: Callable[[int, int, dict[str, Any]], None] | None = None,
+    progress: ProgressMeter = silent,
 ) -> SurveyRun:
     """Fit every task's record and write ``survey.csv`` and ``survey.json`` in `out_dir`
     after each one.
@@ -98,8 +99,8 @@ def run_survey(
       workers must see the records and `out_dir` at the same paths.
     - `resume`: keep the finished rows of the survey in `out_dir` and fit only the rest.
     - `meta`: the survey's settings, written into ``survey.json``.
-    - `progress`: called as ``progress(done, total, row)`` after each record, and with
-      ``row = None`` after :data:`HEARTBEAT_S` without one.
+    - `progress`: a :class:`identify.ProgressMeter`: ``update(done, total, text)`` after
+      each record (the text: :func:`row_text`), and after :data:`HEARTBEAT_S` without one.
 
     **Returns:** a :class:`SurveyRun`.
 
@@ -155,8 +156,7 @@ def run_survey(
                     list(pending), timeout=HEARTBEAT_S, return_when="FIRST_COMPLETED"
                 )
             except TimeoutError:  # nothing finished for a while: say that it runs
-                if progress is not None:
-                    progress(done, total, None)
+                progress.update(done, total, "fitting ...")
                 continue
             for fut in finished:
                 task = which[fut.key]
@@ -175,8 +175,7 @@ def run_survey(
                 rows[task.record] = {**row, "record": task.record}
                 done += 1
                 files = write_table(out_dir, list(rows.values()), meta)
-                if progress is not None:
-                    progress(done, total, row)
+                progress.update(done, total, row_text(row))
     except KeyboardInterrupt as e:
         for f in futures:
             f.cancel()
@@ -187,6 +186,19 @@ def run_survey(
     finally:
         _close(client, cluster)
     return SurveyRun(list(rows.values()), skipped, time.perf_counter() - t0, n_workers, files)
+
+
+def row_text(row: dict[str, Any]) -> str:
+    """One record's verdict, for progress lines: its angle, misfit and adequacy, or why it
+    failed."""
+    name = Path(row.get("record", "?")).name
+    if row.get("status") != "ok":
+        return f"{name}: FAILED: {row.get('error')}"
+    return (
+        f"{name}: theta {row['theta_deg']:g} deg, misfit {row['misfit']:.4g}, "
+        f"{'adequate' if row.get('adequate') else 'NOT adequate'}"
+        + (" (kept from before)" if row.get("reused") else "")
+    )
 
 
 def cluster_size(cluster) -> int:

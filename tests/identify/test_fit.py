@@ -10,6 +10,7 @@ from helpers import goes8, header_truth
 from helpers import linear_record as _linear_record
 
 import flexjax as fj
+from identify import ProgressMeter
 from identify.fit import (
     FitOptions,
     GlobalSearch,
@@ -230,14 +231,15 @@ def _two_stage(truth_record):
     return problem, opts
 
 
-class _Interrupt:
+class _Interrupt(ProgressMeter):
     """A progress callback that raises KeyboardInterrupt at iteration ``at`` of ``stage``
     and records every (stage, iteration) it is shown."""
 
     def __init__(self, stage=None, at=None):
         self.stage, self.at, self.seen = stage, at, []
 
-    def __call__(self, it, misfit, start, note=""):
+    def update(self, it, total, text=""):
+        note = text.split("of start)", 1)[1].strip()
         stage = note.split()[1] if note.startswith("start ") else note.split()[0]
         self.seen.append((stage, it, note.startswith("start ")))
         if stage == self.stage and it == self.at:

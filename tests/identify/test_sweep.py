@@ -5,6 +5,7 @@ import pytest
 from helpers import goes8
 from helpers import linear_record as _linear_record
 
+from identify import ProgressMeter
 from identify.fit import FitOptions, build_problem
 from identify.loss import LossSettings
 from identify.sweep import SweepInterrupted, landscape, parse_values
@@ -22,12 +23,13 @@ def test_interrupted_sweep_keeps_the_computed_points():
     grid = np.linspace(1.80, 1.86, 6)
     full = landscape(obj, [grid], chunk=2)
 
-    def stop_after_first(done, total):
-        if done >= 2:
-            raise KeyboardInterrupt
+    class StopAfterFirst(ProgressMeter):
+        def update(self, done, total, text=""):
+            if done >= 2:
+                raise KeyboardInterrupt
 
     with pytest.raises(SweepInterrupted) as e:
-        landscape(obj, [grid], chunk=2, progress=stop_after_first)
+        landscape(obj, [grid], chunk=2, progress=StopAfterFirst())
     _, misfit, _, _ = e.value.partial
     assert e.value.computed.tolist() == [True, True, False, False, False, False]
     np.testing.assert_array_equal(misfit[:2], full[1][:2])
