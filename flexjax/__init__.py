@@ -26,7 +26,6 @@ from ._mass_matrix import kinetic_energy as kinetic_energy
 from ._mass_matrix import mass_matrix as mass_matrix
 from ._replay import ReplayAdjoint as ReplayAdjoint
 from ._schema import SchemaError as SchemaError
-from ._schema import SchemaReader as SchemaReader
 from ._schema import is_positive_definite as is_positive_definite
 from ._sensitivity import StageSensitivities as StageSensitivities
 from ._sensitivity import TangentField as TangentField
@@ -48,8 +47,5 @@ from ._spacecraft_file import load_spacecraft as load_spacecraft
 from ._spacecraft_file import save_spacecraft as save_spacecraft
 from ._spacecraft_file import spacecraft_from_dict as spacecraft_from_dict
 from ._spacecraft_file import spacecraft_to_dict as spacecraft_to_dict
-from ._spacecraft_file import write_bytes_atomic as write_bytes_atomic
-from ._spacecraft_file import write_text_atomic as write_text_atomic
 from ._steady import periodic_state as periodic_state
 from ._steady import step_period as step_period
-from ._toml import dumps_toml as dumps_toml

@@ -29,7 +29,7 @@ from typing import Any
 
 import numpy as np
 
-from flexjax import write_text_atomic
+from flexjax._spacecraft_file import write_text_atomic
 
 from ._errors import UserError
 

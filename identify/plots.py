@@ -13,10 +13,11 @@ from pathlib import Path
 
 import numpy as np
 
-from flexjax import write_bytes_atomic
 from identify._errors import UserError
 from identify._io import check_output_file
 from identify.records import Record
+
+from ._io import write_bytes_atomic
 
 __all__ = [
     "STEP_HZ",

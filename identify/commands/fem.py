@@ -56,7 +56,6 @@ def plot_modes(result, path: Path) -> None:
     import matplotlib.pyplot as plt
     import numpy as np
 
-    import flexjax as fj
 
     mesh, modes, params = result.mesh, result.modes, result.params
     phi = np.asarray(modes.phi)
@@ -93,7 +92,9 @@ def plot_modes(result, path: Path) -> None:
     buf = io.BytesIO()
     fig.savefig(buf, dpi=110, format="png")
     plt.close(fig)
-    fj.write_bytes_atomic(path, buf.getvalue())
+    from identify._io import write_bytes_atomic
+
+    write_bytes_atomic(path, buf.getvalue())
 
 
 def _write(path: Path, write) -> None:
@@ -131,9 +132,11 @@ def run(args) -> int:
         "h [sqrt(kg) m], frequency_hz [Hz]. Array frames: x normal to the array, y along the\n"
         "north array, z across; the south array's data are given in the bus-aligned frame."
     )
-    text = fj.dumps_toml(result.craft, header=header)
+    from identify._io import dumps_toml, write_text_atomic
+
+    text = dumps_toml(result.craft, header=header)
     out = Path(args.out)
-    _write(out, lambda: fj.write_text_atomic(out, text))
+    _write(out, lambda: write_text_atomic(out, text))
     if args.plot:
         _write(Path(args.plot), lambda: plot_modes(result, Path(args.plot)))
     summary = dict(result.summary, out=str(out), plot=args.plot)

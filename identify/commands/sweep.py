@@ -92,7 +92,7 @@ def register(subparsers) -> None:
 def _write_csv(path: Path, names, mesh, misfit, grad, ok, computed, header: str) -> None:
     import numpy as np
 
-    from flexjax import write_text_atomic
+    from identify._io import write_text_atomic
 
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")

@@ -7,10 +7,10 @@ from pathlib import Path
 
 import numpy as np
 
-from flexjax import write_bytes_atomic
 from identify._errors import UserError
 from identify._io import check_output_file
 
+from .._io import write_bytes_atomic
 from ._record import COLUMNS, Record
 
 

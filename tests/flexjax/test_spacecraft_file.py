@@ -187,13 +187,13 @@ def test_non_positive_definite_inertia_names_the_appendage(tmp_path):
 
 def test_public_names():
     from flexjax import fem
-    from flexjax._spacecraft_file import write_text_atomic
 
-    assert fj.write_text_atomic is write_text_atomic and callable(fj.write_bytes_atomic)
-    assert fj.dumps_toml is dumps
+    # Physics and solvers only: generic file helpers stay private.
+    for private in ("write_text_atomic", "write_bytes_atomic", "dumps_toml", "SchemaReader"):
+        assert not hasattr(fj, private), private
     assert issubclass(fj.SpacecraftFileError, fj.SchemaError)
     assert issubclass(fj.SchemaError, ValueError)
-    assert callable(fj.is_positive_definite) and isinstance(fj.SchemaReader("x"), fj.SchemaReader)
+    assert callable(fj.is_positive_definite)
     assert fem.CTS_SCHEMA == "flexjax.fem.cts/1"
     for name in ("load_cts_input", "cts_input_from_dict", "analyse_cts"):
         assert callable(getattr(fem, name))
@@ -221,20 +221,22 @@ def test_is_positive_definite():
 
 
 def test_write_text_atomic(tmp_path):
+    from flexjax._spacecraft_file import write_text_atomic
+
     p = tmp_path / "sub" / "out.txt"
     old = os.umask(0o027)
     try:
-        fj.write_text_atomic(p, "one\n")
+        write_text_atomic(p, "one\n")
     finally:
         os.umask(old)
     assert p.read_text() == "one\n" and (p.stat().st_mode & 0o777) == 0o640
-    fj.write_text_atomic(p, "two \u00b5\n")
+    write_text_atomic(p, "two \u00b5\n")
     assert p.read_text(encoding="utf-8") == "two \u00b5\n"
     assert (p.stat().st_mode & 0o777) == 0o644 & ~old
     # a failure (the target is a folder) names the path and leaves no temporary file
     d = tmp_path / "sub" / "folder"
     d.mkdir()
     with pytest.raises(OSError) as e:
-        fj.write_text_atomic(d, "x")
+        write_text_atomic(d, "x")
     assert str(d) in str(e.value) and e.value.filename == str(d)
     assert sorted(x.name for x in (tmp_path / "sub").iterdir()) == ["folder", "out.txt"]
