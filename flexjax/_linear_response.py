@@ -297,51 +297,15 @@ def _tracking_grid(sc: Spacecraft, phase, duration_s: float, fs_hz: float) -> _T
     )
 
 
-def _tracking_exact_impl(sc: Spacecraft, theta0, phase, duration_s: float, fs_hz: float):
-    """The linear response with the model re-linearised at every step's commanded angle
-    (module docstring, "Tracking the array angle"): every matrix evaluated at every step's
-    angle. The reference for [`_tracking_impl`][], which expands them in the angle."""
-    g = _tracking_grid(sc, phase, duration_s, fs_hz)
-    ts_np, n, T, dt, J, steps = g.ts_np, g.n, g.T, g.dt, g.J, g.steps
-    m_np, i_np, fracs, which, first, k_m = g.m_np, g.i_np, g.fracs, g.which, g.first, g.k_m
-    thetas = theta0[None, :] + k_m[:, None] * steps[None, :]
-    A0, _, _, _ = state_space(sc, theta0)
-    As, _, Cs, _ = jax.vmap(lambda th: state_space(sc, th))(thetas)  # (n_m, 2n, 2n), (n_m, 3, 2n)
-    delta = jnp.zeros(A0.shape[0]).at[:J].set(steps)
-    z_star = periodic_flexible_state(sc, theta0)  # the nonlinear simulation's start
-    Ads = jax.vmap(lambda A: jsl.expm(A * dt))(As)
-    Es = jax.vmap(lambda A: jsl.expm(A * T))(As)
-    w_plus, phi_steps = _carry_across_steps(first, m_np, Es, Cs, z_star, delta)
-
-    # First sample after step m and its delay eps_m (as in _response_impl).
-    pf = phase * fs_hz
-    cpf = jnp.ceil(pf)
-    a = cpf - pf
-    f_m = jnp.asarray(fracs[which])
-    c = f_m > a
-    eps = (a + c.astype(float) - f_m) * dt
-    v = jax.vmap(lambda A, e, w: jsl.expm(A * e) @ w)(As, eps, w_plus)  # w at the sample
-    n0 = cpf + jnp.asarray(i_np) + c.astype(float)
-
-    count = g.count
-    CP = jax.vmap(lambda C, Ad: _output_powers(C, Ad, count))(Cs, Ads)  # (n_m, count, 3, 2n)
-    Y = jnp.einsum("mjac,mc->jma", CP, v)
-    base = phi_steps - jnp.einsum("mac,mc->ma", Cs, w_plus)  # (n_m, 3)
-
-    idx = jnp.arange(n, dtype=float)
-    k = jnp.searchsorted(n0, idx, side="right") - 1
-    j = jnp.clip((idx - n0[k]).astype(jnp.int32), 0, count - 1)
-    phi = Y[j, k] + base[k]
-    return LinearResponse(t=jnp.asarray(ts_np), attitude=phi - phi[0])
-
-
 def _tracking_impl(sc: Spacecraft, theta0, phase, duration_s: float, fs_hz: float):
-    """As [`_tracking_exact_impl`][], with every angle-dependent matrix interpolated to
-    second order about the mid-record angle: ``F(theta_c + s step) = F0 + s F1 + s^2 F2 /
-    2`` (``s`` in steps, at most half the record's step count ``S``), through the exact
-    values at ``s = -S, 0, S``. The error is third order in ``S step`` (0.17 deg on an
-    80-s record): below 1e-9 relative against the exact version (tested).
-    Three sets of ``expm`` and output powers instead of one per step."""
+    """The linear response with the model re-linearised at every step's commanded angle
+    (module docstring, "Tracking the array angle"), every angle-dependent matrix
+    interpolated to second order about the mid-record angle: ``F(theta_c + s step) = F0 +
+    s F1 + s^2 F2 / 2`` (``s`` in steps, at most half the record's step count ``S``),
+    through the exact values at ``s = -S, 0, S``. The error is third order in ``S step``
+    (0.17 deg on an 80-s record); tests/flexjax/test_linear.py checks it against an
+    independent SciPy evaluation at every step's angle. Three sets of ``expm`` and output
+    powers instead of one per step."""
     g = _tracking_grid(sc, phase, duration_s, fs_hz)
     ts_np, n, T, dt, J, steps = g.ts_np, g.n, g.T, g.dt, g.J, g.steps
     m_np, i_np, fracs, which, first, k_m = g.m_np, g.i_np, g.fracs, g.which, g.first, g.k_m
@@ -429,8 +393,8 @@ def _tracking_impl(sc: Spacecraft, theta0, phase, duration_s: float, fs_hz: floa
 
 
 def _dispatch(sc, theta0, phase, duration_s: float, fs_hz: float, track_angle):
-    impl = {True: _tracking_impl, False: _response_impl, "exact": _tracking_exact_impl}
-    return impl[track_angle](sc, theta0, phase, duration_s, fs_hz)
+    impl = _tracking_impl if track_angle else _response_impl
+    return impl(sc, theta0, phase, duration_s, fs_hz)
 
 
 _response_counted = eqx.debug.assert_max_traces(_dispatch, max_traces=None)
@@ -481,5 +445,4 @@ def linear_steady_response(
     if not isinstance(phase_s, jax.core.Tracer) and not 0.0 <= float(phase_s) < T:
         raise ValueError(f"phase_s must lie in [0, step period), got {phase_s}")
     phase = jnp.asarray(phase_s, dtype=float)
-    track = "exact" if track_angle == "exact" else bool(track_angle)
-    return _response(sc, theta0, phase, float(duration_s), float(fs_hz), track)
+    return _response(sc, theta0, phase, float(duration_s), float(fs_hz), bool(track_angle))

@@ -45,7 +45,7 @@ from ._modes import ComponentModes as ComponentModes
 from ._modes import component_modes as component_modes
 from ._modes import modal_sums as modal_sums
 from ._modes import rigid_mass_matrix as rigid_mass_matrix
-from ._system import Appendage as Appendage
+from ._system import ComponentAppendage as ComponentAppendage
 from ._system import HybridSystem as HybridSystem
 from ._system import gyroscopic_frequencies as gyroscopic_frequencies
 from ._system import hybrid_system as hybrid_system

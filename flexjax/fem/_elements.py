@@ -21,6 +21,8 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 
+from .._spacecraft import skew
+
 __all__ = [
     "beam_elastic_stiffness",
     "beam_initial_stress_stiffness",
@@ -123,13 +125,6 @@ def line_mass_eq102(mass):
     interpolation, so a rigid tip plate is better modelled by `rigid_body_mass`.
     """
     return mass / 420.0 * jnp.array([[156.0, 54.0], [54.0, 156.0]])
-
-
-def skew(v):
-    """The cross-product matrix v^x of Eq. (10): skew(v) @ u = v x u."""
-    v = jnp.asarray(v)
-    z = jnp.zeros_like(v[0])
-    return jnp.array([[z, -v[2], v[1]], [v[2], z, -v[0]], [-v[1], v[0], z]])
 
 
 def rigid_body_mass(mass, r_c, inertia_c):

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ._system import Appendage
+from ._system import ComponentAppendage
 
 __all__ = ["mode_names", "appendage_record", "appendage_from_record"]
 
@@ -65,12 +65,12 @@ def appendage_record(
     return rec
 
 
-def appendage_from_record(rec, rotation=None) -> Appendage:
-    """An `Appendage` (for the system-level analysis) from a ``[[appendages]]`` dict."""
+def appendage_from_record(rec, rotation=None) -> ComponentAppendage:
+    """A `ComponentAppendage` (for the system-level analysis) from a ``[[appendages]]`` dict."""
     C = np.eye(3) if rotation is None else np.asarray(rotation, float)
     modes = rec.get("modes", [])
     f = np.array([m["frequency_hz"] for m in modes], float)
-    return Appendage(
+    return ComponentAppendage(
         mass=np.asarray(rec["mass_kg"], float),
         r_c=np.asarray(rec["r_c_m"], float),
         inertia=np.asarray(rec["inertia_kg_m2"], float),

@@ -30,7 +30,7 @@ from ._eigen import frequencies_hz, generalized_eigh
 from ._elements import rigid_body_mass, skew
 
 __all__ = [
-    "Appendage",
+    "ComponentAppendage",
     "HybridSystem",
     "hybrid_system",
     "unconstrained_modes",
@@ -40,7 +40,7 @@ __all__ = [
 ]
 
 
-class Appendage(eqx.Module):
+class ComponentAppendage(eqx.Module):
     """An appendage as the system sees it (component data in its own frame).
 
     mass [kg]; r_c (3,) centre of mass from the interface [m]; inertia (3, 3) about the
@@ -66,7 +66,7 @@ class HybridSystem(eqx.Module):
     K: jnp.ndarray
 
 
-def _to_bus(app: Appendage):
+def _to_bus(app: ComponentAppendage):
     C = jnp.asarray(app.rotation)
     Z = jnp.zeros((3, 3))
     T = jnp.block([[C.T, -C.T @ skew(app.interface)], [Z, C.T]])
@@ -80,7 +80,7 @@ def hybrid_system(bus_mass, bus_r_c, bus_inertia, appendages) -> HybridSystem:
     """Assemble the hybrid-coordinate M, K of bus + appendages (all held at angle 0).
 
     bus_mass [kg]; bus_r_c (3,) [m] from the bus origin; bus_inertia (3, 3) about the
-    bus origin [kg m^2]; appendages: a sequence of `Appendage`.
+    bus origin [kg m^2]; appendages: a sequence of `ComponentAppendage`.
     """
     I_c = jnp.asarray(bus_inertia) + bus_mass * skew(bus_r_c) @ skew(bus_r_c)
     Mrr = rigid_body_mass(bus_mass, bus_r_c, I_c)
