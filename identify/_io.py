@@ -29,9 +29,23 @@ from typing import Any
 
 import numpy as np
 
-from flexjax._spacecraft_file import write_text_atomic
+from flexjax._spacecraft_file import write_bytes_atomic, write_text_atomic
 
 from ._errors import UserError
+
+__all__ = [
+    "Fields",
+    "OutputLock",
+    "check_output_file",
+    "check_writable",
+    "probe_write",
+    "read_json",
+    "strict",
+    "write_bytes_atomic",
+    "write_csv_atomic",
+    "write_json_atomic",
+    "write_text_atomic",
+]
 
 MAX_JSON_BYTES = 1 << 30
 """The largest JSON file :func:`read_json` reads [bytes] (a checkpoint of the Welch loss
