@@ -24,15 +24,16 @@ def _truth_dict(values, negate=()):
 
 @pytest.mark.parametrize("mode", ["IP1", "T1"])
 def test_negating_a_mode_leaves_the_record_unchanged(mode):
-    """The independent NumPy/SciPy implementation of Eq. (13), 6 s from rest at 30 deg
-    (the array's turn, the motor and the nonlinear terms all in): negating the mode's
-    alpha and h together gives the same attitude, to the integrator's tolerance."""
+    """The independent NumPy/SciPy implementation of Eq. (13), 4 s from rest at 30 deg
+    (two motor steps: the array's turn, the motor and the nonlinear terms all in):
+    negating the mode's alpha and h together gives the same attitude, to the
+    integrator's tolerance."""
     values = read_values(goes8(variant="table5", theta_deg=0.0))
     runs = []
     for negate in ((), (mode,)):
         p, lam = mir.truth_params(_truth_dict(values, negate), 30.0)
         assert p is not None, lam
-        _, rpy, _ = ref.simulate(p, 30.0, 6.0, 50.0, method="DOP853", rtol=1e-11, atol=1e-15)
+        _, rpy, _ = ref.simulate(p, 30.0, 4.0, 50.0, method="DOP853", rtol=1e-11, atol=1e-15)
         runs.append(rpy)
     scale = np.abs(runs[0]).max()
     assert scale > 1.0  # microrad: the steps do move the bus
@@ -41,10 +42,11 @@ def test_negating_a_mode_leaves_the_record_unchanged(mode):
     one = _truth_dict(values)
     key = f"h_{mode}"
     one[key] = (-one[key][0],) + one[key][1:]
-    p, _ = mir.truth_params(one, 30.0)
-    if p is not None:
-        _, rpy, _ = ref.simulate(p, 30.0, 6.0, 50.0, method="DOP853", rtol=1e-11, atol=1e-15)
-        assert np.abs(runs[0] - rpy).max() > 1e-3 * scale
+    p, lam = mir.truth_params(one, 30.0)
+    assert p is not None, lam  # still a physical spacecraft (positive-definite mass matrix)
+    # (a difference of 1e-3 needs no tight tolerance)
+    _, rpy, _ = ref.simulate(p, 30.0, 4.0, 50.0, method="DOP853", rtol=1e-8, atol=1e-12)
+    assert np.abs(runs[0] - rpy).max() > 1e-3 * scale
 
 
 def _space(free=NAMES):
