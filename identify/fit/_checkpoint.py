@@ -208,7 +208,9 @@ class Checkpoint:
         extra = sorted(set(data) - fields - {"schema", "sha256"})
         if extra:
             raise F.fail(extra[0], "no such field in a checkpoint", hint=hint)
-        return cls(**_checked(F, data, expected_identity, pset))
+        ckpt = cls(**_checked(F, data, expected_identity, pset))
+        ckpt.source = str(source)  # for the messages of check_point; not a field
+        return ckpt
 
 
 def content_digest(doc: dict[str, Any]) -> str:
@@ -410,3 +412,34 @@ def _optimiser(F: Fields, data: dict, stage: str, n: int, method) -> dict:
     if not np.isclose(grad, g, rtol=1e-6, atol=1e-12 * max(1.0, cost)):
         raise F.fail("optimiser.state.grad_norm", "max |J^T r| of the saved state", grad)
     return opt
+
+
+def check_point(obj, ckpt: Checkpoint, source: str | None = None) -> None:
+    """The saved residual of an LM checkpoint must be the model's at the checkpoint's
+    point: the data misfit of ``optimiser.state.r`` against ``obj.data_misfit(u)`` (one
+    model evaluation, of the function the end of the fit compiles anyway). A checkpoint
+    whose point, residual or stage was forged (its digest forged to match) is refused.
+
+    **Raises:** [`identify.UserError`][] naming `source` (default: the file the
+    checkpoint was read from) and the field.
+    """
+    import jax.numpy as jnp
+
+    source = source or getattr(ckpt, "source", FILENAME)
+
+    from ._steppers import data_misfit_of
+
+    state = ckpt.optimiser.get("state")
+    if state is None:
+        return
+    saved = data_misfit_of(obj, np.asarray(state["r"]))
+    m, ok = obj.data_misfit(jnp.asarray(ckpt.u))
+    model = float(m)
+    if not bool(ok) or not np.isclose(model, saved, rtol=1e-6, atol=1e-12 * max(saved, 1.0)):
+        raise UserError(
+            f"{source}: field 'optimiser.state.r': its data misfit {saved:.9g} is not the "
+            f"{obj.model} model's at 'u' ({model:.9g}): the checkpoint is not of its own "
+            "point; drop --resume to start afresh, or use another --out",
+            source=source,
+            field="optimiser.state.r",
+        )
