@@ -3,7 +3,7 @@ PY ?= python3
 VENV ?= .venv
 BIN := $(VENV)/bin
 
-.PHONY: setup run test test-slow bench bench-readme records records-flight records-survey clean
+.PHONY: setup run test test-slow bench bench-readme records records-flight records-survey docs clean
 
 setup: $(VENV)/.installed
 
@@ -42,6 +42,11 @@ records-flight: setup
 # The survey's full-turn set, from the independent NumPy/SciPy model (identify/data/README.md).
 records-survey: setup
 	PATH=$(abspath $(BIN)):$$PATH bash identify/data/records/make_survey_set.sh
+
+# The transcripts and quoted results of README.md and docs/ (docs/make_docs.py runs the
+# commands; minutes: it runs full fits). `make docs DOCS_ARGS=--cheap` for the quick ones.
+docs: setup
+	$(BIN)/python docs/make_docs.py $(DOCS_ARGS)
 
 clean:
 	rm -rf $(VENV) runs .pytest_cache
