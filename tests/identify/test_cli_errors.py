@@ -208,16 +208,32 @@ def test_empty_free_list_creates_no_output_folder(T):
 
 @pytest.fixture
 def read_only_folder(tmp_path):
+    """An empty folder in which no file can be created: mode 555 for a user; for root,
+    whom permission bits do not stop (as in CI), an empty folder of a file system that
+    takes no files (sysfs, procfs)."""
+    if os.geteuid() == 0:
+        yield _untouchable_folder()
+        return
     ro = tmp_path / "ro"
     ro.mkdir()
     ro.chmod(0o555)
     try:
-        if os.access(ro, os.W_OK):
-            # root (as in CI) writes anywhere: the command would start a real fit.
-            pytest.skip("a read-only folder is writable for this user (root)")
         yield ro
     finally:
         ro.chmod(0o755)
+
+
+def _untouchable_folder() -> Path:
+    for parent in (Path("/sys/kernel"), Path("/sys/fs"), Path("/proc/self/net").resolve()):
+        for d in sorted(parent.iterdir()) if parent.is_dir() else ():
+            try:
+                if not d.is_dir() or any(d.iterdir()):
+                    continue
+                (d / "probe").open("w").close()
+            except OSError:
+                return d  # empty, and a file cannot be created in it, even by root
+            (d / "probe").unlink()
+    pytest.fail("no empty folder of a read-only file system found for root")
 
 
 @pytest.mark.parametrize(
