@@ -136,6 +136,9 @@ class RecordLines(eqx.Module):
     sensor: str = eqx.field(static=True, default="corrected")
     phase: str = eqx.field(static=True, default="shift")
     """:attr:`LineSettings.phase`."""
+    nuisance: tuple[int, ...] = eqx.field(static=True, default=())
+    """Harmonic numbers fitted with the lines and not compared: with gaps, every other
+    harmonic up to 98 % of Nyquist (:func:`nuisance_harmonics`); none without."""
 
 
 def harmonics_in_band(step_rate_hz: float, band_hz: tuple[float, float]) -> tuple[int, ...]:
@@ -180,7 +183,7 @@ def _present(x, valid):
 
 
 def harmonic_regression(
-    x, fs_hz: float, step_rate_hz, harmonics, degree: int = 2, xp=jnp, *, valid=None
+    x, fs_hz: float, step_rate_hz, harmonics, degree: int = 2, xp=jnp, *, valid=None, nuisance=()
 ):
     """Tapered least-squares harmonic regression of ``x`` (n, 3) [microrad].
 
@@ -188,7 +191,8 @@ def harmonic_regression(
     regressed on the samples present: the weights are the taper times the mask of the
     samples present, so a missing sample neither enters the fit nor its variance factor,
     which grows with the information lost (for white noise, by about ``1 / (1 - q)`` with a
-    share ``q`` of the samples missing at random).
+    share ``q`` of the samples missing at random). ``nuisance``: further harmonic numbers
+    fitted with them and not returned (:func:`nuisance_harmonics`).
 
     **Returns:** ``(c, var, resid)``: the (K, 3) complex amplitudes ``c_k = a_k - i b_k``
     of ``a_k cos + b_k sin`` [microrad]; the (K,) factor ``v_k`` such that white noise of
@@ -200,7 +204,7 @@ def harmonic_regression(
     mask = None
     if xp is np:
         x, mask = _present(x, valid)
-    X = _design(n, fs_hz, step_rate_hz, harmonics, degree, xp)
+    X = _design(n, fs_hz, step_rate_hz, tuple(harmonics) + tuple(nuisance), degree, xp)
     w = _taper(n, xp)
     if mask is not None:
         w = w * mask
@@ -216,9 +220,9 @@ def harmonic_regression(
     cov = Ainv @ B @ Ainv
     p = degree + 1
     K = len(harmonics)
-    ab = beta[p:].reshape(K, 2, 3)
+    ab = beta[p : p + 2 * K].reshape(K, 2, 3)
     c = ab[:, 0, :] - 1j * ab[:, 1, :]
-    d = xp.diagonal(cov)[p:].reshape(K, 2)
+    d = xp.diagonal(cov)[p : p + 2 * K].reshape(K, 2)
     return c, 0.5 * (d[:, 0] + d[:, 1]), resid
 
 
@@ -235,12 +239,29 @@ def _harmonic_power(x: np.ndarray, fs_hz: float, f: np.ndarray, harmonics) -> np
     return out
 
 
+def nuisance_harmonics(step_rate_hz: float, fs_hz: float, harmonics) -> tuple[int, ...]:
+    """The harmonic numbers ``k`` of `step_rate_hz` up to 98 % of the Nyquist frequency
+    that are not in `harmonics`: fitted with a record's lines when it has gaps.
+
+    Why: the gaps' spectral window (the taper times the mask of the samples present) has
+    no sidelobe decay, so the step harmonics outside the band, which the taper alone keeps
+    to their own frequencies, would leak into the lines and into the noise read beside
+    them (the noise level read 2 to 25 times too high with a fifth of the samples missing
+    in random dropouts, benchmarks/gaps.py's records). Fitted, they leave the residual the
+    noise; the model's lines are fitted with the same harmonics (:func:`model_lines`)."""
+    kmax = int(math.floor(0.49 * fs_hz / step_rate_hz))
+    own = set(harmonics)
+    return tuple(k for k in range(1, kmax + 1) if k not in own)
+
+
 def _explained_power(x, mask, fs_hz, rate, harmonics, degree) -> float:
     """The tapered power of ``x`` (n, 3) that the harmonic regression at ``rate`` [Hz]
     explains over the samples present (``mask``, 0/1), summed over the axes. With gaps
     this, not the periodogram, is the criterion: the gaps' spectral window mixes the
     harmonics into each other's periodogram, which moves its maximum (3e-4 of the rate
-    with a fifth of the samples missing at random), where the regression separates them."""
+    with a fifth of the samples missing at random), where the regression separates them.
+    Every harmonic up to 98 % of Nyquist is fitted (:func:`nuisance_harmonics`)."""
+    harmonics = tuple(harmonics) + nuisance_harmonics(rate, fs_hz, harmonics)
     X = _design(x.shape[0], fs_hz, rate, harmonics, degree, np)
     Xw = X * (_taper(x.shape[0], np) * mask)[:, None]
     b = Xw.T @ x
@@ -346,13 +367,19 @@ def precompute_lines(
     s = LineSettings() if settings is None else settings
     x = np.asarray(rec_urad, dtype=float)
     _, mask = _present(x, None)
-    if mask is not None and mask.sum() < 2 * (s.degree + 1 + 2 * len(s.band_hz) * 8):
-        raise UserError(f"the record has {int(mask.sum())} samples present, too few for the lines")
     rate = s.step_rate_hz or estimate_step_rate(x, fs_hz, model_step_rate_hz, s)
     harmonics = harmonics_in_band(rate, s.band_hz)
     if not harmonics:
         raise UserError(f"no step harmonic of {rate:.4f} Hz lies in the band {s.band_hz} Hz")
-    c, v, resid = harmonic_regression(x, fs_hz, rate, harmonics, s.degree, xp=np)
+    nuisance = () if mask is None else nuisance_harmonics(rate, fs_hz, harmonics)
+    n_present = x.shape[0] if mask is None else int(mask.sum())
+    n_fitted = s.degree + 1 + 2 * (len(harmonics) + len(nuisance))
+    if n_present < 2 * n_fitted:
+        raise UserError(
+            f"the record has {n_present} samples present, too few to fit the "
+            f"{n_fitted} regressors of its lines"
+        )
+    c, v, resid = harmonic_regression(x, fs_hz, rate, harmonics, s.degree, xp=np, nuisance=nuisance)
     psd = _local_noise_psd(
         resid, fs_hz, [k * rate for k in harmonics], s.noise_halfwidth_hz, s.band_hz, mask
     )
@@ -369,6 +396,7 @@ def precompute_lines(
         fs_hz=float(fs_hz),
         sensor=sensor,
         phase=s.phase,
+        nuisance=nuisance,
     )
 
 
@@ -377,7 +405,12 @@ def model_lines(sim_urad, lines: RecordLines, model_step_rate_hz, settings: Line
     the record's harmonic numbers, through the record's sensor."""
     x = prepare_model_output(sim_urad, lines.sensor, lines.fs_hz, settings.ads, detrend_degree=2)
     c, _, _ = harmonic_regression(
-        x, lines.fs_hz, model_step_rate_hz, lines.harmonics, settings.degree
+        x,
+        lines.fs_hz,
+        model_step_rate_hz,
+        lines.harmonics,
+        settings.degree,
+        nuisance=lines.nuisance,
     )
     return c
 
