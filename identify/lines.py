@@ -19,9 +19,17 @@ Processing, the same for the record (once) and the model (every evaluation):
    untapered fit lets up to 1 / (pi d duration) of it through (1.7 % for a line 0.24 Hz
    from the first harmonic of an 80-s record: 0.7 of the noise of a 0.3-microrad record
    in ``tests/identify/test_lines.py``, against 0.02 with the taper). The taper costs a third of the record's information.
+   A record with gaps (:mod:`identify.records`) is regressed on the samples present:
+   the taper is zero at a missing sample, the variance factor of each amplitude and the
+   noise level beside it (below) are those of the samples present, so the residuals stay
+   in units of their noise and the standard errors grow with the information lost; every
+   other step harmonic up to 98 % of Nyquist is fitted with the band's
+   (:func:`nuisance_harmonics`). The model's lines come from the regression over its
+   whole simulation (no gaps) with the same harmonics; for a periodic response the
+   record's estimate is unbiased for them whichever samples are present.
 3. the step rate: the record's is estimated (:func:`estimate_step_rate`: the rate that
    maximises the tapered power at its harmonics, within ``settings.search_rel`` of the
-   model's); the model's is its motor's.
+   model's; with gaps, the power the regression explains); the model's is its motor's.
 
 Residuals: for each harmonic ``k``, the record's complex amplitudes ``d_k`` (3 axes) and
 the model's ``m_k``, in units of their noise ``sigma_k`` (per axis, real and imaginary

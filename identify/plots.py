@@ -115,7 +115,7 @@ def plot_psd(
     recs = _check_records(records)
     fig, axes = _figure(3)
     for label, rec in recs:
-        nps = nperseg or default_nperseg(rec.fs_hz, rec.n_samples)
+        nps = nperseg or default_nperseg(rec.fs_hz, rec.longest_run)
         f, psd = attitude_psd(rec.attitude_urad, rec.fs_hz, nperseg=nps)
         sel = (f >= band[0]) & (f <= band[1])
         for i, ax in enumerate(axes):

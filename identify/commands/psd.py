@@ -146,7 +146,7 @@ def run(args) -> int:
     records = load_records(args.files, args.window, min_samples=args.nperseg or 8)
     results = []
     for label, rec in records:
-        nps = args.nperseg or default_nperseg(rec.fs_hz, rec.n_samples)
+        nps = args.nperseg or default_nperseg(rec.fs_hz, rec.longest_run)
         if nps > rec.n_samples:
             raise UserError(f"{label}: --nperseg {nps} exceeds the {rec.n_samples} samples")
         results.append(

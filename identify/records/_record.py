@@ -105,6 +105,11 @@ class Record:
         return self.n_valid < self.n_samples
 
     @property
+    def longest_run(self) -> int:
+        """Samples in the longest gap-free run (``n_samples`` without gaps)."""
+        return max((b - a for a, b in gap_free_runs(self.valid)), default=0)
+
+    @property
     def gaps(self) -> tuple[tuple[float, float], ...]:
         """The gaps as ``(start_s, end_s)`` [s]: from the first missing sample's time to the
         next present sample's (or to one step past the last missing one at the end)."""
