@@ -3,7 +3,7 @@ PY ?= python3
 VENV ?= .venv
 BIN := $(VENV)/bin
 
-.PHONY: setup run test test-slow bench bench-readme records records-flight records-survey docs clean
+.PHONY: setup run test test-e2e test-slow bench bench-readme records records-flight records-survey docs clean
 
 setup: $(VENV)/.installed
 
@@ -17,9 +17,15 @@ $(VENV)/.installed: pyproject.toml
 run: setup
 	$(BIN)/identify fit --theta 0
 
-# The default test suite (slow tests excluded; `make test-slow` runs those).
+# The default tier: the library (tests/flexjax) and the application in process
+# (tests/identify), slow tests excluded.
 test: setup
 	$(BIN)/python -m pytest
+
+# The other tier: whole processes (tests/e2e: CLI fits, the Dask survey, the notebook) and
+# the slow tests of every folder.
+test-e2e: setup
+	$(BIN)/python -m pytest -m "e2e or slow"
 
 test-slow: setup
 	$(BIN)/python -m pytest -m slow
