@@ -149,21 +149,25 @@ def _watch(r: int) -> None:
 
 def _exit_now() -> None:
     signum = _State.signum or signal.SIGINT
+    line = None
     if not _State.reported and not _State.done:
         what = "terminated" if signum == signal.SIGTERM else "interrupted"
-        try:
-            os.write(2, f"{_State.command}: {what}\n".encode())
-        except OSError:
-            pass
-    finish(EXIT_CODES[signum])
+        line = f"{_State.command}: {what}\n"
+    finish(EXIT_CODES[signum], line)
 
 
-def finish(rc: int) -> None:
+def finish(rc: int, line: str | None = None) -> None:
     """Flush stdout and stderr (at most 0.5 s: a pipe nobody reads does not hold the
-    process) and end the process with `rc`, without the interpreter's shutdown."""
+    process), write `line` to stderr and end the process with `rc`, without the
+    interpreter's shutdown."""
     flusher = threading.Thread(target=_flush, daemon=True)
     flusher.start()
     flusher.join(0.5)
+    if line:
+        try:
+            os.write(2, line.encode())
+        except OSError:
+            pass
     os._exit(rc)
 
 

@@ -48,7 +48,7 @@ class _Run:
             if self.p.poll() is not None:
                 break
             time.sleep(0.02)
-        self.p.kill()
+        self.close()
         raise AssertionError(f"no line with {fragments!r}:\n{self.stderr}")
 
     def interrupt(self, sig=signal.SIGINT) -> tuple[int, float]:
@@ -62,8 +62,15 @@ class _Run:
             self.p.kill()
             rc = self.p.wait()
         latency = time.monotonic() - t
-        self._reader.join(5)
+        self.close()
         return rc, latency
+
+    def close(self):
+        if self.p.poll() is None:
+            self.p.kill()
+            self.p.wait()
+        self._reader.join(5)
+        self.p.stderr.close()
 
     @property
     def stderr(self) -> str:
@@ -71,6 +78,7 @@ class _Run:
 
 
 def _check(run: _Run, rc: int, latency: float, code: int, what: str):
+    print(f"{what}: exit {rc} {latency:.2f} s after the signal")
     assert rc >= 0, f"{what}: killed by signal {-rc}:\n{run.stderr}"
     assert rc == code, f"{what}: exit {rc}, expected {code}:\n{run.stderr}"
     assert latency < LATENCY_S, f"{what}: ended {latency:.2f} s after the signal"
@@ -122,7 +130,9 @@ def test_sigint_mid_compile_of_simulate(tmp_path):
         _check(run, rc, latency, 130, f"run {i}, SIGINT mid-compile")
 
 
-@pytest.mark.parametrize("sig, code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
+@pytest.mark.parametrize(
+    "sig, code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)], ids=["SIGINT", "SIGTERM"]
+)
 def test_signal_mid_simulation(tmp_path, warm_cache, sig, code):
     """A warm cache: 15-20 s in, the 900-s simulation is running (it takes minutes)."""
     for i in range(REPEAT if sig == signal.SIGINT else 2):
