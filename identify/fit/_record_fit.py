@@ -16,7 +16,7 @@ import os
 from pathlib import Path
 
 from .._errors import UserError
-from .._io import OutputLock
+from .._io import OutputLock, probe_write
 from .._progress import ProgressMeter, silent
 from ._checkpoint import Checkpoint, identity
 from ._driver import FitInterrupted, run_fit
@@ -97,9 +97,9 @@ def prepare_output_dir(out_dir: Path) -> None:
         raise UserError(f"{out_dir}: exists and is not a folder", source=str(out_dir), field="out")
     try:
         out_dir.mkdir(parents=True, exist_ok=True)
-        probe = out_dir / f".write-test-{os.getpid()}"
-        probe.write_text("")
-        probe.unlink()
+        err = probe_write(out_dir)  # a file created: right for root too
+        if err is not None:
+            raise err
     except OSError as e:
         raise UserError(
             f"{out_dir}: cannot write there ({e.strerror or e})", source=str(out_dir), field="out"
