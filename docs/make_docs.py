@@ -280,7 +280,7 @@ _NORMALISE = (
     (re.compile(rf"(iterations, ){_TIME} s;"), r"\1… s;"),
     (re.compile(rf"(points in ){_TIME} s"), r"\1… s"),
     (re.compile(rf"(points, ){_TIME} s$", re.M), r"\1… s"),
-    (re.compile(rf"(solver steps, ){_TIME} s\)"), r"\1… s)"),
+    (re.compile(r", \d+\.\d+ s\)"), ", … s)"),  # "wrote rec.csv (8000 samples at 100 Hz, 87.7 s)"
     # the repository's own path (the bundled records are found through the package)
     (re.compile(re.escape(f"{ROOT}/")), ""),
     # XLA's warnings about slow compilations (stderr, machine-dependent)
