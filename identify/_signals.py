@@ -157,12 +157,12 @@ def _exit_now() -> None:
 
 
 def finish(rc: int, line: str | None = None) -> None:
-    """Flush stdout and stderr (at most 0.5 s: a pipe nobody reads does not hold the
+    """Flush stdout and stderr (at most 0.2 s: a pipe nobody reads does not hold the
     process), write `line` to stderr and end the process with `rc`, without the
     interpreter's shutdown."""
     flusher = threading.Thread(target=_flush, daemon=True)
     flusher.start()
-    flusher.join(0.5)
+    flusher.join(0.2)
     if line:
         try:
             os.write(2, line.encode())

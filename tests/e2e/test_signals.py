@@ -17,6 +17,9 @@ from helpers import EXE, ROOT
 
 REPEAT = 5
 LATENCY_S = 2.0
+LATENCY_FIT_S = 2.5
+"""An interrupted fit unwinds and writes fit.json first (identify._signals.GRACE_S, 1 s,
+then the watcher ends it); on a loaded machine the whole takes up to about 2 s."""
 
 
 class _Run:
@@ -77,15 +80,16 @@ class _Run:
         return "".join(line for _, line in self.lines)
 
 
-def _check(run: _Run, rc: int, latency: float, code: int, what: str):
+def _check(run: _Run, rc: int, latency: float, code: int, what: str, limit: float = LATENCY_S):
     print(f"{what}: exit {rc} {latency:.2f} s after the signal")
     assert rc >= 0, f"{what}: killed by signal {-rc}:\n{run.stderr}"
     assert rc == code, f"{what}: exit {rc}, expected {code}:\n{run.stderr}"
-    assert latency < LATENCY_S, f"{what}: ended {latency:.2f} s after the signal"
+    assert latency < limit, f"{what}: ended {latency:.2f} s after the signal"
     err = run.stderr
     assert "Traceback" not in err and "Exception ignored" not in err, f"{what}:\n{err}"
     word = "terminated" if code == 143 else "interrupted"
-    assert word in err.strip().splitlines()[-1], f"{what}:\n{err}"
+    # simulate ends with the line; an interrupted fit says so, then prints its summary.
+    assert any(word in ln for ln in err.splitlines()), f"{what}:\n{err}"
 
 
 SIMULATE = ["simulate", "--theta", "0", "--duration", "900"]
@@ -168,7 +172,7 @@ def test_sigint_in_fit(tmp_path, point):
         else:
             run.wait_for(" iter   1/", "  main (")
         rc, latency = run.interrupt()
-        _check(run, rc, latency, 130, f"run {i}, SIGINT {point}")
+        _check(run, rc, latency, 130, f"run {i}, SIGINT {point}", LATENCY_FIT_S)
         if point == "main-stage":
             assert (out / "checkpoint.json").exists()
             assert (out / "fit.json").exists(), run.stderr
