@@ -219,7 +219,7 @@ def _variant_overrides(
     for k, v in enumerate(vs):
         w = f"variants[{k}]."
         r.string(v, "name", w)
-        app = r.get(v, "appendage", w)
+        app = r.string(v, "appendage", w)
         if app not in mode_names:
             r.unknown(f"{w}appendage", app, mode_names, what=f"no appendage named {app!r}")
         md = r.table(v, "modes", w)
