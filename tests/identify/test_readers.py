@@ -481,3 +481,30 @@ def test_the_damping_must_follow_the_lm_update_rule():
     for forged in (h(2, 1e9, False), h(2, 1e-5, True), h(2, 1.5e-3, False)):
         with pytest.raises(UserError, match="history\\[2\\].mu"):
             _damping_path(F, [start, h(1, 1e-3, True), forged])
+
+
+# ---- survey tables
+
+
+def test_survey_rows_are_read_back_with_their_types_checked(tmp_path):
+    from identify.survey._table import read_rows, write_table
+
+    row = {"record": "a.csv", "status": "ok", "theta_deg": 45.0, "h_T1.y": 4.4,
+           "h_T1.y_se": None, "h_T1.y_identifiable": True, "misfit": 1.5, "key": "abc"}  # fmt: skip
+    failed = {"record": "b.csv", "status": "failed", "error": "b.csv: no such file"}
+    write_table(tmp_path, [row, failed], {"command": "identify survey"})
+    assert read_rows(tmp_path) == [row, failed]
+    csv_lines = (tmp_path / "survey.csv").read_text().splitlines()
+    assert csv_lines[0].startswith("record,theta_deg,status,") and len(csv_lines) == 3
+    doc = json.loads((tmp_path / "survey.json").read_text())
+    for field, value, says in (
+        ("theta_deg", "45", "rows\\[0\\].theta_deg"),
+        ("status", "done", "rows\\[0\\].status"),
+        ("h_T1.y_identifiable", 1, "rows\\[0\\].h_T1.y_identifiable"),
+        ("record", None, "rows\\[0\\].record"),
+    ):
+        bad = json.loads(json.dumps(doc))
+        bad["rows"][0][field] = value
+        (tmp_path / "survey.json").write_text(json.dumps(bad))
+        with pytest.raises(UserError, match=says):
+            read_rows(tmp_path)
