@@ -30,6 +30,7 @@ from typing import Any
 import numpy as np
 
 from flexjax._spacecraft_file import write_bytes_atomic, write_text_atomic
+from flexjax._toml import dumps_toml
 
 from ._errors import UserError
 
@@ -38,6 +39,7 @@ __all__ = [
     "OutputLock",
     "check_output_file",
     "check_writable",
+    "dumps_toml",
     "probe_write",
     "read_json",
     "strict",
