@@ -52,9 +52,9 @@ def read_record(path, *, min_samples: int | None = None) -> Record:
 
 MAX_LINE_CHARS = 1 << 20
 """The longest comment or header line of a CSV record [characters]."""
-MAX_NPZ_BYTES = 1 << 32
-"""The most bytes the arrays of an ``.npz`` record may hold once inflated (4 GiB: 134
-million samples of the four float64 columns, 46 hours at 800 Hz); checked from the
+MAX_NPZ_BYTES = 1 << 31
+"""The most bytes the arrays of an ``.npz`` record may hold once inflated (2 GiB: 67
+million samples of the four float64 columns, 23 hours at 800 Hz); checked from the
 archive's directory and the arrays' headers before anything is inflated."""
 MAX_NPZ_ENTRIES = 1000
 """The most entries (arrays and metadata) an ``.npz`` record may hold."""
