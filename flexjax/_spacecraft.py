@@ -122,6 +122,12 @@ class Spacecraft(eqx.Module):
     name: str = eqx.field(static=True)
     bus: Bus
     appendages: tuple[Appendage, ...]
+    identify: tuple[tuple[str, tuple[str, ...], tuple[str, ...]], ...] = eqx.field(
+        static=True, default=()
+    )
+    """The spacecraft file's ``[identify]`` tables, kept as data: per table ``(appendage,
+    modes, frequencies)``, the appendage and the names of its modes whose coefficients
+    and whose frequencies an identification fits. flexjax does not read them."""
 
     def __check_init__(self):
         names = [a.name for a in self.appendages]

@@ -29,7 +29,7 @@ class SpacecraftFileError(SchemaError):
 
 
 # The keys of every table of the schema (plus METADATA_KEYS, accepted everywhere).
-_TOP_KEYS = ("schema", "name", "bus", "appendages", "variants")
+_TOP_KEYS = ("schema", "name", "bus", "appendages", "variants", "identify")
 _BUS_KEYS = ("mass_kg", "r_c_m", "inertia_kg_m2")
 _APPENDAGE_KEYS = (
     "name",
@@ -62,6 +62,7 @@ _MOTOR_KEYS = ("omega_rad_s", "zeta", "step_deg", "period_s", "inertia_kg_m2")
 _MODE_DATA_KEYS = ("alpha", "h", "frequency_hz", "damping_ratio")
 _MODE_KEYS = ("name", *_MODE_DATA_KEYS)
 _VARIANT_KEYS = ("name", "angles_deg", "appendage", "modes")
+_IDENTIFY_KEYS = ("appendage", "modes", "frequencies")
 
 
 def _f(x) -> jnp.ndarray:
@@ -201,10 +202,51 @@ def spacecraft_from_dict(
                 damping_ratio=_f(np.array(zs, dtype=float)),
             )
         )
+    identify = _identify_tables(r, data, mode_names_t)
     try:
-        return Spacecraft(name=name, bus=bus, appendages=tuple(appendages))
+        return Spacecraft(name=name, bus=bus, appendages=tuple(appendages), identify=identify)
     except ValueError as e:
         raise SpacecraftFileError(source, None, str(e)) from None
+
+
+def _identify_tables(r: SchemaReader, data, mode_names: Mapping[str, list[str]]) -> tuple:
+    """The ``[identify]`` table (or ``[[identify]]`` tables) as ``((appendage, modes,
+    frequencies), ...)``: names checked against the file's appendages and modes, no mode
+    twice in a list, no appendage twice."""
+    if "identify" not in data:
+        return ()
+    v = data["identify"]
+    if isinstance(v, Mapping):
+        r.keys(v, "identify.", _IDENTIFY_KEYS)
+        rows = [v]
+    else:
+        rows = r.tables(data, "identify", "", _IDENTIFY_KEYS, nonempty=True)
+    out, seen = [], set()
+    for i, t in enumerate(rows):
+        w = "identify." if isinstance(v, Mapping) else f"identify[{i}]."
+        app = r.string(t, "appendage", w)
+        if app not in mode_names:
+            r.unknown(f"{w}appendage", app, mode_names, what=f"no appendage named {app!r}")
+        if app in seen:
+            r.fail(f"{w}appendage", f"appendage {app!r} has more than one [identify] table")
+        seen.add(app)
+        lists = []
+        for key in ("modes", "frequencies"):
+            names = r.get(t, key, w, default=[])
+            if not isinstance(names, list | tuple) or not all(isinstance(n, str) for n in names):
+                r.fail(f"{w}{key}", 'expected a list of mode names, e.g. ["T1", "OP1"]')
+            for n in names:
+                if n not in mode_names[app]:
+                    r.unknown(
+                        f"{w}{key}", n, mode_names[app], f"appendage {app!r} has no mode {n!r}"
+                    )
+            if len(set(names)) != len(names):
+                r.fail(f"{w}{key}", f"a mode named more than once: {list(names)}")
+            lists.append(tuple(names))
+        if not (lists[0] or lists[1]):
+            r.fail(w.rstrip("."), "expected at least one mode in 'modes' or 'frequencies'")
+        out.append((app, *lists))
+    return tuple(out)
 
 
 def _variant_overrides(
@@ -303,7 +345,7 @@ def spacecraft_to_dict(sc: Spacecraft) -> dict[str, Any]:
             for j, m in enumerate(a.mode_names)
         ]
         apps.append(d)
-    return {
+    out = {
         "schema": SCHEMA,
         "name": sc.name,
         "bus": {
@@ -313,6 +355,12 @@ def spacecraft_to_dict(sc: Spacecraft) -> dict[str, Any]:
         },
         "appendages": apps,
     }
+    if sc.identify:
+        out["identify"] = [
+            {"appendage": app, "modes": list(m), "frequencies": list(f)}
+            for app, m, f in sc.identify
+        ]
+    return out
 
 
 def _umask() -> int:

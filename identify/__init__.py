@@ -6,8 +6,9 @@ The public API, by module (each one concept):
   (``read_record``, ``write_record``, ``Record``);
 - :mod:`identify.loss`: the PSD/CSD-matching loss (``LossSettings``, ``precompute``,
   ``residuals``, ``loss``);
-- :mod:`identify.parameters`: the 13 fitted parameters and their scaling
-  (``NAMES``, ``ParameterSpace``, ``parameter_space``);
+- :mod:`identify.parameters`: the fitted parameters, declared per spacecraft
+  (``ParameterSet``; GOES-8's 13 by default, ``NAMES``), and their scaling
+  (``ParameterSpace``, ``parameter_space``);
 - :mod:`identify.objective`: the stacked residual a fit minimises (``Objective``);
 - :mod:`identify.fit`: the fit (``FitOptions``, ``build_problem``, ``run_fit``,
   ``FitResult``, ``uncertainty``);

@@ -426,16 +426,22 @@ def model_lines(sim_urad, lines: RecordLines, model_step_rate_hz, settings: Line
 def linear_lines(sc, theta_rad, lines: RecordLines, settings: LineSettings):
     """(K, 3) complex amplitudes [microrad] of the frozen linear model's periodic response
     at the record's harmonics, straight from its transfer function (no time series):
-    ``c_k = 2 H(i 2 pi f_k) delta / (i 2 pi k)`` (:func:`flexjax.frequency_response`),
+    ``c_k = 2 sum_j H_j(i 2 pi f_k) delta_j / (i 2 pi k)`` over the joints ``j`` and their
+    steps ``delta_j`` (:func:`flexjax.frequency_response`),
     through the ADS model for a ``raw-ads`` record. The model is linearised at
     `theta_rad`, held there: the array's turn over the record is left out (pick the
     record's mean angle). Microseconds an evaluation, for the global search."""
     rate = step_rate_of(sc)
     k = jnp.asarray(lines.harmonics, dtype=float)
     f = k * rate
-    H = fj.frequency_response(sc, theta_rad, f)  # (K, 3) [rad/rad]
-    delta = jnp.sum(jnp.stack([a.motor.step for a in sc.articulated]))
-    c = 2e6 * H * (delta / (2j * jnp.pi * k))[:, None]
+    # Every joint steps by its own motor's step: the response is the sum over the joints
+    # of each one's transfer function times its step.
+    c = sum(
+        2e6
+        * fj.frequency_response(sc, theta_rad, f, joint=j)  # (K, 3) [rad/rad]
+        * (a.motor.step / (2j * jnp.pi * k))[:, None]
+        for j, a in enumerate(sc.articulated)
+    )
     if lines.sensor == "raw-ads":
         c = c * settings.ads.transfer(f)[:, None]
     return c

@@ -1,13 +1,28 @@
-"""The 13 identified parameters (Tadikonda Table 5) and their scaling.
+"""The identified parameters: a declared set of appendage modes and their scaling.
 
-Per array angle: ``alpha_IP1`` (3), ``alpha_T1`` (3), ``h_IP1`` (3), ``h_T1`` (3) and
-``f_T1_hz``: the IP1 and T1 columns of the array's modal momentum coefficients and the T1
-component frequency. Scalar names are ``group.axis`` (``h_T1.x``) or ``f_T1_hz``.
+A :class:`ParameterSet` lists ``(appendage, mode, kind)`` entries, ``kind`` one of
+``alpha`` (the mode's modal linear-momentum coefficients, 3 components), ``h`` (its modal
+angular-momentum coefficients, 3) and ``frequency`` (its component frequency). The set of
+a spacecraft comes from its file's ``[identify]`` table::
+
+    [identify]
+    appendage = "array_north"
+    modes = ["T1", "OP1"]        # alpha and h of these modes
+    frequencies = ["T1"]         # and the frequencies of these
+
+(or ``[[identify]]`` tables, one per appendage); a spacecraft without one is GOES-8's
+array, whose default set is the 13 parameters of Tadikonda's Table 5: ``alpha_IP1`` (3),
+``alpha_T1`` (3), ``h_IP1`` (3), ``h_T1`` (3) and ``f_T1_hz``.
+
+Scalar names are ``group.axis`` (``h_T1.x``) for a coefficient and ``f_<mode>_hz`` for a
+frequency; a mode whose name another appendage of the spacecraft also has is prefixed by
+its appendage (``array_north.h_T1.y``, ``array_north.f_T1_hz``). Per appendage the order
+is the ``alpha`` groups, the ``h`` groups (modes in declared order), then the frequencies.
 
 The optimiser works on a dimensionless vector ``u`` of the free parameters:
 
     coefficient = start + scale * u          scale = max(|start|, 0.1 * max|start group|)
-    f_T1_hz     = start * exp(F_SCALE * u)   (positive by construction)
+    frequency   = start * exp(F_SCALE * u)   (positive by construction)
 
 so ``u = 1`` is a change as large as the finite-element value itself (or a tenth of the
 mode's largest coefficient, for near-zero entries), and one optimiser setting serves all.
@@ -15,6 +30,8 @@ mode's largest coefficient, for near-zero entries), and one optimiser setting se
 
 from __future__ import annotations
 
+import dataclasses
+import functools
 from collections.abc import Mapping, Sequence
 
 import equinox as eqx
@@ -25,42 +42,332 @@ import flexjax as fj
 
 from ._errors import UserError
 
-GROUPS = ("alpha_IP1", "alpha_T1", "h_IP1", "h_T1")
 AXES = ("x", "y", "z")
-NAMES = tuple(f"{g}.{a}" for g in GROUPS for a in AXES) + ("f_T1_hz",)
+KINDS = ("alpha", "h", "frequency")
 F_SCALE = 0.05
-"""Relative size of one unit of ``u`` for the T1 frequency (5 %)."""
+"""Relative size of one unit of ``u`` for a frequency (5 %)."""
+
+
+@dataclasses.dataclass(frozen=True)
+class ParameterSet:
+    """The identified parameters of a spacecraft (module docstring).
+
+    **Attributes:**
+
+    - `entries`: ``(appendage, mode, kind, group)`` per group: ``kind`` one of
+      :data:`KINDS`, ``group`` its name (``alpha_T1``, ``f_T1_hz``,
+      ``array_north.h_OP1``). A coefficient group holds three scalars
+      (``group.x``, ...), a frequency group one (``group`` itself).
+    """
+
+    entries: tuple[tuple[str, str, str, str], ...]
+
+    def __post_init__(self):
+        for e in self.entries:
+            if len(e) != 4 or e[2] not in KINDS:
+                raise ValueError(f"ParameterSet: bad entry {e!r}")
+        groups = [e[3] for e in self.entries]
+        if len(set(groups)) != len(groups):
+            raise ValueError(f"ParameterSet: group names must be unique, got {groups}")
+
+    # -- construction ------------------------------------------------------------------
+
+    @classmethod
+    def declare(
+        cls,
+        sc: fj.Spacecraft,
+        tables: Sequence[tuple[str, Sequence[str], Sequence[str]]],
+    ) -> ParameterSet:
+        """The set of ``(appendage, modes, frequencies)`` tables for `sc` (the form of
+        ``Spacecraft.identify``), named as in the module docstring.
+
+        **Raises:** [`identify.UserError`][] for an appendage or mode `sc` lacks (a mode
+        the model does not retain, e.g. beyond ``default_modes``)."""
+        if not tables:
+            raise UserError("the parameter set declares no modes", field="identify")
+        entries = []
+        for app_name, modes, freqs in tables:
+            try:
+                app = sc.appendage(app_name)
+            except KeyError:
+                names = [a.name for a in sc.appendages]
+                raise UserError(
+                    f"[identify]: the spacecraft has no appendage {app_name!r} (appendages "
+                    f"{names})",
+                    field="identify.appendage",
+                ) from None
+            for m in (*modes, *freqs):
+                _mode_index(app, m)
+            others = {m for a in sc.appendages if a.name != app_name for m in a.mode_names}
+
+            def group(stem, mode, others=others, app_name=app_name):
+                return f"{app_name}.{stem}" if mode in others else stem
+
+            for kind in ("alpha", "h"):
+                entries += [(app_name, m, kind, group(f"{kind}_{m}", m)) for m in modes]
+            entries += [(app_name, m, "frequency", group(f"f_{m}_hz", m)) for m in freqs]
+        return cls(tuple(entries))
+
+    # -- names -------------------------------------------------------------------------
+
+    @functools.cached_property
+    def groups(self) -> tuple[str, ...]:
+        """Group names, in order (``alpha_IP1``, ..., ``f_T1_hz``)."""
+        return tuple(e[3] for e in self.entries)
+
+    @functools.cached_property
+    def coefficient_groups(self) -> tuple[str, ...]:
+        """The three-component groups (``alpha_...``, ``h_...``)."""
+        return tuple(e[3] for e in self.entries if e[2] != "frequency")
+
+    @functools.cached_property
+    def frequencies(self) -> tuple[str, ...]:
+        """The frequency parameters' names [Hz] (``f_T1_hz``)."""
+        return tuple(e[3] for e in self.entries if e[2] == "frequency")
+
+    @functools.cached_property
+    def names(self) -> tuple[str, ...]:
+        """Every scalar name, in canonical order."""
+        out = []
+        for _, _, kind, g in self.entries:
+            out += [g] if kind == "frequency" else [f"{g}.{a}" for a in AXES]
+        return tuple(out)
+
+    @functools.cached_property
+    def slots(self) -> tuple[tuple[str, str, str, int | None], ...]:
+        """Per scalar of :attr:`names`: ``(appendage, mode, kind, axis index or None)``."""
+        out = []
+        for app, mode, kind, _ in self.entries:
+            if kind == "frequency":
+                out.append((app, mode, kind, None))
+            else:
+                out += [(app, mode, kind, i) for i in range(3)]
+        return tuple(out)
+
+    @property
+    def size(self) -> int:
+        return len(self.names)
+
+    def is_frequency(self, names: Sequence[str] | None = None) -> np.ndarray:
+        """(len(names),) bool: which of `names` (default :attr:`names`) are frequencies."""
+        f = set(self.frequencies)
+        return np.array([n in f for n in (self.names if names is None else names)], dtype=bool)
+
+    def unit(self, name: str) -> str:
+        """The unit of a scalar: ``sqrt(kg)``, ``sqrt(kg) m`` or ``Hz``."""
+        kind = self.slots[self.names.index(name)][2]
+        return {"alpha": "sqrt(kg)", "h": "sqrt(kg) m", "frequency": "Hz"}[kind]
+
+    def group_of(self, name: str) -> str:
+        """The group a scalar belongs to (``h_T1.x`` -> ``h_T1``)."""
+        return name if name in self.frequencies else name.rsplit(".", 1)[0]
+
+    def expand_names(
+        self, spec: str | Sequence[str] | None, flag: str = "--free"
+    ) -> tuple[str, ...]:
+        """``"h_T1,f_T1_hz"`` -> the scalar names, in canonical order. ``None``/"all": all.
+
+        **Raises:** [`identify.UserError`][] for an unknown name or an empty list (``flag``
+        names the option in the message)."""
+        if spec is None or spec == "all":
+            return self.names
+        items = [
+            s.strip() for s in (spec.split(",") if isinstance(spec, str) else spec) if s.strip()
+        ]
+        out = set()
+        for it in items:
+            if it in self.coefficient_groups:
+                out.update(f"{it}.{a}" for a in AXES)
+            elif it in self.names:
+                out.add(it)
+            else:
+                example = self.coefficient_groups[-1] + ".x" if self.coefficient_groups else ""
+                raise UserError(
+                    f"{flag}: unknown parameter {it!r}; expected one of "
+                    f"{', '.join(self.groups)}"
+                    + (f", or a component such as {example}" if example else ""),
+                    field=flag,
+                )
+        if not out:
+            raise UserError(
+                f"{flag} {spec!r}: expected at least one parameter, e.g. "
+                f"{','.join(self.groups[-2:])} or all",
+                field=flag,
+            )
+        return tuple(n for n in self.names if n in out)
+
+    # -- values ------------------------------------------------------------------------
+
+    def read_values(self, sc: fj.Spacecraft) -> dict[str, float]:
+        """The values of the set's parameters in `sc` [their units]."""
+        out = {}
+        for n, (app, mode, kind, i) in zip(self.names, self.slots):
+            a = sc.appendage(app)
+            j = _mode_index(a, mode)
+            if kind == "frequency":
+                out[n] = float(a.frequency_hz[j])
+            else:
+                out[n] = float(np.asarray(a.alpha if kind == "alpha" else a.h)[i, j])
+        return out
+
+    def with_values(self, sc: fj.Spacecraft, x) -> fj.Spacecraft:
+        """``sc`` with the values ``x`` (:attr:`names` order) substituted (differentiable)."""
+        x = jnp.asarray(x)
+        by_app: dict[str, list] = {}
+        for k, (app, mode, kind, i) in enumerate(self.slots):
+            by_app.setdefault(app, []).append((k, mode, kind, i))
+        for app, items in by_app.items():
+            ks = [k for k, a in enumerate(sc.appendages) if a.name == app]
+            if not ks:
+                raise UserError(f"the spacecraft has no appendage named {app!r}")
+            a = sc.appendages[ks[0]]
+            alpha, h, f = a.alpha, a.h, a.frequency_hz
+            for k, mode, kind, i in items:
+                j = _mode_index(a, mode)
+                if kind == "alpha":
+                    alpha = alpha.at[i, j].set(x[k])
+                elif kind == "h":
+                    h = h.at[i, j].set(x[k])
+                else:
+                    f = f.at[j].set(x[k])
+            a = eqx.tree_at(lambda m: (m.alpha, m.h, m.frequency_hz), a, (alpha, h, f))
+            sc = eqx.tree_at(lambda s, k=ks[0]: s.appendages[k], sc, a)
+        return sc
+
+    def group_slices(self):
+        """``(group, kind, slice)`` per group into the :attr:`names` vector."""
+        out, k = [], 0
+        for _, _, kind, g in self.entries:
+            n = 1 if kind == "frequency" else 3
+            out.append((g, kind, slice(k, k + n)))
+            k += n
+        return out
+
+    def prior_scale(self, values: Mapping[str, float]) -> np.ndarray:
+        """(size,) the unit of the prior's standard deviation for each parameter, in
+        :attr:`names` order: for a coefficient, the larger of its own magnitude and the
+        norm of its vector (the mode's ``alpha`` or ``h``) [its unit]; for a frequency,
+        ``F_SCALE`` [-, relative].
+
+        Why the vector norm: an error in a finite-element mode shape turns the mode's
+        momentum vectors as well as stretching them, so a component that is small in the
+        model can be off by a fraction of the whole vector. Tadikonda's flight values (his
+        Table 5 against Table 2) are such changes: ``alpha_T1.z`` at 45 deg and
+        ``alpha_T1.x`` at 90 deg move by 3.5 and 2.7 times the norm of ``alpha_T1`` (5.4
+        and 5.7 times their own values), ``h_T1.x`` and ``h_T1.z`` by 0.3 times the norm
+        of ``h_T1`` (5 and 13 times their own values); ``docs/fit.md``."""
+        x = np.array([float(values[n]) for n in self.names])
+        out = np.empty(self.size)
+        for _, kind, s in self.group_slices():
+            if kind == "frequency":
+                out[s] = F_SCALE
+            else:
+                blk = x[s]
+                out[s] = np.maximum(np.abs(blk), np.linalg.norm(blk))
+        return out
+
+    def start_scale(self, x0) -> np.ndarray:
+        """(size,) the scales of ``u`` at the start values ``x0`` (module docstring)."""
+        x0 = np.asarray(x0, dtype=float)
+        out = np.empty(self.size)
+        for _, kind, s in self.group_slices():
+            if kind == "frequency":
+                out[s] = F_SCALE
+            else:
+                blk = x0[s]
+                out[s] = np.maximum(np.abs(blk), 0.1 * np.abs(blk).max())
+        return out
+
+    def values_to_nested(self, values: Mapping[str, float | None]) -> dict:
+        """``{"alpha_IP1": [x, y, z], ..., "f_T1_hz": f}`` (the fit.json layout); ``None``
+        values (e.g. the standard error of a fixed parameter) stay ``None``."""
+
+        def num(x):
+            return None if x is None else float(x)
+
+        out: dict = {}
+        for _, kind, g in ((e[0], e[2], e[3]) for e in self.entries):
+            if kind == "frequency":
+                out[g] = num(values[g])
+            else:
+                out[g] = [num(values[f"{g}.{a}"]) for a in AXES]
+        return out
+
+    def nested_to_values(self, d: Mapping, where: str = "parameters") -> dict[str, float]:
+        """The inverse of :meth:`values_to_nested` (every value a number).
+
+        **Raises:** [`identify.UserError`][] naming the field."""
+        out = {}
+        for g in self.coefficient_groups:
+            v = d.get(g)
+            if not (isinstance(v, Sequence) and len(v) == 3):
+                raise UserError(f"{where}: field {g!r}: expected a list [x, y, z]")
+            for a, x in zip(AXES, v):
+                out[f"{g}.{a}"] = float(x)
+        for g in self.frequencies:
+            f = d.get(g)
+            if not isinstance(f, int | float) or isinstance(f, bool) or not f > 0:
+                raise UserError(f"{where}: field {g!r}: expected a positive number [Hz]")
+            out[g] = float(f)
+        return {n: out[n] for n in self.names}
+
+    def mode_groups(self) -> dict[str, tuple[str, str]]:
+        """Per mode whose ``alpha`` and ``h`` are both in the set, its label (the group
+        name without ``alpha_``: ``T1``, ``array_north.T1``) -> its two group names."""
+        out = {}
+        by = {(e[0], e[1], e[2]): e[3] for e in self.entries}
+        for app, mode, kind, g in self.entries:
+            if kind == "alpha" and (app, mode, "h") in by:
+                out[g.replace("alpha_", "", 1)] = (g, by[(app, mode, "h")])
+        return out
+
+
+def _default_set() -> ParameterSet:
+    return ParameterSet(
+        (
+            ("array", "IP1", "alpha", "alpha_IP1"),
+            ("array", "T1", "alpha", "alpha_T1"),
+            ("array", "IP1", "h", "h_IP1"),
+            ("array", "T1", "h", "h_T1"),
+            ("array", "T1", "frequency", "f_T1_hz"),
+        )
+    )
+
+
+GOES8 = _default_set()
+"""GOES-8's 13 parameters (Tadikonda Table 5): the set of a spacecraft file without an
+``[identify]`` table."""
+NAMES = GOES8.names
+"""GOES-8's 13 scalar names (``alpha_IP1.x``, ..., ``h_T1.z``, ``f_T1_hz``)."""
+GROUPS = GOES8.coefficient_groups
+"""GOES-8's coefficient groups (``alpha_IP1``, ``alpha_T1``, ``h_IP1``, ``h_T1``)."""
 MODES = ("IP1", "T1")
-"""The array modes whose coefficients are identified."""
+"""The GOES-8 array modes whose coefficients are identified."""
 APPENDAGE = "array"
 
 
-def expand_names(spec: str | Sequence[str] | None, flag: str = "--free") -> tuple[str, ...]:
-    """``"h_T1,f_T1_hz"`` -> the scalar names, in canonical order. ``None``/"all": all 13.
+def parameter_set_of(sc: fj.Spacecraft) -> ParameterSet:
+    """The set of `sc`: its ``[identify]`` tables (``Spacecraft.identify``), else
+    :data:`GOES8`'s.
 
-    **Raises:** [`identify.UserError`][] for an unknown name or an empty list (``flag``
-    names the option in the message)."""
-    if spec is None or spec == "all":
-        return NAMES
-    items = [s.strip() for s in (spec.split(",") if isinstance(spec, str) else spec) if s.strip()]
-    out = set()
-    for it in items:
-        if it in GROUPS:
-            out.update(f"{it}.{a}" for a in AXES)
-        elif it in NAMES:
-            out.add(it)
-        else:
-            raise UserError(
-                f"{flag}: unknown parameter {it!r}; expected one of {', '.join(GROUPS)}, "
-                "f_T1_hz, or a component such as h_T1.x",
-                field=flag,
-            )
-    if not out:
+    **Raises:** [`identify.UserError`][] for a spacecraft with neither (no ``array``
+    appendage with modes IP1 and T1), naming the table to add."""
+    tables = getattr(sc, "identify", ())
+    if tables:
+        return ParameterSet.declare(sc, tables)
+    try:
+        a = sc.appendage(APPENDAGE)
+    except KeyError:
+        a = None
+    if a is None or not all(m in a.mode_names for m in MODES):
+        names = {b.name: list(b.mode_names) for b in sc.appendages}
         raise UserError(
-            f"{flag} {spec!r}: expected at least one parameter, e.g. h_T1,f_T1_hz or all",
-            field=flag,
+            f"spacecraft {sc.name!r}: which modes to identify? Add an [identify] table to its "
+            f'file, e.g. [identify] appendage = "..." modes = ["..."] frequencies = ["..."] '
+            f"(appendages and modes: {names})",
+            field="identify",
         )
-    return tuple(n for n in NAMES if n in out)
+    return GOES8
 
 
 def _mode_index(app: fj.Appendage, mode: str) -> int:
@@ -72,45 +379,57 @@ def _mode_index(app: fj.Appendage, mode: str) -> int:
         ) from None
 
 
-def read_values(sc: fj.Spacecraft) -> dict[str, float]:
-    """The 13 values of a spacecraft (array IP1/T1 columns and T1 frequency)."""
-    a = sc.appendage(APPENDAGE)
-    out = {}
-    for g in GROUPS:
-        kind, mode = g.split("_")
-        j = _mode_index(a, mode)
-        arr = np.asarray(a.alpha if kind == "alpha" else a.h)
-        for i, ax in enumerate(AXES):
-            out[f"{g}.{ax}"] = float(arr[i, j])
-    out["f_T1_hz"] = float(a.frequency_hz[_mode_index(a, "T1")])
-    return out
+def expand_names(
+    spec: str | Sequence[str] | None, flag: str = "--free", pset: ParameterSet | None = None
+) -> tuple[str, ...]:
+    """:meth:`ParameterSet.expand_names` of `pset` (default :data:`GOES8`)."""
+    return (pset or GOES8).expand_names(spec, flag)
 
 
-def values_to_nested(values: Mapping[str, float | None]) -> dict:
-    """``{"alpha_IP1": [x, y, z], ..., "f_T1_hz": f}`` (the fit.json layout); ``None``
-    values (e.g. the standard error of a fixed parameter) stay ``None``."""
-
-    def num(x):
-        return None if x is None else float(x)
-
-    out: dict = {g: [num(values[f"{g}.{a}"]) for a in AXES] for g in GROUPS}
-    out["f_T1_hz"] = num(values["f_T1_hz"])
-    return out
+def read_values(sc: fj.Spacecraft, pset: ParameterSet | None = None) -> dict[str, float]:
+    """The values of the parameters of `pset` (default: :func:`parameter_set_of` `sc`)."""
+    return (pset or parameter_set_of(sc)).read_values(sc)
 
 
-def nested_to_values(d: Mapping, where: str = "parameters") -> dict[str, float]:
-    out = {}
-    for g in GROUPS:
-        v = d.get(g)
-        if not (isinstance(v, Sequence) and len(v) == 3):
-            raise UserError(f"{where}: field {g!r}: expected a list [x, y, z]")
-        for a, x in zip(AXES, v):
-            out[f"{g}.{a}"] = float(x)
-    f = d.get("f_T1_hz")
-    if not isinstance(f, int | float) or not f > 0:
-        raise UserError(f"{where}: field 'f_T1_hz': expected a positive number [Hz]")
-    out["f_T1_hz"] = float(f)
-    return out
+def with_values(sc: fj.Spacecraft, x, pset: ParameterSet | None = None) -> fj.Spacecraft:
+    """``sc`` with the values ``x`` of `pset` (default: :func:`parameter_set_of` `sc`)
+    substituted, in its :attr:`ParameterSet.names` order (differentiable)."""
+    return (pset or parameter_set_of(sc)).with_values(sc, x)
+
+
+def values_to_nested(values: Mapping[str, float | None], pset: ParameterSet | None = None) -> dict:
+    """:meth:`ParameterSet.values_to_nested` of `pset` (default: the set whose names
+    `values` holds, :func:`set_of_names`)."""
+    return (pset or set_of_names(values)).values_to_nested(values)
+
+
+def nested_to_values(
+    d: Mapping, where: str = "parameters", pset: ParameterSet | None = None
+) -> dict[str, float]:
+    """:meth:`ParameterSet.nested_to_values` of `pset` (default :data:`GOES8`)."""
+    return (pset or GOES8).nested_to_values(d, where)
+
+
+def prior_scale(values: Mapping[str, float], pset: ParameterSet | None = None) -> np.ndarray:
+    """:meth:`ParameterSet.prior_scale` of `pset` (default :func:`set_of_names`)."""
+    return (pset or set_of_names(values)).prior_scale(values)
+
+
+_KNOWN: dict[tuple[str, ...], ParameterSet] = {GOES8.names: GOES8}
+
+
+def set_of_names(values: Mapping[str, object]) -> ParameterSet:
+    """The set whose scalar names are the keys of `values` (a set a
+    :class:`ParameterSpace` was built with, or :data:`GOES8`).
+
+    **Raises:** ``KeyError`` when no such set is known."""
+    key = tuple(values)
+    if key in _KNOWN:
+        return _KNOWN[key]
+    for s in _KNOWN.values():
+        if set(key) == set(s.names):
+            return s
+    raise KeyError(f"no parameter set with the names {key}")
 
 
 class ParameterSpace(eqx.Module):
@@ -119,22 +438,29 @@ class ParameterSpace(eqx.Module):
     base: fj.Spacecraft
     """The model whose other values stay fixed (and the start of the fit)."""
     start: jnp.ndarray
-    """(13,) start values, in ``NAMES`` order."""
+    """(pset.size,) start values, in ``pset.names`` order."""
     scale: jnp.ndarray
-    """(13,) scales (coefficients: absolute units; f_T1_hz: relative, F_SCALE)."""
+    """(pset.size,) scales (coefficients: absolute units; frequencies: relative, F_SCALE)."""
     free: tuple[str, ...] = eqx.field(static=True)
     free_index: tuple[int, ...] = eqx.field(static=True)
+    pset: ParameterSet = eqx.field(static=True, default=GOES8)
+    """The identified parameters (their names, order and kinds)."""
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        """Every parameter's name (free or held), in order."""
+        return self.pset.names
 
     @property
     def n_free(self) -> int:
         return len(self.free)
 
     def values(self, u) -> jnp.ndarray:
-        """All 13 values for the free vector ``u``."""
+        """All values of the set for the free vector ``u``."""
         x = self.start
         idx = jnp.asarray(self.free_index, dtype=int)
         s = self.scale[idx]
-        is_f = jnp.asarray([n == "f_T1_hz" for n in self.free])
+        is_f = jnp.asarray(self.pset.is_frequency(self.free))
         new = jnp.where(is_f, self.start[idx] * jnp.exp(F_SCALE * u), self.start[idx] + s * u)
         return x.at[idx].set(new)
 
@@ -146,8 +472,10 @@ class ParameterSpace(eqx.Module):
         """(..., n_free) free values [their units] -> (..., n_free) ``u`` (NumPy)."""
         x = np.asarray(x, dtype=float)
         x0, s, is_f = self._free_arrays()
-        if np.any(is_f & ~(x > 0)):
-            raise UserError("f_T1_hz: expected a positive frequency [Hz]", field="f_T1_hz")
+        bad = is_f & ~(x > 0)
+        if np.any(bad):
+            name = self.free[int(np.flatnonzero(np.any(bad.reshape(-1, is_f.size), axis=0))[0])]
+            raise UserError(f"{name}: expected a positive frequency [Hz]", field=name)
         with np.errstate(divide="ignore", invalid="ignore"):
             return np.where(is_f, np.log(np.where(is_f, x, 1.0) / x0) / F_SCALE, (x - x0) / s)
 
@@ -169,12 +497,13 @@ class ParameterSpace(eqx.Module):
         idx = list(self.free_index)
         x0 = np.asarray(self.start)[idx]
         s = np.asarray(self.scale)[idx]
-        is_f = np.array([n == "f_T1_hz" for n in self.free])
+        is_f = self.pset.is_frequency(self.free)
         return x0, s, is_f
 
     def sign_modes(self) -> dict[str, np.ndarray]:
-        """Per mode of :data:`MODES` whose six coefficients (its ``alpha`` and ``h``
-        columns) are all free, their positions in the free vector.
+        """Per mode of the set whose six coefficients (its ``alpha`` and ``h`` columns)
+        are all free, its label (:meth:`ParameterSet.mode_groups`: ``IP1``, ``T1``) ->
+        their positions in the free vector.
 
         A mode shape is defined up to its sign: negating the mode's ``alpha`` and ``h``
         together negates its modal coordinate and leaves every attitude record unchanged
@@ -182,10 +511,10 @@ class ParameterSpace(eqx.Module):
         coordinate; ``docs/fit.md``). Where only some of the six are free, negating them
         is no symmetry."""
         out = {}
-        for mode in MODES:
-            names = [f"{k}_{mode}.{a}" for k in ("alpha", "h") for a in AXES]
+        for label, (ga, gh) in self.pset.mode_groups().items():
+            names = [f"{g}.{a}" for g in (ga, gh) for a in AXES]
             if all(n in self.free for n in names):
-                out[mode] = np.array([self.free.index(n) for n in names])
+                out[label] = np.array([self.free.index(n) for n in names])
         return out
 
     def negate_mode(self, u, mode: str) -> np.ndarray:
@@ -202,73 +531,52 @@ class ParameterSpace(eqx.Module):
         return np.asarray(self.values(u))[list(self.free_index)]
 
     def spacecraft(self, u) -> fj.Spacecraft:
-        return with_values(self.base, self.values(u))
+        return self.pset.with_values(self.base, self.values(u))
 
     def as_dict(self, u) -> dict[str, float]:
         v = np.asarray(self.values(u))
-        return {n: float(x) for n, x in zip(NAMES, v)}
-
-
-def with_values(sc: fj.Spacecraft, x) -> fj.Spacecraft:
-    """``sc`` with the 13 values ``x`` (``NAMES`` order) substituted (differentiable)."""
-    k = [i for i, a in enumerate(sc.appendages) if a.name == APPENDAGE]
-    if not k:
-        raise UserError(f"the spacecraft has no appendage named {APPENDAGE!r}")
-    a = sc.appendages[k[0]]
-    j_ip1, j_t1 = _mode_index(a, "IP1"), _mode_index(a, "T1")
-    x = jnp.asarray(x)
-    alpha = a.alpha.at[:, j_ip1].set(x[0:3]).at[:, j_t1].set(x[3:6])
-    h = a.h.at[:, j_ip1].set(x[6:9]).at[:, j_t1].set(x[9:12])
-    f = a.frequency_hz.at[j_t1].set(x[12])
-    a = eqx.tree_at(lambda m: (m.alpha, m.h, m.frequency_hz), a, (alpha, h, f))
-    return eqx.tree_at(lambda s: s.appendages[k[0]], sc, a)
-
-
-def prior_scale(values: Mapping[str, float]) -> np.ndarray:
-    """(13,) the unit of the prior's standard deviation for each parameter, in ``NAMES``
-    order: for a coefficient, the larger of its own magnitude and the norm of its
-    vector (the mode's ``alpha`` or ``h``) [its unit]; for ``f_T1_hz``, ``F_SCALE`` [-,
-    relative].
-
-    Why the vector norm: an error in a finite-element mode shape turns the mode's
-    momentum vectors as well as stretching them, so a component that is small in the
-    model can be off by a fraction of the whole vector. Tadikonda's flight values (his
-    Table 5 against Table 2) are such changes: ``alpha_T1.z`` at 45 deg and ``alpha_T1.x``
-    at 90 deg move by 3.5 and 2.7 times the norm of ``alpha_T1`` (5.4 and 5.7 times their
-    own values), ``h_T1.x`` and ``h_T1.z`` by 0.3 times the norm of ``h_T1`` (5 and 13
-    times their own values); ``docs/fit.md``."""
-    x = np.array([float(values[n]) for n in NAMES])
-    out = np.empty(13)
-    for gi in range(4):
-        blk = x[3 * gi : 3 * gi + 3]
-        out[3 * gi : 3 * gi + 3] = np.maximum(np.abs(blk), np.linalg.norm(blk))
-    out[12] = F_SCALE
-    return out
+        return {n: float(x) for n, x in zip(self.pset.names, v)}
 
 
 def parameter_space(
-    base: fj.Spacecraft, free: Sequence[str] = NAMES, start: Mapping[str, float] | None = None
+    base: fj.Spacecraft,
+    free: Sequence[str] | None = None,
+    start: Mapping[str, float] | None = None,
+    pset: ParameterSet | None = None,
 ) -> ParameterSpace:
-    """The space of the ``free`` parameters around ``start`` (default: ``base``'s values)."""
-    v0 = read_values(base)
+    """The space of the ``free`` parameters (default: all of the set) around ``start``
+    (default: ``base``'s values); the set `pset` defaults to :func:`parameter_set_of`
+    ``base``.
+
+    **Raises:** [`identify.UserError`][] for a name the set lacks or a frequency that is
+    not positive."""
+    pset = pset or parameter_set_of(base)
+    _KNOWN.setdefault(pset.names, pset)
+    names = pset.names
+    v0 = pset.read_values(base)
     if start is not None:
+        unknown = [k for k in start if k not in names]
+        if unknown:
+            raise UserError(
+                f"start values for parameters the set lacks: {unknown}; expected names from "
+                f"{names}",
+                field="--start",
+            )
         v0.update({k: float(v) for k, v in start.items()})
-    x0 = np.array([v0[n] for n in NAMES])
-    scale = np.empty(13)
-    for gi in range(4):
-        blk = x0[3 * gi : 3 * gi + 3]
-        scale[3 * gi : 3 * gi + 3] = np.maximum(np.abs(blk), 0.1 * np.abs(blk).max())
-    scale[12] = F_SCALE
-    if x0[12] <= 0:
-        raise UserError(f"f_T1_hz must be positive, got {x0[12]}")
-    unknown = [n for n in free if n not in NAMES]
+    x0 = np.array([v0[n] for n in names])
+    for n in pset.frequencies:
+        if not v0[n] > 0:
+            raise UserError(f"{n} must be positive, got {v0[n]}", field=n)
+    free = names if free is None else free
+    unknown = [n for n in free if n not in names]
     if unknown:
-        raise UserError(f"unknown parameters {unknown}; expected names from {NAMES}")
+        raise UserError(f"unknown parameters {unknown}; expected names from {names}")
     free = tuple(dict.fromkeys(free))  # the caller's order, without repeats
     return ParameterSpace(
-        base=with_values(base, x0),
+        base=pset.with_values(base, x0),
         start=jnp.asarray(x0),
-        scale=jnp.asarray(scale),
+        scale=jnp.asarray(pset.start_scale(x0)),
         free=free,
-        free_index=tuple(NAMES.index(n) for n in free),
+        free_index=tuple(names.index(n) for n in free),
+        pset=pset,
     )

@@ -72,6 +72,21 @@ def load_model(
     return sc
 
 
+def parameter_set_for(params: str):
+    """The parameter set (:func:`identify.parameters.parameter_set_of`) of the model
+    `params` names (``nominal``, ``table5`` or a spacecraft TOML), whatever the angle.
+
+    **Raises:** [`identify.UserError`][] as :func:`load_model`."""
+    from .parameters import GOES8, parameter_set_of
+
+    if params in ("nominal", "table5"):
+        return GOES8
+    path = Path(params)
+    if path.is_dir() or not path.exists():
+        raise UserError(f"--params {params}: no such file (or 'nominal', 'table5')")
+    return parameter_set_of(_load(path))
+
+
 def check_physical(sc: fj.Spacecraft, theta_rad, source: str | None = None) -> None:
     """The mass matrix must be positive definite at the angle ``theta_rad`` [rad].
 
@@ -120,12 +135,14 @@ START_LIMIT = 1e6
 f_T1 [Hz] that :func:`read_start_values` accepts."""
 
 
-def read_start_values(path: str | Path | None) -> dict[str, float] | None:
+def read_start_values(path: str | Path | None, pset=None) -> dict[str, float] | None:
     """Start values of a fit (``None``: none given) from a ``fit.json`` (its
     ``parameters``, or an object of the same shape) or a spacecraft TOML.
 
-    A JSON file must give ``alpha_IP1``, ``alpha_T1``, ``h_IP1`` and ``h_T1`` as lists of
-    three finite numbers and ``f_T1_hz`` as a positive number of Hz (``true`` is not a
+    The values are those of the parameter set `pset` (default GOES-8's,
+    :data:`identify.parameters.GOES8`). A JSON file must give each coefficient group
+    (GOES-8: ``alpha_IP1``, ``alpha_T1``, ``h_IP1``, ``h_T1``) as a list of three finite
+    numbers and each frequency (``f_T1_hz``) as a positive number of Hz (``true`` is not a
     number), each of magnitude at most :data:`START_LIMIT`.
 
     **Raises:** [`identify.UserError`][] naming the file and the field.
@@ -133,13 +150,13 @@ def read_start_values(path: str | Path | None) -> dict[str, float] | None:
     if path is None:
         return None
     from ._io import Fields, read_json
-    from .parameters import AXES, GROUPS, read_values
+    from .parameters import AXES, GOES8
 
     p = Path(path)
     if p.is_dir() or not p.exists():
         raise UserError(f"--start {p}: expected a fit.json or spacecraft TOML file", source=str(p))
     if p.suffix.lower() != ".json":
-        return read_values(_load(p))
+        return (pset or GOES8).read_values(_load(p))
     d = read_json(p, "start values file")
     F = Fields(p, "start values file")
     if not isinstance(d, dict):
@@ -150,10 +167,12 @@ def read_start_values(path: str | Path | None) -> dict[str, float] | None:
     else:
         where = ""
     out: dict[str, float] = {}
-    for g in GROUPS:
+    pset = pset or GOES8
+    for g in pset.coefficient_groups:
         field = f"{where}.{g}" if where else g
         v = F.array(d, g, field, shape=(len(AXES),), lo=-START_LIMIT, hi=START_LIMIT)
         out.update({f"{g}.{a}": float(x) for a, x in zip(AXES, v, strict=True)})
-    field = f"{where}.f_T1_hz" if where else "f_T1_hz"
-    out["f_T1_hz"] = float(F.number(d, "f_T1_hz", field, lo=0, lo_open=True, hi=START_LIMIT))
+    for g in pset.frequencies:
+        field = f"{where}.{g}" if where else g
+        out[g] = float(F.number(d, g, field, lo=0, lo_open=True, hi=START_LIMIT))
     return out

@@ -223,7 +223,7 @@ def _survey(args, opts, spec, paths, n_local, out: Path, t0: float) -> int:
     if not args.no_plots:
         from identify.survey import plot_survey
 
-        for f in plot_survey(rows, out, joint):
+        for f in plot_survey(rows, out, joint, params=tasks[0].source.params if tasks else None):
             print(f"wrote {f}", file=sys.stderr)
     _summary(rows, out, time.perf_counter() - t0, run_.workers, joint)
     return 0 if all(r.get("status") == "ok" for r in rows) else 1
@@ -268,7 +268,10 @@ def _write_joint_csv(doc, path: Path) -> None:
     from identify._io import write_csv_atomic
     from identify.parameters import NAMES
 
-    cols = ["record", "theta_deg", *(c for n in NAMES for c in (n, f"{n}_se"))]
+    rows = doc["per_record"]
+    # The parameter set's names, in its order, as the joint fit wrote them.
+    names = [k for k in rows[0] if f"{k}_se" in rows[0]] if rows else list(NAMES)
+    cols = ["record", "theta_deg", *(c for n in names for c in (n, f"{n}_se"))]
     write_csv_atomic(path, cols, doc["per_record"])
 
 
@@ -279,8 +282,6 @@ def _folder_names(paths: list[Path]) -> list[str]:
 
 
 def _summary(rows, out: Path, wall_s: float, workers: int, joint) -> None:
-    from identify.parameters import NAMES
-
     ok = [r for r in rows if r.get("status") == "ok"]
     failed = [r for r in rows if r.get("status") != "ok"]
     print(
@@ -292,7 +293,10 @@ def _summary(rows, out: Path, wall_s: float, workers: int, joint) -> None:
         print(f"  failed: {r['record']}: {r.get('error')}", file=sys.stderr)
     ok.sort(key=lambda r: r["theta_deg"])
     if ok:
-        head = f"{'parameter':<12}" + "".join(f"{r['theta_deg']:>12g}" for r in ok[:8])
+        # The parameter set's names, in its order, as the rows hold them.
+        names = [k for k in ok[0] if f"{k}_identifiable" in ok[0]]
+        w = max(12, *(len(n) + 1 for n in names))
+        head = f"{'parameter':<{w}}" + "".join(f"{r['theta_deg']:>12g}" for r in ok[:8])
         print(
             head
             + (
@@ -302,11 +306,11 @@ def _summary(rows, out: Path, wall_s: float, workers: int, joint) -> None:
             ),
             file=sys.stderr,
         )
-        for n in NAMES:
+        for n in names:
             cells = "".join(
                 f"{r[n]:11.4f}{' ' if r.get(f'{n}_identifiable') else '*'}" for r in ok[:8]
             )
-            print(f"{n:<12}{cells}", file=sys.stderr)
+            print(f"{n:<{w}}{cells}", file=sys.stderr)
     if joint is not None:
         lr = joint["likelihood_ratio"]
         p = lr["tail_probability"]

@@ -184,9 +184,10 @@ class GlobalPlan:
         # directions free, and starts far out in them land in other basins.
         starts = start_points(obj, g.starts, g.seed, 0.5 * obj.prior_width / opts.prior_width)
         self.starts = np.asarray(starts)
-        if "f_T1_hz" in free:
-            jf = free.index("f_T1_hz")
-            half = math.log1p(g.span) / F_SCALE  # u units: f_T1 = start * exp(F_SCALE u)
+        self.profiled = profiled_frequency(space)
+        if self.profiled in free:
+            jf = free.index(self.profiled)
+            half = math.log1p(g.span) / F_SCALE  # u units: f = start * exp(F_SCALE u)
             grid = float(obj.u_prior[jf]) + np.linspace(-half, half, g.grid)
         else:
             jf, grid = None, np.zeros(1)
@@ -202,6 +203,15 @@ class GlobalPlan:
             mask[jf] = False
         self.U0, self.held, self.mask = U0, held, mask
         self.chunk = chunk_rows(n_grid * n_starts, n)
+
+
+def profiled_frequency(space) -> str | None:
+    """The frequency the global stage profiles along: the first free frequency of the
+    parameter set (GOES-8: ``f_T1_hz``), else its first frequency (held), else ``None``
+    (a set without frequencies: the stage runs its multi-start fits without a profile)."""
+    freqs = space.pset.frequencies
+    free = [n for n in freqs if n in space.free]
+    return (free or list(freqs) or [None])[0]
 
 
 def global_search(
@@ -233,8 +243,10 @@ def global_search(
     best = basins[0]
     x_best = space.free_values(jnp.asarray(u2[best["index"]]))
 
+    fname = plan.profiled
+
     def f_hz(u):
-        return float(space.as_dict(jnp.asarray(u))["f_T1_hz"])
+        return float(space.as_dict(jnp.asarray(u))[fname]) if fname else None
 
     report = {
         "model": _MODEL,
@@ -245,7 +257,7 @@ def global_search(
         "fits": int(cost.size),
         "iterations": int(g.iterations),
         "profile": {
-            "f_T1_hz": [f_hz(np.where(np.arange(n) == jf, x, 0.0)) for x in grid]
+            fname or "frequency": [f_hz(np.where(np.arange(n) == jf, x, 0.0)) for x in grid]
             if jf is not None
             else [f_hz(np.zeros(n))],
             "objective": [_finite_or_none(c) for c in profile_cost.min(axis=1)],
@@ -254,7 +266,7 @@ def global_search(
             {
                 "objective": float(b["objective"]),
                 "fits": int(b["count"]),
-                "f_T1_hz": f_hz(u2[b["index"]]),
+                fname or "frequency": f_hz(u2[b["index"]]),
             }
             for b in basins[:10]
         ],

@@ -14,7 +14,6 @@ import flexjax as fj
 
 from .._errors import UserError
 from ..objective import MODELS
-from ..parameters import NAMES
 
 METHODS = ("lm", "lbfgs", "adam")
 """``lm``: Levenberg-Marquardt (default); ``lbfgs``: optax L-BFGS; ``adam``: optax Adam."""
@@ -156,7 +155,9 @@ class FitOptions(eqx.Module):
 
     - `theta_deg`: array angle of the record [deg]; ``None`` takes the record's header
       (:func:`identify.fit.problem_for`).
-    - `free`: the free parameters (names of :data:`identify.parameters.NAMES`).
+    - `free`: the free parameters (names of the model's parameter set,
+      :func:`identify.parameters.parameter_set_of`; GOES-8's are
+      :data:`identify.parameters.NAMES`); ``None``: every parameter of the set.
     - `method`: one of :data:`METHODS`.
     - `model`: ``nonlinear`` (the stiff simulation) or ``linear`` (the exact linear fast path).
     - `loss`: ``lines`` (the step harmonics, :mod:`identify.lines`) or ``welch`` (every
@@ -177,7 +178,7 @@ class FitOptions(eqx.Module):
     """
 
     theta_deg: float | None = None
-    free: tuple[str, ...] = NAMES
+    free: tuple[str, ...] | None = None
     method: str = "lm"
     model: str = "nonlinear"
     loss: str = "lines"
@@ -198,9 +199,13 @@ class FitOptions(eqx.Module):
             "a finite angle [deg] or None",
             self.theta_deg,
         )
-        _check(len(self.free) > 0, "free", "at least one parameter", self.free)
-        unknown = [n for n in self.free if n not in NAMES]
-        _check(not unknown, "free", f"names from {', '.join(NAMES)}", unknown)
+        _check(
+            self.free is None
+            or (len(self.free) > 0 and all(isinstance(n, str) for n in self.free)),
+            "free",
+            "None or at least one parameter name",
+            self.free,
+        )
         _check(self.method in METHODS, "method", f"one of {METHODS}", self.method)
         _check(self.model in MODELS, "model", f"one of {MODELS}", self.model)
         _check(self.loss in LOSSES, "loss", f"one of {LOSSES}", self.loss)

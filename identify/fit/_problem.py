@@ -14,7 +14,7 @@ from .._errors import UserError
 from ..lines import LineSettings, precompute_lines, step_rate_of
 from ..loss import LossSettings, precompute, welch_runs
 from ..objective import Objective, record_noise_scale
-from ..parameters import ParameterSpace, parameter_space, prior_scale, read_values
+from ..parameters import ParameterSpace, parameter_set_of, parameter_space
 from ..records import Record
 from ._options import FitOptions
 
@@ -30,9 +30,9 @@ class FitProblem:
     record: Record
     """The record being fitted."""
     initial_values: dict[str, float]
-    """The 13 values at the start point (``u = 0``)."""
+    """The values of the parameter set at the start point (``u = 0``)."""
     prior_values: dict[str, float]
-    """The 13 values of the prior centre (the finite-element model)."""
+    """The values of the parameter set at the prior centre (the finite-element model)."""
 
 
 STEP_RATE_TOLERANCE = 2e-5
@@ -51,8 +51,8 @@ def prior_widths(space, prior_values, width: float) -> np.ndarray:
     """(n_free,) the prior's standard deviations in ``u`` units: ``width`` times
     :func:`identify.parameters.prior_scale` of the prior centre."""
     idx = list(space.free_index)
-    unit = prior_scale(prior_values)[idx]
-    is_f = np.array([n == "f_T1_hz" for n in space.free])
+    unit = space.pset.prior_scale(prior_values)[idx]
+    is_f = space.pset.is_frequency(space.free)
     return float(width) * np.where(is_f, 1.0, unit / np.asarray(space.scale)[idx])
 
 
@@ -70,7 +70,7 @@ def build_problem(
     - `record`: the attitude record; its angle must be `opts.theta_deg`.
     - `base_nominal`: the finite-element model, the prior centre.
     - `opts`: the fit's settings.
-    - `start_values`: start values of some of the 13 parameters (default: the prior's).
+    - `start_values`: start values of some of the set's parameters (default: the prior's).
     - `settings`: loss settings (default :func:`default_loss_settings`).
 
     **Raises:** [`identify.UserError`][] when the record does not match the settings.
@@ -117,15 +117,16 @@ def build_problem(
         s0 = 1.0  # the line residuals are in units of their noise already
     else:
         s0 = record_noise_scale(record.attitude_urad, fs, settings, record.sensor)
-    prior_values = read_values(base_nominal)
-    space = parameter_space(base_nominal, opts.free, start=start_values)
+    pset = parameter_set_of(base_nominal)
+    prior_values = pset.read_values(base_nominal)
+    space = parameter_space(base_nominal, opts.free, start=start_values, pset=pset)
     duration = opts.sim_duration_s or record.duration_s
     duration = max(duration, settings.nperseg / fs)
     n = space.n_free
     obj = Objective(
         space=space,
         spectra=spectra,
-        theta0=jnp.array([math.radians(opts.theta_deg)]),
+        theta0=jnp.array([math.radians(opts.theta_deg)] * base_nominal.n_joints),
         prior_width=jnp.asarray(prior_widths(space, prior_values, opts.prior_width)),
         u_prior=space.u_of(prior_values),
         noise_scale=jnp.asarray(s0),

@@ -9,7 +9,7 @@ from typing import Any
 import flexjax as fj
 
 from .._io import write_json_atomic
-from ..parameters import values_to_nested
+from ..parameters import GOES8, ParameterSet
 from ._uncertainty import Uncertainty
 
 SCHEMA = "identify.fit/4"
@@ -25,8 +25,9 @@ NULLS = (
 @dataclasses.dataclass
 class FitResult:
     """What [`identify.fit.run_fit`][] returns. Parameter values are keyed by the names of
-    :data:`identify.parameters.NAMES` (``h_T1.x``, ``f_T1_hz``) in their units (modal
-    coefficients [sqrt(kg) or sqrt(kg) m], frequency [Hz])."""
+    ``parameter_set`` (GOES-8's :data:`identify.parameters.NAMES`: ``h_T1.x``,
+    ``f_T1_hz``) in their units (modal coefficients [sqrt(kg) or sqrt(kg) m], frequency
+    [Hz])."""
 
     theta_deg: float
     """Array angle [deg]."""
@@ -79,6 +80,9 @@ class FitResult:
     nonlinear_window_s: float | None = None
     """The window [s] over which the nonlinear model was integrated and then extended over
     ``sim_duration_s`` (:func:`flexjax.extended_response`); ``None``: integrated whole."""
+    parameter_set: ParameterSet = GOES8
+    """The identified parameters (:class:`identify.parameters.ParameterSet`): the names
+    and order of ``parameters`` and of every nested block of ``fit.json``."""
 
     @property
     def loss_reduction(self) -> float:
@@ -105,6 +109,7 @@ class FitResult:
             if self.warm_start
             else f"all numbers from the {self.model} model"
         )
+        values_to_nested = self.parameter_set.values_to_nested
         return {
             "schema": SCHEMA,
             "theta_deg": self.theta_deg,

@@ -87,15 +87,15 @@ class Uncertainty:
         return bool(self.fit_quality["tail_probability"] >= ADEQUATE_TAIL_PROBABILITY)
 
     @classmethod
-    def unavailable(cls, free, reason: str) -> Uncertainty:
-        none = {n: None for n in NAMES}
+    def unavailable(cls, free, reason: str, names: tuple[str, ...] = NAMES) -> Uncertainty:
+        none = {n: None for n in names}
         return cls(
             standard_errors=dict(none),
             standard_errors_fisher=dict(none),
             relative_standard_errors=dict(none),
             identifiable=[],
             not_identifiable=list(free),
-            fixed=[n for n in NAMES if n not in free],
+            fixed=[n for n in names if n not in free],
             residual_rms=math.nan,
             noise_scale_prefit=math.nan,
             noise_level_used=math.nan,
@@ -173,7 +173,9 @@ def uncertainty(
             )
     except (np.linalg.LinAlgError, FloatingPointError, ValueError) as e:
         return Uncertainty.unavailable(
-            problem.space.free, f"standard errors not computed: {type(e).__name__}: {e}"
+            problem.space.free,
+            f"standard errors not computed: {type(e).__name__}: {e}",
+            problem.space.names,
         )
 
 
@@ -261,7 +263,7 @@ def _uncertainty(
     spread = equivalent_spread or {}
     se = np.maximum(se, 0.5 * np.array([float(spread.get(nm, 0.0)) for nm in space.free]))
     se_f = np.sqrt(np.diag(cov_fisher)) * dxdu
-    se_all: dict[str, float | None] = {nm: None for nm in NAMES}
+    se_all: dict[str, float | None] = {nm: None for nm in space.names}
     se_fisher = dict(se_all)
     se_linear = dict(se_all)
     rel = dict(se_all)
@@ -290,7 +292,7 @@ def _uncertainty(
         relative_standard_errors=rel,
         identifiable=identifiable,
         not_identifiable=[nm for nm in space.free if nm not in identifiable],
-        fixed=[nm for nm in NAMES if nm not in space.free],
+        fixed=[nm for nm in space.names if nm not in space.free],
         residual_rms=math.sqrt(sigma2_fit),
         noise_scale_prefit=s0,
         noise_level_used=math.sqrt(sigma2),

@@ -49,7 +49,7 @@ from .._progress import ProgressMeter, silent
 from ..fit._lm import LMState, lm_propose, lm_update
 from ..fit._options import LMSettings, Stopping
 from ..fit._steppers import LMStepper, StepInfo, gauss_newton_decrease, lm_note, lm_stop_reason
-from ..parameters import F_SCALE, NAMES
+from ..parameters import F_SCALE
 
 KINDS = ("record", "shared", "fourier")
 
@@ -83,8 +83,8 @@ class JointSpec:
                 field="--joint-fourier",
             )
         for n in (*self.shared, *self.fourier):
-            if n not in NAMES:
-                raise UserError(f"joint fit: unknown parameter {n!r}; expected names of {NAMES}")
+            if not isinstance(n, str):
+                raise UserError(f"joint fit: {n!r}: expected a parameter name")
         if not (isinstance(self.order, int) and self.order >= 0):
             raise UserError(f"--fourier-order {self.order!r}: expected an integer >= 0")
 
@@ -198,6 +198,9 @@ def joint_fit(
                 f"{problems[0].record.name}; a joint fit needs the same for every record"
             )
     free = space.free
+    unknown = [n for n in (*spec.shared, *spec.fourier) if n not in space.names]
+    if unknown:
+        raise UserError(f"joint fit: unknown parameters {unknown}; expected names of {space.names}")
     n_coef = 2 * spec.order + 1
     if spec.fourier and n_rec < n_coef:
         raise UserError(
@@ -211,7 +214,7 @@ def joint_fit(
     w = np.asarray(obj0.prior_width)
 
     # Start: each record's own fit, then the shared values and series through them.
-    U = np.stack([np.asarray(p.space.u_of(_values(r))) for p, r in zip(problems, rows)])
+    U = np.stack([np.asarray(p.space.u_of(_values(r, space))) for p, r in zip(problems, rows)])
     dU = np.stack([_u_se(p.space, r) for p, r in zip(problems, rows)])
     g0 = np.zeros(lay.n_g)
     gp = np.zeros(lay.n_g)  # prior centre
@@ -378,8 +381,8 @@ def residual_at(obj, u) -> np.ndarray:
     return np.asarray(r)
 
 
-def _values(row) -> dict[str, float]:
-    return {n: float(row[n]) for n in NAMES}
+def _values(row, space) -> dict[str, float]:
+    return {n: float(row[n]) for n in space.names}
 
 
 def _u_se(space, row) -> np.ndarray:
@@ -398,7 +401,7 @@ def _to_value(space, j, u):
     """Parameter ``j``'s value [its unit] at scaled ``u`` and ``d value / d u``."""
     x0 = float(np.asarray(space.start)[space.free_index[j]])
     s = float(np.asarray(space.scale)[space.free_index[j]])
-    if space.free[j] == "f_T1_hz":
+    if space.free[j] in space.pset.frequencies:
         v = x0 * np.exp(F_SCALE * u)
         return v, F_SCALE * v
     return x0 + s * u, s + 0.0 * u
@@ -417,16 +420,16 @@ def _coefficients(lay, space, g, C, spec) -> dict[str, Any]:
         gg, se = g[s], np.sqrt(np.diag(C)[s])
         x0 = float(np.asarray(space.start)[space.free_index[j]])
         scale = float(np.asarray(space.scale)[space.free_index[j]])
-        if n == "f_T1_hz":
+        if n in space.pset.frequencies:
             if k == "shared":
                 v, dv = _to_value(space, j, gg[0])
                 out[n] = {"kind": k, "value": float(v), "se": float(abs(dv) * se[0]), "unit": "Hz"}
             else:
                 c = F_SCALE * gg
                 c[0] += math.log(x0)
-                out["ln_f_T1_hz"] = {
+                out[f"ln_{n}"] = {
                     "kind": k,
-                    "series_of": "ln(f_T1_hz / 1 Hz)",
+                    "series_of": f"ln({n} / 1 Hz)",
                     **{
                         cn: {"value": float(cv), "se": float(F_SCALE * sv)}
                         for cn, cv, sv in zip(coefficient_names(spec.order), c, se)
@@ -455,8 +458,8 @@ def _per_record(lay, space, g, C, problems) -> list[dict[str, Any]]:
         u = A @ g
         cu = A @ C @ A.T
         row = {"record": p.record.name, "theta_deg": float(p.record.theta_deg)}
-        values = dict(zip(NAMES, np.asarray(space.values(jnp.asarray(u))).tolist()))
-        for n in NAMES:
+        values = dict(zip(space.names, np.asarray(space.values(jnp.asarray(u))).tolist()))
+        for n in space.names:
             row[n] = values[n]
             row[f"{n}_se"] = None
         for j, n in enumerate(lay.free):

@@ -15,11 +15,9 @@ from typing import Any
 
 import numpy as np
 
-from ..parameters import NAMES, read_values
+from ..parameters import read_values
 
 TABLE5_ANGLES_DEG = (-90.0, 0.0, 45.0, 90.0)
-GROUPS = ("alpha_IP1", "alpha_T1", "h_IP1", "h_T1", "f_T1_hz")
-UNITS = {"alpha": "sqrt(kg)", "h": "sqrt(kg) m", "f": "Hz"}
 
 
 def reference_values() -> tuple[dict[str, float], dict[float, dict[str, float]]]:
@@ -32,20 +30,35 @@ def reference_values() -> tuple[dict[str, float], dict[float, dict[str, float]]]
 
 
 def plot_survey(
-    rows: list[dict[str, Any]], out_dir: Path, joint: dict[str, Any] | None = None
+    rows: list[dict[str, Any]],
+    out_dir: Path,
+    joint: dict[str, Any] | None = None,
+    *,
+    params: str | None = None,
 ) -> list[Path]:
-    """Write ``survey_<coefficient>.png`` in `out_dir` for the five coefficients; returns
-    the paths. `joint` is the ``joint.json`` document of :func:`identify.survey.joint_fit`."""
+    """Write ``survey_<group>.png`` in `out_dir` for each group of the parameter set of the
+    model `params` (``nominal``, ``table5`` or a spacecraft TOML; default GOES-8's five:
+    the coefficients and ``f_T1_hz``); returns the paths. `joint` is the ``joint.json``
+    document of :func:`identify.survey.joint_fit`. GOES-8's figures show the Table 2 and
+    Table 5 values; another spacecraft's show its file's values."""
+    from ..parameters import GOES8
     from ..plots import _figure, save_figure
+    from ..spacecraft import parameter_set_for
 
-    nominal, table5 = reference_values()
+    pset = GOES8 if params is None else parameter_set_for(params)
+    if pset is GOES8:
+        nominal, table5 = reference_values()
+    else:
+        from ..spacecraft import _load
+
+        nominal, table5 = pset.read_values(_load(Path(params))), {}
     ok = [r for r in rows if r.get("status") == "ok"]
     out = []
-    for group in GROUPS:
-        names = [n for n in NAMES if n == group or n.startswith(group + ".")]
+    for group in pset.groups:
+        names = [n for n in pset.names if pset.group_of(n) == group]
         fig, axes = _figure(len(names))
         axes = np.atleast_1d(axes)
-        unit = UNITS[group.split("_")[0]]
+        unit = pset.unit(names[0])
         for ax, name in zip(axes, names):
             _panel(ax, name, ok, nominal, table5, joint)
             ax.set_ylabel(f"{name} [{unit}]")
@@ -82,19 +95,26 @@ def _panel(ax, name, rows, nominal, table5, joint):
                 capsize=2,
                 label=label + " (+-1 SE)",
             )
-    ax.axhline(nominal[name], color="0.4", ls="--", lw=1, label="finite elements (Table 2)")
+    ax.axhline(
+        nominal[name],
+        color="0.4",
+        ls="--",
+        lw=1,
+        label="finite elements (Table 2)" if table5 else "finite elements (the model's file)",
+    )
     angles = sorted(table5)
     # Table 5's -90 deg is 270 deg on a survey whose angles run over [0, 360).
     shown = [a + 360.0 if a < 0 and th.size and th.min() >= 0 else a for a in angles]
-    ax.plot(
-        shown,
-        [table5[a][name] for a in angles],
-        "x",
-        color="C3",
-        ms=7,
-        mew=1.5,
-        label="Tadikonda Table 5",
-    )
+    if angles:
+        ax.plot(
+            shown,
+            [table5[a][name] for a in angles],
+            "x",
+            color="C3",
+            ms=7,
+            mew=1.5,
+            label="Tadikonda Table 5",
+        )
     # The axis follows the values, not the error bars: a record that does not determine a
     # coefficient has an error bar far larger than the spread of the others (clipped).
     refs = [nominal[name], *(table5[a][name] for a in angles)]

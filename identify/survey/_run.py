@@ -21,6 +21,8 @@ from typing import Any
 
 from .._errors import Terminated, UserError
 from .._progress import ProgressMeter, silent
+from ..parameters import GOES8
+from ..spacecraft import parameter_set_for
 from ._table import read_rows, write_table
 from ._task import RecordTask, fit_record
 
@@ -128,7 +130,8 @@ def run_survey(
             todo.append(task)
     skipped = list(rows)
     meta = dict(meta or {})
-    files = write_table(out_dir, list(rows.values()), meta)
+    pset = parameter_set_for(tasks[0].source.params) if tasks else GOES8
+    files = write_table(out_dir, list(rows.values()), meta, pset)
     if not todo:
         return SurveyRun(list(rows.values()), skipped, time.perf_counter() - t0, 0, files)
 
@@ -174,12 +177,12 @@ def run_survey(
                 fut.release()
                 rows[task.record] = {**row, "record": task.record}
                 done += 1
-                files = write_table(out_dir, list(rows.values()), meta)
+                files = write_table(out_dir, list(rows.values()), meta, pset)
                 progress.update(done, total, row_text(row))
     except KeyboardInterrupt as e:
         for f in futures:
             f.cancel()
-        write_table(out_dir, list(rows.values()), meta)
+        write_table(out_dir, list(rows.values()), meta, pset)
         raise SurveyInterrupted(
             list(rows.values()), "SIGTERM" if isinstance(e, Terminated) else "SIGINT"
         ) from None

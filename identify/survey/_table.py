@@ -9,15 +9,23 @@ from pathlib import Path
 from typing import Any
 
 from .._io import Fields, read_json, write_csv_atomic, write_json_atomic
-from ..parameters import NAMES
+from ..parameters import GOES8, ParameterSet
 
 SCHEMA = "identify.survey/1"
 
-COLUMNS: tuple[str, ...] = (
-    "record",
-    "theta_deg",
-    "status",
-    *(c for n in NAMES for c in (n, f"{n}_se", f"{n}_identifiable")),
+
+def columns_for(pset: ParameterSet) -> tuple[str, ...]:
+    """The columns of ``survey.csv`` for the parameter set `pset` (:data:`COLUMNS`: GOES-8's)."""
+    return (
+        "record",
+        "theta_deg",
+        "status",
+        *(c for n in pset.names for c in (n, f"{n}_se", f"{n}_identifiable")),
+        *_TAIL,
+    )
+
+
+_TAIL = (
     "misfit",
     "initial_misfit",
     "adequate",
@@ -30,34 +38,43 @@ COLUMNS: tuple[str, ...] = (
     "fit_dir",
     "error",
 )
+COLUMNS: tuple[str, ...] = columns_for(GOES8)
 """The columns of ``survey.csv``: a parameter ``NAME``, its standard error ``NAME_se``
 (after the fit's profile check) and ``NAME_identifiable`` (relative standard error below
-10 %), for the 13 names of :data:`identify.parameters.NAMES`. ``status`` is ``ok`` or
+10 %), for the names of the parameter set (here GOES-8's 13,
+:data:`identify.parameters.NAMES`; :func:`columns_for` another set's). ``status`` is ``ok`` or
 ``failed`` (``error`` says why); ``misfit`` is the data misfit ``0.5 |r_data|^2`` at the
 fitted values; ``adequate`` whether the model explains the record (``identify fit``'s
 fit-quality test); ``wall_s`` the fit's wall time [s] on ``worker``."""
 
-UNITS = {
-    **{n: "sqrt(kg)" for n in NAMES if n.startswith("alpha")},
-    **{n: "sqrt(kg) m" for n in NAMES if n.startswith("h_")},
-    "f_T1_hz": "Hz",
-    "theta_deg": "deg",
-    "wall_s": "s",
-    "misfit": "-",
-}
+
+def units_for(pset: ParameterSet) -> dict[str, str]:
+    """The units of the columns of :func:`columns_for` `pset` (:data:`UNITS`: GOES-8's)."""
+    return {
+        **{n: pset.unit(n) for n in pset.names},
+        "theta_deg": "deg",
+        "wall_s": "s",
+        "misfit": "-",
+    }
 
 
-def write_table(out_dir: Path, rows: list[dict[str, Any]], meta: dict[str, Any]) -> list[Path]:
+UNITS = units_for(GOES8)
+
+
+def write_table(
+    out_dir: Path, rows: list[dict[str, Any]], meta: dict[str, Any], pset: ParameterSet = GOES8
+) -> list[Path]:
     """Write ``survey.csv`` and ``survey.json`` in `out_dir` (rows sorted by angle, then
-    record); returns the paths."""
+    record; the columns of the parameter set `pset`); returns the paths."""
     out_dir = Path(out_dir)
     rows = sorted(rows, key=lambda r: (_angle(r), r["record"]))
-    write_csv_atomic(out_dir / "survey.csv", COLUMNS, rows)
+    columns = columns_for(pset)
+    write_csv_atomic(out_dir / "survey.csv", columns, rows)
     doc = {
         "schema": SCHEMA,
         **meta,
-        "units": UNITS,
-        "columns": list(COLUMNS),
+        "units": units_for(pset),
+        "columns": list(columns),
         "records": len(rows),
         "failed": sum(r["status"] != "ok" for r in rows),
         "rows": rows,
@@ -66,14 +83,15 @@ def write_table(out_dir: Path, rows: list[dict[str, Any]], meta: dict[str, Any])
     return [out_dir / "survey.csv", out_dir / "survey.json"]
 
 
-_BOOLEAN = {"adequate", "converged", "resumed", "reused", *(f"{n}_identifiable" for n in NAMES)}
+_BOOLEAN = {"adequate", "converged", "resumed", "reused"}
 _TEXT = {"record", "stop_reason", "worker", "finished_utc", "fit_dir", "error", "key", "status"}
 
 
 def read_rows(out_dir: Path) -> list[dict[str, Any]]:
     """The rows of ``survey.json`` in `out_dir` (none if there is no file), each checked:
     ``record`` a text, ``status`` ``ok`` or ``failed``, and every other column of
-    :data:`COLUMNS` a number, a truth value or a text as it is written (or ``null``).
+    :data:`COLUMNS` (or a parameter of another set, :func:`columns_for`) a number, a truth
+    value or a text as it is written (or ``null``).
 
     **Raises:** [`identify.UserError`][] naming the file and the field when it is not a
     survey table.
@@ -100,11 +118,11 @@ def read_rows(out_dir: Path) -> list[dict[str, Any]]:
             if v is None or c in ("record", "status"):
                 continue
             field = f"{where}.{c}"
-            if c in _BOOLEAN:
+            if c in _BOOLEAN or c.endswith("_identifiable"):
                 F.boolean(row, c, field)
             elif c in _TEXT:
                 F.string(row, c, field)
-            elif c in COLUMNS:
+            elif c in COLUMNS or "." in c or c.endswith(("_hz", "_se")):  # a parameter's
                 F.check_number(v, field)
     return rows
 

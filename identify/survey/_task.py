@@ -25,7 +25,6 @@ from typing import Any
 from .._errors import FitFailed, UserError
 from .._io import write_json_atomic
 from ..fit import FitOptions, RecordSource
-from ..parameters import NAMES
 
 ROW_FILE = "row.json"
 """The finished row of a record, in its folder: the survey's record that it is done."""
@@ -171,7 +170,7 @@ def row_of(result, *, resumed: bool = False) -> dict[str, Any]:
         "stop_reason": result.stop_reason,
         "resumed": resumed,
     }
-    for n in NAMES:
+    for n in result.parameter_set.names:
         row[n] = result.parameters[n]
         row[f"{n}_se"] = unc.standard_errors.get(n)
         row[f"{n}_identifiable"] = n in unc.identifiable
