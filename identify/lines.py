@@ -302,14 +302,30 @@ def estimate_step_rate(
     half = s.search_rel * nominal_hz
     m = int(math.ceil(half / df))
     f = nominal_hz + df * np.arange(-m, m + 1)
-    if mask is None:
-        # Chunks keep the (nf, n) phasor matrix small for long records.
-        p = np.concatenate(
-            [_harmonic_power(x, fs_hz, f[i : i + 64], harmonics) for i in range(0, f.size, 64)]
-        )
-    else:
-        p = np.array([_explained_power(x, mask, fs_hz, fi, harmonics, s.degree) for fi in f])
+    # Chunks keep the (nf, n) phasor matrix small for long records.
+    p = np.concatenate(
+        [_harmonic_power(x, fs_hz, f[i : i + 64], harmonics) for i in range(0, f.size, 64)]
+    )
+    if mask is not None:
+        # With gaps the periodogram's maximum is only near the rate: the explained power
+        # over the 8 grid points either side of it decides.
+        j = int(np.argmax(p))
+        lo, hi = max(j - 8, 0), min(j + 9, f.size)
+        p = np.full(f.size, -np.inf)
+        p[lo:hi] = [_explained_power(x, mask, fs_hz, fi, harmonics, s.degree) for fi in f[lo:hi]]
     j = int(np.argmax(p))
+    if mask is not None:
+        # The harmonics up to Nyquist make the maximum narrower than the grid: refined
+        # by Brent's method within a grid step either side.
+        from scipy.optimize import minimize_scalar
+
+        r = minimize_scalar(
+            lambda fi: -_explained_power(x, mask, fs_hz, fi, harmonics, s.degree),
+            bounds=(f[j] - df, f[j] + df),
+            method="bounded",
+            options={"xatol": 1e-4 * df},
+        )
+        return float(r.x) if -r.fun >= p[j] else float(f[j])
     if 0 < j < f.size - 1:
         a, b, c = p[j - 1], p[j], p[j + 1]
         den = a - 2 * b + c

@@ -249,7 +249,12 @@ def white_noise_rms(rec_urad, fs_hz: float, model_urad=None) -> np.ndarray:
     PSD ``2 s^2 / fs``."""
     p = _high_band_psd(rec_urad, fs_hz)
     if model_urad is not None:
-        p = np.maximum(p - _high_band_psd(model_urad, fs_hz), 0.0)
+        # the model through the record's gaps, so that both spectra are of the same runs
+        rec = np.asarray(rec_urad, dtype=float)
+        model = np.asarray(model_urad, dtype=float)
+        if model.shape == rec.shape:
+            model = np.where(np.isnan(rec).any(axis=1)[:, None], np.nan, model)
+        p = np.maximum(p - _high_band_psd(model, fs_hz), 0.0)
     return np.sqrt(p * fs_hz / 2.0)
 
 

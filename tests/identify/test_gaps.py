@@ -180,7 +180,7 @@ def test_the_lines_of_a_record_with_gaps_are_the_least_squares_fit_to_its_sample
     valid = _dropouts(t.size, 0.2, np.random.default_rng(3))
     xm = np.where(valid[:, None], x, np.nan)
     lines = precompute_lines(xm, fs, F0 * 1.002)
-    assert abs(float(lines.step_rate_hz) / F0 - 1) < 1e-5  # the rate, from the samples present
+    assert abs(float(lines.step_rate_hz) / F0 - 1) < 1e-7  # the rate, from the samples present
     H = harmonics_in_band(F0, (0.3, 3.0))
     assert lines.harmonics == H and lines.nuisance == nuisance_harmonics(F0, fs, H)
     rate = float(lines.step_rate_hz)
@@ -342,10 +342,62 @@ def test_standard_errors_grow_with_the_samples_lost():
 @pytest.mark.slow
 def test_gap_study_30_seeds():
     """benchmarks/gaps.py over 30 seeds: with 20 % of the samples missing in random
-    dropouts, coverage at 2 SE within binomial bounds of 95.4 % and SD over SE within
-    chi-square bounds for every parameter (Bonferroni over the three), with and without
-    gaps, and the SE growth within 15 % of sqrt(1 / 0.8)."""
+    dropouts, coverage at 2 SE within binomial bounds of 95.4 % for every parameter
+    (Bonferroni over the three), with and without gaps; SD over SE within chi-square
+    bounds with gaps (or, where it is outside them without gaps too, within F bounds of
+    the one without); the SE growth within 15 % of sqrt(1 / 0.8) (benchmarks.gaps.verdict)."""
     study = _load_study()
     doc = study.study(30, log=lambda s: None)
     assert study.verdict(doc["summary"]) == [], doc["summary"]
     assert math.isclose(doc["summary"]["mean_missing_share"], 0.2, abs_tol=0.02)
+
+
+def test_a_welch_fit_uses_the_segments_between_the_gaps():
+    """The Welch loss on a record with one 6-s gap (frozen model, 60 s at 50 Hz, 10.24-s
+    segments: 7 segments between the gaps against 10 without): the fit converges near
+    the truth and its standard errors, from noise draws on the same segments (and the
+    white-noise level read from the same runs of record and model), are larger than those
+    of the same record without the gap (sqrt(10 / 7) = 1.2 expected; each SE is a 200-draw
+    estimate)."""
+    import dataclasses
+
+    study = _load_study()
+    from helpers import goes8
+
+    from identify.fit import build_problem, run_fit, silent
+    from identify.parameters import read_values
+
+    sc = goes8(variant="table5", theta_deg=0.0)
+    rec = study._truth_record(sc, "frozen", 60.0, 50.0, 0.02, seed=4)
+    att = rec.attitude_urad.copy()
+    att[1000:1300] = np.nan
+    gapped = dataclasses.replace(rec, attitude_urad=att)
+    values = read_values(sc)
+    start = {n: values[n] * f for n, f in zip(study.FREE, study.START)}
+    from identify.fit import FitOptions, GlobalSearch, Stopping, WarmStart
+
+    opts = FitOptions(
+        theta_deg=0.0,
+        free=study.FREE,
+        model="frozen",
+        loss="welch",
+        warm_start=WarmStart(enabled=False),
+        global_search=GlobalSearch(enabled=False),
+        stopping=Stopping(max_iter=40),
+    )
+    s = LossSettings(nperseg=512)
+    out = {}
+    for key, r in (("full", rec), ("gaps", gapped)):
+        prob = build_problem(r, sc, opts, start_values=start, settings=s)
+        assert prob.objective.spectra.runs == (None if key == "full" else ((0, 1000), (1300, 3000)))
+        res = run_fit(prob, opts, progress=silent).to_json()
+        p, e = res["parameters"], res["standard_errors"]
+        out[key] = (
+            np.array([p["h_IP1"][0], p["h_T1"][1], p["f_T1_hz"]]),
+            np.array([e["h_IP1"][0], e["h_T1"][1], e["f_T1_hz"]]),
+        )
+    truth = np.array([values[n] for n in study.FREE])
+    for key, (est, se) in out.items():
+        assert np.all(np.isfinite(se)) and np.all(np.abs(est - truth) < 4 * se), (key, est, se)
+    growth = out["gaps"][1] / out["full"][1]
+    assert np.all(growth > 1.0) and np.all(growth < 1.6), growth
