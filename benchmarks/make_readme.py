@@ -344,6 +344,33 @@ def r_generic(d):
     return table(["result", "value"], rows[:8])
 
 
+def r_gaps(d):
+    """benchmarks/gaps.py: per parameter, coverage at 2 SE and SD over SE with and without
+    gaps, and the SE growth, against their intervals."""
+    s = d["summary"]
+    rows = [
+        [
+            name,
+            num(e["gaps"]["coverage"]),
+            num(e["full"]["coverage"]),
+            num(e["gaps"]["sd_over_se"]),
+            num(e["full"]["sd_over_se"]),
+            num(e["se_growth"]),
+        ]
+        for name, e in s["parameters"].items()
+    ]
+    head = ["parameter", "coverage, gaps", "coverage, none", "SD/SE, gaps", "SD/SE, none",
+            "SE growth"]  # fmt: skip
+    c, q = s["coverage_interval"], s["sd_over_se_interval"]
+    note = (
+        f"{d['settings']['seeds']} seeds, {num(s['mean_missing_share'])} of the samples "
+        f"missing; intervals: coverage {num(c[0])}-{num(c[1])}, SD/SE {num(q[0])}-{num(q[1])}, "
+        f"expected SE growth {num(s['se_growth_expected'])}; failures: "
+        f"{'; '.join(d.get('failures') or []) or 'none'}."
+    )
+    return table(head, rows) + ["", note]
+
+
 # --------------------------------------------------------------------------------------
 # The scripts
 # --------------------------------------------------------------------------------------
@@ -414,6 +441,12 @@ SCRIPTS = [
      "fitted with each loss: identifiable sets, errors over standard errors, `adequate`.",
      "python benchmarks/robustness_lines.py",
      [("robustness_lines.json", r_generic)]),
+    ("gaps.py",
+     "Records with gaps: line fits over noise seeds with 20 % of the samples missing in random "
+     "dropouts and without: coverage at 2 SE, SD of the estimates over the SE, SE growth "
+     "against sqrt(1 / 0.8).",
+     "python benchmarks/gaps.py [--seeds 30] [--model frozen|linear]",
+     [("gaps.json", r_gaps)]),
     ("survey.py",
      "`identify survey` on Dask: throughput on 1 and 2 workers, a killed worker, an interrupted "
      "run resumed; the joint fit of the full-turn set and Table 5 from the bundled records.",
