@@ -391,7 +391,7 @@ def test_an_interruption_names_the_stage_it_came_in(truth_record, tmp_path, stag
     from identify.fit._driver import _Fit
 
     problem, opts = _two_stage(truth_record)
-    fit = _Fit(problem, opts, tmp_path, identity(problem, opts), lambda *a: None, None)
+    fit = _Fit(problem, opts, identity(problem, opts), silent, None, lambda c: None)
     assert fit.stage_name == "start"
     fit.stage_name = stage
     result = fit._interrupted_result("SIGINT")
