@@ -55,8 +55,9 @@ class FitResult:
     """A stopping criterion of convergence was met at a valid model."""
     stop_reason: str
     """Why the fit stopped."""
-    interrupted: dict[str, str] | None
-    """``{"signal", "stage", "model"}`` when the fit was interrupted, else ``None``."""
+    interrupted: dict[str, Any] | None
+    """``{"signal", "stage", "model", "resumable"}`` when the fit was interrupted, else
+    ``None``; ``resumable``: a checkpoint was written to continue from."""
     wall_s: float
     """Wall time of this run of the fit [s]."""
     prior_width: float

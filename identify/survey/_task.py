@@ -23,7 +23,7 @@ from pathlib import Path
 from typing import Any
 
 from .._errors import FitFailed, UserError
-from .._io import write_json_atomic
+from .._io import read_json, write_json_atomic
 from ..fit import FitOptions, RecordSource
 
 ROW_FILE = "row.json"
@@ -91,10 +91,13 @@ def _canonical(obj):
 def finished_row(task: RecordTask) -> dict[str, Any] | None:
     """The row in `task`'s folder if it is the finished row of this very task, else ``None``."""
     p = Path(task.out_dir) / ROW_FILE
+    if not p.exists():
+        return None
     try:
-        row = json.loads(p.read_text())
-        return row if row.get("key") == task.key() and row.get("status") == "ok" else None
-    except (OSError, ValueError, UserError):
+        row = read_json(p, "survey row")
+        ok = isinstance(row, dict) and row.get("status") == "ok"
+        return row if ok and row.get("key") == task.key() else None
+    except (OSError, UserError):  # damaged: the record is fitted again
         return None
 
 
