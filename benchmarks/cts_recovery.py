@@ -132,9 +132,11 @@ def study(
     spread_f: float = 0.02,
     first_seed: int = 0,
     log=print,
+    on_seed=None,
 ) -> dict:
     """Fit `seeds` records (module docstring); returns the settings, per seed the truth,
-    estimates, standard errors and prior shares, and the summary of :func:`summarise`."""
+    estimates, standard errors and prior shares, and the summary of :func:`summarise`.
+    `on_seed`: called with that document (the seeds so far) after every seed."""
     from identify.fit import (
         FitOptions,
         GlobalSearch,
@@ -181,6 +183,14 @@ def study(
             f"the data-determined {np.max(np.abs(z[np.array(per['prior_share'][-1]) < DATA_DETERMINED]), initial=0):.2f}"
             f" ({time.perf_counter() - t0:.0f} s)"
         )
+        if on_seed is not None:
+            on_seed(_document(per, pset, opts, seed - first_seed + 1, first_seed, duration,
+                              fs, noise, spread, spread_f, time.perf_counter() - t0))  # fmt: skip
+    return _document(per, pset, opts, seeds, first_seed, duration, fs, noise, spread, spread_f,
+                     time.perf_counter() - t0)  # fmt: skip
+
+
+def _document(per, pset, opts, seeds, first_seed, duration, fs, noise, spread, spread_f, wall):
     out = {
         "settings": {
             "spacecraft": "identify/data/cts_like.toml + IDENTIFY_TABLE",
@@ -199,7 +209,7 @@ def study(
             "prior_width": opts.prior_width,
         },
         "per_seed": per,
-        "elapsed_s": time.perf_counter() - t0,
+        "elapsed_s": wall,
     }
     out["summary"] = summarise(out)
     return out
@@ -270,9 +280,17 @@ def main(argv=None) -> int:
     ap.add_argument("--noise", type=float, default=0.02)
     ap.add_argument("--spread", type=float, default=0.03)
     ap.add_argument("--spread-f", type=float, default=0.02)
+    ap.add_argument("--first-seed", type=int, default=0)
     ap.add_argument("--json", default=str(default_result(__file__)))
     args = ap.parse_args(argv)
     print(f"load {load_average()}", file=sys.stderr)
+    command = "python benchmarks/cts_recovery.py " + " ".join(argv or sys.argv[1:])
+
+    def partial(doc):  # the seeds so far, should the run be cut short
+        doc["command"] = command
+        doc["partial"] = True
+        write_result(doc, args.json, machine_record=machine())
+
     doc = study(
         args.seeds,
         duration=args.duration,
@@ -280,9 +298,11 @@ def main(argv=None) -> int:
         noise=args.noise,
         spread=args.spread,
         spread_f=args.spread_f,
+        first_seed=args.first_seed,
         log=lambda s: print(s, file=sys.stderr),
+        on_seed=partial,
     )
-    doc["command"] = "python benchmarks/cts_recovery.py " + " ".join(argv or sys.argv[1:])
+    doc["command"] = command
     doc["failures"] = verdict(doc["summary"])
     write_result(doc, args.json, machine_record=machine())
     s = doc["summary"]

@@ -371,6 +371,32 @@ def r_gaps(d):
     return table(head, rows) + ["", note]
 
 
+def r_cts_recovery(d):
+    """benchmarks/cts_recovery.py: per parameter the records determine, coverage at 2 SE,
+    RMS of (estimate - truth) / SE and the prior's share, against the coverage interval."""
+    s = d["summary"]
+    rows = [
+        [
+            f"`{name}`",
+            num(e["coverage"]),
+            num(e["rms_z"]),
+            num(e["median_prior_share"]),
+            num(e["median_relative_se"]),
+        ]
+        for name, e in s["parameters"].items()
+        if name in s["checked"]
+    ]
+    head = ["parameter (checked)", "coverage", "RMS z", "prior share", "relative SE"]
+    c = s["coverage_interval"]
+    note = (
+        f"{s['seeds']} seeds{' (partial run)' if d.get('partial') else ''}, "
+        f"{len(s['parameters'])} parameters fitted, {s['converged']} fits converged, "
+        f"{s['adequate']} adequate; coverage interval {num(c[0])}-{num(c[1])}; failures: "
+        f"{'; '.join(d.get('failures') or []) or 'none'}."
+    )
+    return table(head, rows) + ["", note]
+
+
 # --------------------------------------------------------------------------------------
 # The scripts
 # --------------------------------------------------------------------------------------
@@ -447,6 +473,12 @@ SCRIPTS = [
      "against sqrt(1 / 0.8).",
      "python benchmarks/gaps.py [--seeds 30] [--model frozen|linear]",
      [("gaps.json", r_gaps)]),
+    ("cts_recovery.py",
+     "Another spacecraft identified: the CTS-like two-array model with a declared `[identify]` "
+     "mode set (14 parameters), fitted over noise seeds from drawn truths (frozen model, line "
+     "loss): coverage at 2 SE of the parameters the records determine.",
+     "python benchmarks/cts_recovery.py [--seeds 30]",
+     [("cts_recovery.json", r_cts_recovery)]),
     ("survey.py",
      "`identify survey` on Dask: throughput on 1 and 2 workers, a killed worker, an interrupted "
      "run resumed; the joint fit of the full-turn set and Table 5 from the bundled records.",
