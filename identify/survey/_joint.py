@@ -35,6 +35,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import re
 import time
 from collections.abc import Sequence
 from typing import Any
@@ -50,6 +51,8 @@ from ..fit._lm import LMState, lm_propose, lm_update
 from ..fit._options import LMSettings, Stopping
 from ..fit._steppers import LMStepper, StepInfo, gauss_newton_decrease, lm_note, lm_stop_reason
 from ..parameters import F_SCALE
+
+_PARAMETER_NAME = re.compile(r"([^.]+\.)?((alpha|h)_[^.]+\.[xyz]|f_[^.]+_hz)")
 
 KINDS = ("record", "shared", "fourier")
 
@@ -83,8 +86,12 @@ class JointSpec:
                 field="--joint-fourier",
             )
         for n in (*self.shared, *self.fourier):
-            if not isinstance(n, str):
-                raise UserError(f"joint fit: {n!r}: expected a parameter name")
+            # Names of a parameter set (the set's own are checked by the joint fit).
+            if not (isinstance(n, str) and _PARAMETER_NAME.fullmatch(n)):
+                raise UserError(
+                    f"joint fit: unknown parameter {n!r}; expected names such as h_T1.x or "
+                    "f_T1_hz (identify.parameters)"
+                )
         if not (isinstance(self.order, int) and self.order >= 0):
             raise UserError(f"--fourier-order {self.order!r}: expected an integer >= 0")
 
