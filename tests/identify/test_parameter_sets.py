@@ -248,7 +248,15 @@ def test_cts_fit_record_end_to_end(tmp_path):
     """``identify fit --params FILE --record R`` in process (identify.fit.fit_record): the
     CTS-like spacecraft with its declared set, a record file of the frozen model; the
     fit.json, the fit table's names and the fitted spacecraft file carry the set."""
-    from identify.fit import FitOptions, GlobalSearch, RecordSource, WarmStart, fit_record, silent
+    from identify.fit import (
+        FitOptions,
+        GlobalSearch,
+        RecordSource,
+        Stopping,
+        WarmStart,
+        fit_record,
+        silent,
+    )
     from identify.records import write_record
 
     study = _study()
@@ -263,6 +271,7 @@ def test_cts_fit_record_end_to_end(tmp_path):
         model="frozen",
         warm_start=WarmStart(enabled=False),
         global_search=GlobalSearch(enabled=False),
+        stopping=Stopping(max_iter=40),
     )
     source = RecordSource(record=str(rec_path), params=str(sc_path), fs_model_hz=None)
     problem, result, files = fit_record(source, opts, tmp_path / "out", progress=silent,
