@@ -173,7 +173,10 @@ def _put(sc, p):
 
 @pytest.mark.parametrize(
     "solver, mode",
-    [("kvaerno5chord", "forward"), pytest.param("kvaerno5", "reverse", marks=pytest.mark.slow)],
+    [
+        pytest.param("kvaerno5chord", "forward", marks=pytest.mark.slow),
+        pytest.param("kvaerno5", "reverse", marks=pytest.mark.slow),
+    ],
 )
 def test_gradients_match_finite_differences(solver, mode):
     """d(score)/d(h_IP1.x, h_T1.y, f_T1): the default solver in forward mode (the only mode

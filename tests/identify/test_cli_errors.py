@@ -288,6 +288,7 @@ def _component(tree: dict, name: str):
     return tree[base]["xyz".index(axis)] if axis else tree[base]
 
 
+@pytest.mark.slow
 def test_resume_without_checkpoint_starts_afresh(T):
     out = T / "empty"
     p = _run(

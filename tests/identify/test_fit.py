@@ -178,7 +178,7 @@ def test_white_noise_level_from_the_record():
     assert np.all(white_noise_rms(rec.attitude_urad, 100.0) > 1.5 * 0.03)
 
 
-@pytest.mark.parametrize("loss", ["lines", "welch"])
+@pytest.mark.parametrize("loss", ["lines", pytest.param("welch", marks=pytest.mark.slow)])
 def test_standard_errors_match_the_spread_over_noise_seeds(tmp_path, loss):
     """Fits of 12 records that differ only in their noise (linear path, 3 free
     parameters, the others and the prior centre at the truth, so that only noise moves the
@@ -293,6 +293,7 @@ def test_interrupted_fit_resumes_to_the_uninterrupted_answer(
     assert [h["iteration"] for h in resumed.history] == [h["iteration"] for h in full.history]
 
 
+@pytest.mark.slow
 def test_converged_is_false_when_no_step_succeeds(truth_record, tmp_path):
     """A fit whose every proposal is rejected does not report convergence."""
     import dataclasses
@@ -326,7 +327,8 @@ def test_invalid_start_is_refused(truth_record, tmp_path):
         fit_in_folder(prob, opts, tmp_path, progress=silent)
 
 
-@pytest.mark.parametrize("method", ["lbfgs", pytest.param("adam", marks=pytest.mark.slow)])
+@pytest.mark.slow
+@pytest.mark.parametrize("method", ["lbfgs", "adam"])
 def test_optax_methods_recover_parameters(truth_record, tmp_path, method):
     """L-BFGS and Adam on the linear fast path, from a perturbed start, on a record made by
     the linear path (so the model can reach it exactly)."""

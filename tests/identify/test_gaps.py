@@ -352,6 +352,7 @@ def test_gap_study_30_seeds():
     assert math.isclose(doc["summary"]["mean_missing_share"], 0.2, abs_tol=0.02)
 
 
+@pytest.mark.slow
 def test_a_welch_fit_uses_the_segments_between_the_gaps():
     """The Welch loss on a record with one 6-s gap (frozen model, 60 s at 50 Hz, 10.24-s
     segments: 7 segments between the gaps against 10 without): the fit converges near
