@@ -518,7 +518,7 @@ def render() -> str:
         + ".",
     ]
     for script, what, how, results in SCRIPTS:
-        lines += ["", f"## {script}", "", what, "", f"    {how}", ""]
+        lines += ["", f"## {script}", "", f"{what} Run: `{how}`", ""]
         if results == "recovery":
             files = _recovery_files()
             if files:

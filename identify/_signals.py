@@ -156,13 +156,17 @@ def _exit_now() -> None:
     finish(EXIT_CODES[signum], line)
 
 
+FLUSH_WAIT_S = 0.2
+"""How long :func:`finish` waits for stdout and stderr to flush [s]."""
+
+
 def finish(rc: int, line: str | None = None) -> None:
-    """Flush stdout and stderr (at most 0.2 s: a pipe nobody reads does not hold the
-    process), write `line` to stderr and end the process with `rc`, without the
-    interpreter's shutdown."""
+    """Flush stdout and stderr (waiting at most :data:`FLUSH_WAIT_S`: a pipe nobody reads
+    does not hold the process), write `line` to stderr and end the process with `rc`,
+    without the interpreter's shutdown."""
     flusher = threading.Thread(target=_flush, daemon=True)
     flusher.start()
-    flusher.join(0.2)
+    flusher.join(FLUSH_WAIT_S)
     if line:
         try:
             os.write(2, line.encode())
