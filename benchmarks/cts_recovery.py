@@ -165,10 +165,12 @@ def study(
     t0 = time.perf_counter()
     for seed in range(first_seed, first_seed + seeds):
         rng = np.random.default_rng(20_000 + seed)
-        truth = draw_truth(sc, pset, rng, spread, spread_f)
-        rec = truth_record(
-            pset.with_values(sc, [truth[n] for n in pset.names]), duration, fs, noise, seed
-        )
+        while True:  # a truth whose frozen response is not finite (a stiff joint) is drawn again
+            truth = draw_truth(sc, pset, rng, spread, spread_f)
+            st = pset.with_values(sc, [truth[n] for n in pset.names])
+            rec = truth_record(st, duration, fs, noise, seed)
+            if np.isfinite(rec.attitude_urad).all():
+                break
         res = run_fit(build_problem(rec, sc, opts), opts, progress=silent)
         unc = res.uncertainty
         per["truth"].append([truth[n] for n in pset.names])
