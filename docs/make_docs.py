@@ -271,7 +271,7 @@ def format_value(x: float, fmt: str) -> str:
 _TIME = r"\d+(?:\.\d+)?"
 _NORMALISE = (
     # the elapsed time of a progress bar's line: "[##....] iter ... 27.1 s  note"
-    (re.compile(rf"^(\[[#.]+\][^\n]*?){_TIME}( s\b)", re.M), r"\1…\2"),
+    (re.compile(rf"^(\[[#.]+\][^\n]*?/\d+) +{_TIME}( s\b)", re.M), r"\1  …\2"),
     # the time a progress line expects the stage still to take
     (re.compile(rf"\(about {_TIME} s left\)"), "(about … s left)"),
     # and of a stage message: "... 27.1 s  note"
