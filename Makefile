@@ -3,7 +3,7 @@ PY ?= python3
 VENV ?= .venv
 BIN := $(VENV)/bin
 
-.PHONY: setup run test test-e2e test-slow bench bench-readme records records-flight records-survey docs clean
+.PHONY: setup run test test-e2e test-studies test-slow bench bench-readme records records-flight records-survey docs clean
 
 setup: $(VENV)/.installed
 
@@ -26,6 +26,11 @@ test: setup
 # the slow tests of every folder.
 test-e2e: setup
 	$(BIN)/python -m pytest -m "e2e or slow"
+
+# The statistical studies over 30 noise seeds (benchmarks/gaps.py, benchmarks/cts_recovery.py),
+# tens of minutes each: not in .ci/run; their results are in benchmarks/results/.
+test-studies: setup
+	$(BIN)/python -m pytest -m study
 
 test-slow: setup
 	$(BIN)/python -m pytest -m slow

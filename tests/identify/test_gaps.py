@@ -339,7 +339,7 @@ def test_standard_errors_grow_with_the_samples_lost():
             assert np.all(errs < 4 * se), (name, key, errs / se)
 
 
-@pytest.mark.slow
+@pytest.mark.study
 def test_gap_study_30_seeds():
     """benchmarks/gaps.py over 30 seeds: with 20 % of the samples missing in random
     dropouts, coverage at 2 SE within binomial bounds of 95.4 % for every parameter

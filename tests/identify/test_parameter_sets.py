@@ -309,7 +309,7 @@ def test_cts_recovery_smoke():
         assert np.all(np.abs(z[:, names.index(n)]) <= 3.0), (n, z[:, names.index(n)])
 
 
-@pytest.mark.slow
+@pytest.mark.study
 def test_cts_recovery_30_seeds():
     """benchmarks/cts_recovery.py over 30 seeds: the coverage at 2 SE of every parameter
     the records determine within the binomial acceptance interval of 95.4 % (Bonferroni
