@@ -219,6 +219,7 @@ def test_linear_regime_matches_nonlinear_simulation(theta_deg, phase):
     assert _rel(a, b) < 1e-4
 
 
+@pytest.mark.slow
 def test_flight_amplitude_tracking_matches_nonlinear_simulation():
     """The real step, 12 s (7 steps, the array turns 0.05 deg): the angle-tracking linear
     path is within 1e-4 of the nonlinear simulation after drift removal; the model frozen

@@ -128,6 +128,7 @@ def test_parameter_space_round_trip():
     assert math.isfinite(float(jnp.sum(u)))
 
 
+@pytest.mark.slow
 def test_global_stage_finds_the_basin_the_local_fit_misses(tmp_path):
     """The record made by the independent NumPy/SciPy implementation with a truth far from
     the finite-element values (theta = 90 deg, every IP1/T1 coefficient 1.5 times as far

@@ -2,6 +2,7 @@
 linear Gaussian model, and the prior's scale."""
 
 import numpy as np
+import pytest
 
 from identify.fit._uncertainty import sandwich
 from identify.parameters import F_SCALE, NAMES, prior_scale
@@ -48,6 +49,7 @@ def test_prior_scale_is_at_least_the_mode_vector_norm():
     assert sc["f_T1_hz"] == F_SCALE
 
 
+@pytest.mark.slow
 def test_profile_check_agrees_with_the_quadratic_where_the_record_determines_a_parameter(
     tmp_path,
 ):
