@@ -138,11 +138,12 @@ def test_sigint_mid_compile_of_simulate(tmp_path):
     "sig, code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)], ids=["SIGINT", "SIGTERM"]
 )
 def test_signal_mid_simulation(tmp_path, warm_cache, sig, code):
-    """A warm cache: 15-20 s in, the 900-s simulation is running (it takes minutes)."""
+    """A warm cache: 4-8 s in, the 900-s simulation is running (its compiled programs come
+    from the cache; the integration itself takes longer than that on an idle machine)."""
     for i in range(REPEAT if sig == signal.SIGINT else 2):
         run = _Run(SIMULATE + ["--out", tmp_path / "s.csv"], warm_cache, tmp_path)
         run.wait_for("simulating 900 s")
-        time.sleep(max(0.0, 15.0 + i - (time.monotonic() - run.t0)))
+        time.sleep(max(0.0, 4.0 + i - (time.monotonic() - run.t0)))
         rc, latency = run.interrupt(sig)
         _check(run, rc, latency, code, f"run {i}, {sig.name} mid-simulation")
 
