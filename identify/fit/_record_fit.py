@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import dataclasses
 import os
+from collections.abc import Callable
 from pathlib import Path
 
 from .._errors import UserError
@@ -120,6 +121,7 @@ def fit_in_folder(
     *,
     resume: bool | None = False,
     progress: ProgressMeter = silent,
+    on_start: Callable[[bool], None] | None = None,
 ) -> FitResult:
     """:func:`identify.fit.run_fit` with its files in `out_dir`: the checkpoint after
     every iteration, ``fit.json`` and ``fitted_spacecraft.toml`` at the end and on an
@@ -128,7 +130,8 @@ def fit_in_folder(
     `resume`: ``True`` continues from the checkpoint in `out_dir` (a fit without one
     starts afresh; ``FitResult.resumed`` says which; one of another fit is refused);
     ``None`` continues from a checkpoint of this very fit and sets one of other settings
-    aside (``checkpoint.json.other``), as a survey's worker does.
+    aside (``checkpoint.json.other``), as a survey's worker does. `on_start`: called
+    with whether a checkpoint is continued, before the fit starts.
     """
     out_dir = Path(out_dir)
     prepare_output_dir(out_dir)
@@ -139,7 +142,9 @@ def fit_in_folder(
         except UserError:
             os.replace(out_dir / "checkpoint.json", out_dir / "checkpoint.json.other")
     elif resume:
-        ckpt = Checkpoint.read(out_dir, identity(problem, opts))
+        ckpt = Checkpoint.read(out_dir, identity(problem, opts), problem.space.pset)
+    if on_start is not None:
+        on_start(ckpt is not None)
     try:
         result = run_fit(
             problem,
@@ -163,6 +168,7 @@ def fit_record(
     resume: bool | None = False,
     progress: ProgressMeter = silent,
     plots: bool = True,
+    on_start: Callable[[bool], None] | None = None,
 ) -> tuple[FitProblem, FitResult, list[Path]]:
     """Fit the record of `source` with `opts`, with its files in `out_dir`
     (:func:`problem_for`, then :func:`fit_in_folder`, then the figures).
@@ -172,7 +178,7 @@ def fit_record(
     - `source`, `opts`: what to fit and how (:func:`problem_for`).
     - `out_dir`: the fit's folder (``checkpoint.json``, ``fit.json``,
       ``fitted_spacecraft.toml``, the figures).
-    - `resume`, `progress`: as for :func:`fit_in_folder`.
+    - `resume`, `progress`, `on_start`: as for :func:`fit_in_folder`.
     - `plots`: write the figures (:func:`identify.plot_fit.plot_fit_results`).
 
     **Returns:** the problem, the result and the files written.
@@ -185,7 +191,9 @@ def fit_record(
     prepare_output_dir(out_dir)
     # One fit per folder: a second one into it is refused while this one runs.
     with OutputLock(out_dir, "identify fit"):
-        result = fit_in_folder(problem, opts, out_dir, resume=resume, progress=progress)
+        result = fit_in_folder(
+            problem, opts, out_dir, resume=resume, progress=progress, on_start=on_start
+        )
         files = [out_dir / "fit.json", out_dir / "fitted_spacecraft.toml"]
         if plots:
             from ..plot_fit import plot_fit_results

@@ -148,14 +148,20 @@ def fit_record(task: RecordTask) -> dict[str, Any]:
 
 
 def _fit(task: RecordTask) -> dict[str, Any]:
-    from ..fit import fit_record
+    from ..fit import fit_record, prepare_output_dir
 
     out = Path(task.out_dir)
-    resume = (out / "checkpoint.json").exists()
-    _log_attempt(out, "resume" if resume else "start")
+    prepare_output_dir(out)
     # A checkpoint of this very fit continues; one of other settings (a survey resumed
     # with new options) or a damaged one is set aside, and the record is fitted afresh.
-    _, result, _ = fit_record(task.source, task.options, out, resume=None, plots=task.plots)
+    _, result, _ = fit_record(
+        task.source,
+        task.options,
+        out,
+        resume=None,
+        plots=task.plots,
+        on_start=lambda resumed: _log_attempt(out, "resume" if resumed else "start"),
+    )
     return row_of(result, resumed=result.resumed)
 
 
