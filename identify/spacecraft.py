@@ -112,9 +112,13 @@ def check_physical(sc: fj.Spacecraft, theta_rad, source: str | None = None) -> N
     M = np.asarray(fj.mass_matrix(sc, theta))
     where = f"{source}: " if source else ""
     names = ", ".join(f"appendages '{c}'" for c in culprits) or "the appendages together"
+    if np.all(np.isfinite(M)):
+        smallest = f"smallest eigenvalue {np.linalg.eigvalsh(M).min():.3g}"
+    else:
+        smallest = "entries beyond the floating-point range"
     raise UserError(
-        f"{where}spacecraft {sc.name!r}: the mass matrix is not positive definite (smallest "
-        f"eigenvalue {np.linalg.eigvalsh(M).min():.3g}); the modal momentum coefficients "
+        f"{where}spacecraft {sc.name!r}: the mass matrix is not positive definite "
+        f"({smallest}); the modal momentum coefficients "
         f"(alpha, h) of {names} are too large for the body masses and inertias",
         source=source,
         field="alpha/h",

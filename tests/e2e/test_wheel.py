@@ -86,5 +86,7 @@ def test_the_wheels_fit_is_the_editable_installs(wheel_env, tmp_path):
     _run([*editable, *cmd], tmp_path)
     wheel_fit = json.loads((empty / "out" / "fit.json").read_text())
     editable_fit = json.loads((tmp_path / "out" / "fit.json").read_text())
-    assert wheel_fit["parameters"] == pytest.approx(editable_fit["parameters"], rel=1e-9)
+    assert wheel_fit["parameters"].keys() == editable_fit["parameters"].keys()
+    for group, value in editable_fit["parameters"].items():
+        assert wheel_fit["parameters"][group] == pytest.approx(value, rel=1e-9), group
     assert Path(wheel_fit["record"]).name == "goes8_theta0_table5.csv"
