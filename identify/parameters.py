@@ -322,6 +322,60 @@ class ParameterSet:
         return out
 
 
+@dataclasses.dataclass(frozen=True, eq=False)
+class ParameterValues(Mapping[str, float | None]):
+    """Numbers keyed by parameter name, in the parameter set's order: the values, the
+    standard errors or the prior shares of a fit (a parameter without one maps to
+    ``None``). An immutable, typed mapping: ``values["h_T1.x"]``, ``values.items()``,
+    ``dict(values)``; :meth:`to_json` is the flat JSON object and
+    :meth:`ParameterSet.values_to_nested` the nested one of ``fit.json``."""
+
+    names: tuple[str, ...]
+    numbers: tuple[float | None, ...]
+
+    def __post_init__(self):
+        if len(self.names) != len(self.numbers):
+            raise ValueError(
+                f"ParameterValues: {len(self.names)} names, {len(self.numbers)} numbers"
+            )
+
+    @classmethod
+    def of(cls, mapping: Mapping[str, object] | None) -> ParameterValues:
+        """From any mapping of name to number or ``None`` (its order kept); ``None`` or an
+        empty mapping gives the empty set."""
+        items = list((mapping or {}).items())
+        return cls(
+            tuple(str(k) for k, _ in items),
+            tuple(None if v is None else float(v) for _, v in items),
+        )
+
+    @classmethod
+    def filled(cls, names: Sequence[str], value: float | None = None) -> ParameterValues:
+        """Every name of `names` mapped to `value`."""
+        return cls(tuple(names), (value,) * len(names))
+
+    def __getitem__(self, name: str) -> float | None:
+        try:
+            return self.numbers[self.names.index(name)]
+        except ValueError:
+            raise KeyError(name) from None
+
+    def __iter__(self):
+        return iter(self.names)
+
+    def __len__(self) -> int:
+        return len(self.names)
+
+    def replace(self, **changes: float | None) -> ParameterValues:
+        """A copy with some values changed (by name; a new name is appended)."""
+        d = dict(zip(self.names, self.numbers))
+        d.update(changes)
+        return ParameterValues.of(d)
+
+    def to_json(self) -> dict[str, float | None]:
+        return dict(zip(self.names, self.numbers))
+
+
 def _default_set() -> ParameterSet:
     return ParameterSet(
         (
@@ -536,6 +590,10 @@ class ParameterSpace(eqx.Module):
     def as_dict(self, u) -> dict[str, float]:
         v = np.asarray(self.values(u))
         return {n: float(x) for n, x in zip(self.pset.names, v)}
+
+    def named(self, u) -> ParameterValues:
+        """The values at ``u`` of every parameter of the set (:meth:`as_dict`, typed)."""
+        return ParameterValues(self.pset.names, tuple(float(x) for x in np.asarray(self.values(u))))
 
 
 def parameter_space(
