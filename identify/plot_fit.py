@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 from pathlib import Path
 
 import numpy as np
@@ -35,15 +37,18 @@ def _model_record(problem, u, label_sensor: str) -> Record:
     )
 
 
-def plot_loss_history(history: list[dict], out_png) -> Path:
+def plot_loss_history(history, out_png) -> Path:
+    """``loss.png``: the data misfit over the iterations of `history` (the
+    :class:`identify.fit.Iteration` entries of a fit), rejected steps marked."""
     from matplotlib.figure import Figure
 
     fig = Figure(figsize=(6.4, 3.6))
     ax = fig.add_subplot(1, 1, 1)
-    it = [h["iteration"] for h in history if h.get("data_misfit") is not None]
-    y = [h["data_misfit"] for h in history if h.get("data_misfit") is not None]
+    kept = [h for h in history if math.isfinite(h.data_misfit)]
+    it = [h.iteration for h in kept]
+    y = [h.data_misfit for h in kept]
     ax.semilogy(it, y, "o-", label="data misfit")
-    rej = [h["iteration"] for h in history if not h["accepted"]]
+    rej = [h.iteration for h in history if not h.accepted]
     if rej:
         ax.semilogy(rej, [np.interp(r, it, y) for r in rej], "x", color="C3", label="rejected step")
     ax.set_xlabel("iteration")

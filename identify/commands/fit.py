@@ -262,7 +262,7 @@ def options_from_args(args, theta_deg: float | None = None, pset=None) -> FitOpt
     announce_overrides(args)
     return FitOptions(
         theta_deg=args.theta if theta_deg is None else theta_deg,
-        free=expand_names(args.free, flag="--free", pset=pset),
+        free=expand_names(args.free, field="free", pset=pset),
         method=args.method,
         model=args.model,
         prior_width=args.prior_width,
@@ -295,7 +295,7 @@ def source_from_args(args, record: Path):
 
 
 def run(args) -> int:
-    from identify.fit import FitInterrupted, TextProgress, fit_angle, fit_record
+    from identify.fit import FitInterrupted, fit_angle, fit_record
     from identify.records import read_record
 
     rec_path = Path(args.record) if args.record else default_record(args.theta)
@@ -328,11 +328,11 @@ def run(args) -> int:
             opts,
             out,
             resume=args.resume,
-            progress=TextProgress("iter", enabled=not args.quiet),
+            progress=_args.flag_progress("iter", enabled=not args.quiet),
             plots=not args.no_plots,
         )
     except FitInterrupted as e:
-        resumable = (e.result.interrupted or {}).get("resumable", True)
+        resumable = e.result.interrupted is None or e.result.interrupted.resumable
         print(
             f"interrupted ({e.signal_name}): best parameters so far written to {out / 'fit.json'}; "
             + (
@@ -425,17 +425,18 @@ def summary(result, out: Path, *, reference=None, system_hz=None) -> None:
     print(
         f"data misfit {result.initial_misfit:.4e} -> {result.final_misfit:.4e} "
         f"(/{result.loss_reduction:.3g}) in {result.iterations} iterations, "
-        f"{result.wall_s:.1f} s; converged: {result.converged} ({result.stop_reason})",
+        f"{result.wall_s:.1f} s; converged: {result.converged} "
+        f"({_args.flag_text(result.stop_reason)})",
         file=sys.stderr,
     )
     g = result.global_search
-    if g and "basins" in g:
-        runner = g.get("runner_up_objective")
+    if g:
+        runner = g.runner_up_objective
         print(
-            f"global stage: best basin reached by {g['reached_best']} of {g['fits']} fits "
-            f"({g['grid_points']} f_T1 values x {g['starts_per_point']} starts)"
+            f"global stage: best basin reached by {g.reached_best} of {g.fits} fits "
+            f"({g.grid_points} f_T1 values x {g.starts_per_point} starts)"
             + (
-                f"; the runner-up basin's objective is {runner / g['best_objective']:.3g}x the best"
+                f"; the runner-up basin's objective is {runner / g.best_objective:.3g}x the best"
                 if runner
                 else "; no other basin found"
             ),
@@ -449,7 +450,7 @@ def summary(result, out: Path, *, reference=None, system_hz=None) -> None:
         )
     unc = result.uncertainty
     if unc.error:
-        print(unc.error, file=sys.stderr)
+        print(_args.flag_text(unc.error), file=sys.stderr)
     ref_name, ref = reference or (None, {})
     ref_head = f" {ref_name:>10}" if ref_name else ""
     print(
@@ -488,7 +489,7 @@ def summary(result, out: Path, *, reference=None, system_hz=None) -> None:
     q = unc.fit_quality
     if q is not None and unc.adequate is False:
         print(
-            f"warning: the fit does not explain the record: its misfit is {q['ratio']:.3g} times "
+            f"warning: the fit does not explain the record: its misfit is {q.ratio:.3g} times "
             f"what noise alone gives at the fitted model (tail probability "
             f"{tail_probability_text(q)}). Likely causes: another basin (try --starts 16 or a wider --seed search), "
             "content the model does not have (disturbances, lines not at the step harmonics, "

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import sys
 import time
 from datetime import UTC, datetime
@@ -80,10 +81,10 @@ def register(subparsers) -> None:
     p.set_defaults(func=run, theta=None)
 
 
-def _names(text: str, flag: str, pset=None) -> tuple[str, ...]:
+def _names(text: str, field: str, pset=None) -> tuple[str, ...]:
     from identify.parameters import expand_names
 
-    return () if text.strip().lower() == "none" else expand_names(text, flag=flag, pset=pset)
+    return () if text.strip().lower() == "none" else expand_names(text, field=field, pset=pset)
 
 
 def run(args) -> int:
@@ -97,8 +98,8 @@ def run(args) -> int:
     spec = None
     if args.joint:
         spec = JointSpec(
-            shared=_names(args.joint_shared, "--joint-shared", pset),
-            fourier=_names(args.joint_fourier, "--joint-fourier", pset),
+            shared=_names(args.joint_shared, "shared", pset),
+            fourier=_names(args.joint_fourier, "fourier", pset),
             order=args.fourier_order,
             max_iter=args.joint_max_iter,
         )
@@ -192,9 +193,8 @@ def _survey(args, opts, spec, paths, n_local, out: Path, t0: float) -> int:
         f"output in {out}",
         file=sys.stderr,
     )
-    from identify import TextProgress
 
-    bar = TextProgress("records", enabled=not args.quiet)
+    bar = _args.flag_progress("records", enabled=not args.quiet)
     try:
         run_ = run_survey(
             tasks,
@@ -254,25 +254,25 @@ def _joint(rows, tasks, opts, spec, out: Path, *, quiet: bool):
         + (f" ({left} failed records left out)" if left else ""),
         file=sys.stderr,
     )
-    from identify import TextProgress
 
-    doc = joint_fit(problems, fitted, spec, progress=TextProgress("iter", enabled=not quiet))
-    doc["record_paths"] = used
-    write_json_atomic(out / "joint.json", doc)
-    _write_joint_csv(doc, out / "joint.csv")
+    progress = _args.flag_progress("iter", enabled=not quiet)
+    joint = joint_fit(problems, fitted, spec, progress=progress)
+    joint = dataclasses.replace(joint, record_paths=tuple(used))
+    write_json_atomic(out / "joint.json", joint.to_json())
+    _write_joint_csv(joint, out / "joint.csv")
     print(f"wrote {out / 'joint.json'}, {out / 'joint.csv'}", file=sys.stderr)
-    return doc
+    return joint
 
 
-def _write_joint_csv(doc, path: Path) -> None:
+def _write_joint_csv(joint, path: Path) -> None:
     from identify._io import write_csv_atomic
     from identify.parameters import NAMES
 
-    rows = doc["per_record"]
+    rows = [r.to_json() for r in joint.per_record]
     # The parameter set's names, in its order, as the joint fit wrote them.
-    names = [k for k in rows[0] if f"{k}_se" in rows[0]] if rows else list(NAMES)
+    names = list(joint.per_record[0].values) if rows else list(NAMES)
     cols = ["record", "theta_deg", *(c for n in names for c in (n, f"{n}_se"))]
-    write_csv_atomic(path, cols, doc["per_record"])
+    write_csv_atomic(path, cols, rows)
 
 
 def _folder_names(paths: list[Path]) -> list[str]:
@@ -290,7 +290,7 @@ def _summary(rows, out: Path, wall_s: float, workers: int, joint) -> None:
         file=sys.stderr,
     )
     for r in failed:
-        print(f"  failed: {r['record']}: {r.get('error')}", file=sys.stderr)
+        print(f"  failed: {r['record']}: {_args.flag_text(str(r.get('error')))}", file=sys.stderr)
     ok.sort(key=lambda r: r["theta_deg"])
     if ok:
         # The parameter set's names, in its order, as the rows hold them.
@@ -312,22 +312,19 @@ def _summary(rows, out: Path, wall_s: float, workers: int, joint) -> None:
             )
             print(f"{n:<{w}}{cells}", file=sys.stderr)
     if joint is not None:
-        lr = joint["likelihood_ratio"]
-        p = lr["tail_probability"]
+        lr = joint.likelihood_ratio
+        p = lr.tail_probability
         print(
-            f"joint fit: objective {joint['objective']:.6g} in {joint['iterations']} iterations "
-            f"({joint['stop_reason']}); likelihood ratio {lr['statistic']:.3g} on {lr['dof']} "
+            f"joint fit: objective {joint.objective:.6g} in {joint.iterations} iterations "
+            f"({joint.stop_reason}); likelihood ratio {lr.statistic:.3g} on {lr.dof} "
             f"degrees of freedom" + (f", tail probability {p:.3g}" if p is not None else ""),
             file=sys.stderr,
         )
-        for n, c in joint["coefficients"].items():
-            if "value" in c:
-                print(f"  {n} ({c['kind']}): {c['value']:.6g} +- {c['se']:.3g}", file=sys.stderr)
+        for c in joint.coefficients:
+            if c.shared is not None:
+                e = c.shared
+                print(f"  {c.name} ({c.kind}): {e.value:.6g} +- {e.se:.3g}", file=sys.stderr)
             else:
-                parts = ", ".join(
-                    f"{k} {v['value']:.5g} +- {v['se']:.2g}"
-                    for k, v in c.items()
-                    if isinstance(v, dict)
-                )
-                print(f"  {n} ({c['kind']}): {parts}", file=sys.stderr)
+                parts = ", ".join(f"{k} {e.value:.5g} +- {e.se:.2g}" for k, e in c.series)
+                print(f"  {c.name} ({c.kind}): {parts}", file=sys.stderr)
     print(f"results: {out / 'survey.csv'}, {out / 'survey.json'}", file=sys.stderr)

@@ -23,6 +23,8 @@ linear fast path (the warm start) comes first. The modules:
 - ``_global``: the global stage (a profile along f_T1 and many starts, under ``lax.map``);
 - ``_checkpoint``: :class:`Checkpoint` and the identity of a fit;
 - ``_uncertainty``: standard errors and identifiability;
+- ``_reports``: the typed reports of the stages (:class:`Iteration`,
+  :class:`WarmStartReport`, :class:`Interruption`);
 - ``_result``: :class:`FitResult` and its files;
 """
 
@@ -57,6 +59,9 @@ from ._record_fit import fit_record as fit_record
 from ._record_fit import prepare_output_dir as prepare_output_dir
 from ._record_fit import problem_for as problem_for
 from ._record_fit import write_result as write_result
+from ._reports import Interruption as Interruption
+from ._reports import Iteration as Iteration
+from ._reports import WarmStartReport as WarmStartReport
 from ._result import FitResult as FitResult
 from ._uncertainty import Uncertainty as Uncertainty
 from ._uncertainty import uncertainty as uncertainty

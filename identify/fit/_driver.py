@@ -19,14 +19,17 @@ from collections.abc import Callable
 import jax.numpy as jnp
 import numpy as np
 
-from .._errors import FitFailed, Terminated
+from .._errors import FitFailed, Terminated, UserError
 from .._progress import ProgressMeter, silent
 from .._signals import call_interruptibly
-from ..lines import step_rate_of
+from ..losses import step_rate_of
+from ..models import LinearModel, NonlinearModel
+from ..parameters import ParameterValues
 from ._checkpoint import Checkpoint, check_point, identity
 from ._global import GlobalPlan, global_search
 from ._options import FitOptions
 from ._problem import FitProblem, with_model
+from ._reports import Interruption, Iteration, WarmStartReport
 from ._result import FitResult
 from ._steppers import StepInfo, stepper_for
 from ._uncertainty import Uncertainty, uncertainty
@@ -44,7 +47,7 @@ class FitInterrupted(Exception):
 def _best_f_text(report) -> str:
     """``f_T1 = 0.1234 Hz, `` of the global stage's best basin (its profiled frequency),
     or nothing for a set without frequencies."""
-    named = [(k, v) for k, v in report["best_values"].items() if k.endswith("_hz")]
+    named = [(k, v) for k, v in report.best_values.items() if k.endswith("_hz")]
     if not named:
         return ""
     k, v = named[0]
@@ -93,8 +96,13 @@ class _Fit:
     def __init__(self, problem, opts, ident, progress, ckpt, on_checkpoint):
         self.problem, self.opts, self.on_checkpoint = problem, opts, on_checkpoint
         self.ident, self.progress, self.ckpt = ident, progress, ckpt
-        self.history: list[dict] = list(ckpt.history) if ckpt else []
-        self.warm = ckpt.warm_start if ckpt else None
+        pset = problem.space.pset
+        self.history: list[Iteration] = (
+            [Iteration.from_json(h) for h in ckpt.history] if ckpt else []
+        )
+        self.warm: WarmStartReport | None = (
+            WarmStartReport.from_json(ckpt.warm_start, pset) if ckpt and ckpt.warm_start else None
+        )
         self.glob = ckpt.global_search if ckpt else None
         self.misfit0 = ckpt.initial_misfit if ckpt else math.nan
         self.best_u = np.asarray(ckpt.best_u) if ckpt else None
@@ -115,7 +123,7 @@ class _Fit:
         if obj.extended:
             self.progress.message(
                 f"nonlinear model: the first {obj.nonlinear_window_s:g} s integrated, extended "
-                f"over {obj.duration_s:g} s (flexjax.extended_response; --nonlinear-window)"
+                f"over {obj.duration_s:g} s (flexjax.extended_response; `nonlinear_window_s`)"
             )
         try:
             reason, converged = self._run_stages()
@@ -126,9 +134,9 @@ class _Fit:
         self.progress.message(f"{reason}; computing the standard errors (200 noise draws)")
         try:
             final = float(self.problem.objective.data_misfit(u)[0])
-            glob = self.glob or {}
-            spread = (glob.get("equivalent") or {}).get("spread")
-            batch = glob.get("grid_points", 1) * glob.get("starts_per_point", 1)
+            glob = self.glob
+            spread = glob.equivalent.spread if glob else None
+            batch = glob.grid_points * glob.starts_per_point if glob else 1
             unc = call_interruptibly(
                 uncertainty, self.problem, u, self.J, equivalent_spread=spread, profile_batch=batch
             )
@@ -145,12 +153,15 @@ class _Fit:
         stages = (["warm"] if opts.uses_warm_start else []) + ["main"]
         if ck and ck.stage == "main":
             stages = ["main"]
-        warm = stepper_for(with_model(obj, "linear"), opts, "lm") if "warm" in stages else None
+        warm = stepper_for(with_model(obj, LinearModel()), opts, "lm") if "warm" in stages else None
         # The global stage's start points first: small programs compiled while a large
         # compilation is in flight wait behind it. Then the steps of the warm stage and
         # of the main stage compile on the second core while the start misfit and the
         # global stage run on the first.
-        plan = GlobalPlan(obj, opts) if not ck and opts.global_search.enabled else None
+        # A checkpoint of stage "global" continues the global stage after its last chunk.
+        in_global = ck is not None and ck.stage == "global"
+        fresh = ck is None or in_global
+        plan = GlobalPlan(obj, opts) if fresh and opts.global_search.enabled else None
         if warm is not None:
             warm.compile_ahead()
         if hasattr(main, "compile_ahead"):
@@ -159,11 +170,12 @@ class _Fit:
             m0, ok0 = call_interruptibly(obj.data_misfit, u)
             if not bool(ok0):
                 raise FitFailed(
-                    f"the {obj.model} model is invalid at the start point (theta = "
+                    f"the {obj.model.name} model is invalid at the start point (theta = "
                     f"{opts.theta_deg:g} deg): its mass matrix is not positive definite or the "
-                    "simulation failed; check --start/--params and --theta"
+                    "simulation failed; check `start`/`params` and `theta_deg`"
                 )
             self.misfit0 = float(m0)
+        if fresh:
             if opts.global_search.enabled:
                 g = opts.global_search
                 self.progress.message(
@@ -171,21 +183,28 @@ class _Fit:
                     "(frozen linear model, line spectrum)"
                 )
                 self.stage_name = "global"
-                u, self.glob = call_interruptibly(global_search, obj, opts, plan)
+                finished = _global_chunks(ck, plan) if in_global else None
+                # (The checkpoint's point is the start: the global stage's best is none.)
+                self.best_u = None
+                # Every chunk's compiled call is interruptible on its own, and each
+                # finished chunk is checkpointed (stage "global"), from this thread.
+                u, self.glob = global_search(
+                    obj, opts, plan, finished=finished, on_chunk=self._global_checkpoint
+                )
                 b = self.glob
-                runner = b.get("runner_up_objective")
+                runner = b.runner_up_objective
                 self._update(
                     0,
                     float(obj.data_misfit(u)[0]),
                     f"global stage: best basin {_best_f_text(b)}"
-                    f"reached by {b['reached_best']} of {b['fits']} fits"
+                    f"reached by {b.reached_best} of {b.fits} fits"
                     + (
-                        f"; runner-up objective {runner / b['best_objective']:.3g}x the best"
+                        f"; runner-up objective {runner / b.best_objective:.3g}x the best"
                         if runner
                         else ""
                     ),
                 )
-        if not ck:
+        if fresh:
             # The start misfit and the global stage are done: an interruption from here on
             # resumes at the first local stage (a checkpoint of stage "start").
             self._checkpoint(u, 0, {}, stage="start")
@@ -203,35 +222,32 @@ class _Fit:
                     resume,
                 )
                 u = state.u
-                self.warm = {
-                    "model": "linear",
-                    "parameters": self.problem.space.pset.values_to_nested(
-                        self.problem.space.as_dict(u)
-                    ),
+                self.warm = WarmStartReport(
+                    parameters=self.problem.space.named(u),
                     # From the stage's own last residual: a separate evaluation would
                     # compile the linear model's output for this one number.
-                    "data_misfit_linear_model": info.data_misfit,
-                    "iterations": sum(1 for h in self.history if h.get("stage") == "warm") - 1,
-                    "stop_reason": reason,
-                    "final_mu": info.optimiser["mu"],
-                }
+                    data_misfit_linear_model=info.data_misfit,
+                    iterations=sum(1 for h in self.history if h.stage == "warm") - 1,
+                    stop_reason=reason,
+                    final_mu=float(info.optimiser["mu"]),
+                )
                 # The main stage starts with the damping the warm stage ended with: it is
                 # already near the optimum, and a large damping would crawl along the weak
                 # directions. Checkpointed now, so that a resume never re-enters the warm stage.
                 self.stage_name = "main"
                 self.best_u, self.best_objective = np.asarray(u), None
-                self._checkpoint(u, 0, {"mu": 10 * self.warm["final_mu"]})
+                self._checkpoint(u, 0, {"mu": 10 * self.warm.final_mu})
                 ck = None
             else:
                 mu0 = opts.lm.mu0
                 if self.warm:
-                    mu0 = 10 * self.warm["final_mu"]
-                elif obj.model == "nonlinear" and (self.glob or {}).get("best_mu") is not None:
+                    mu0 = 10 * self.warm.final_mu
+                elif isinstance(obj.model, NonlinearModel) and self.glob is not None:
                     # On the nonlinear model only (``benchmarks/recovery.py
                     # --compare-warm`` pairs the two starts). On the linear model the same
                     # start left recovery fits at the iteration limit (lower misfits, but
                     # not converged), so it keeps mu0 there.
-                    mu0 = min(opts.lm.mu0, 10 * self.glob["best_mu"])
+                    mu0 = min(opts.lm.mu0, 10 * self.glob.best_mu)
                 state, info, reason = self._stage(
                     main,
                     obj,
@@ -247,7 +263,7 @@ class _Fit:
         converged = (
             reason.startswith(main.converging) and info.valid and math.isfinite(info.data_misfit)
         )
-        accepted = any(h["accepted"] for h in self.history if h["iteration"] > 0)
+        accepted = any(h.accepted for h in self.history if h.iteration > 0)
         if converged and not accepted and not reason.startswith("gradient"):
             converged = False
             reason = "no step accepted: every proposal was an invalid model or raised the misfit"
@@ -257,7 +273,7 @@ class _Fit:
 
     def _stage(self, stepper, obj, stage, u, max_iter, optimiser, resume):
         opts = self.opts
-        tag = f"{stage} ({obj.model} model)"
+        tag = f"{stage} ({obj.model.name} model)"
         self.stage_name = stage
         self._max_iter = max_iter
         it = 0
@@ -267,8 +283,8 @@ class _Fit:
         state = call_interruptibly(stepper.init, u, optimiser)
         info = stepper.info(state, None)
         self._track_best(info)
-        if not any(h.get("stage") == stage for h in self.history):
-            self._record(it, info, f"start {tag}", stage, obj.model)
+        if not any(h.stage == stage for h in self.history):
+            self._record(it, info, f"start {tag}", stage, obj.model.name)
             self._checkpoint(info.u, it, info.optimiser or optimiser)
             self._update(it, info.data_misfit, f"start {tag}")
         reason = "iteration limit"
@@ -283,7 +299,7 @@ class _Fit:
             previous = info
             state = call_interruptibly(stepper.step, state)
             info = stepper.info(state, previous)
-            self._record(it, info, info.note, stage, obj.model)
+            self._record(it, info, info.note, stage, obj.model.name)
             self._track_best(info)
             stop = stepper.terminate(info, previous, opts.stopping)
             self._checkpoint(info.u, it, info.optimiser, stop_reason=stop)
@@ -300,24 +316,32 @@ class _Fit:
         )
 
     def _record(self, it, info: StepInfo, note, stage, model):
-        entry = {
-            "iteration": it,
-            "objective": info.objective,
-            "data_misfit": info.data_misfit,
-            "accepted": info.accepted,
-            "note": note,
-            **({"mu": info.optimiser["mu"]} if "mu" in info.optimiser and it > 0 else {}),
-            "stage": stage,
-            "model": model,
-        }
-        self.history.append(entry)
+        mu = info.optimiser.get("mu") if it > 0 else None
+        self.history.append(
+            Iteration(
+                iteration=it,
+                objective=float(info.objective),
+                data_misfit=float(info.data_misfit),
+                accepted=bool(info.accepted),
+                note=note,
+                stage=stage,
+                model=model,
+                mu=None if mu is None else float(mu),
+            )
+        )
 
     def _track_best(self, info: StepInfo):
         if info.valid and (self.best_objective is None or info.objective <= self.best_objective):
             self.best_u, self.best_objective = np.asarray(info.u), info.objective
             self.best_misfit = info.data_misfit
 
-    def _checkpoint(self, u, it, optimiser, stop_reason=None, stage=None):
+    def _global_checkpoint(self, ends, chunks_done: int) -> None:
+        """The checkpoint after a chunk of the global stage: the end points of its finished
+        chunks, at the fit's start."""
+        n = self.problem.space.n_free
+        self._checkpoint(np.zeros(n), chunks_done, {}, stage="global", global_chunks=ends)
+
+    def _checkpoint(self, u, it, optimiser, stop_reason=None, stage=None, global_chunks=None):
         best = np.asarray(self.best_u if self.best_u is not None else u)
         self.checkpointed = True
         ckpt = Checkpoint(
@@ -331,11 +355,12 @@ class _Fit:
                 self.problem.space.as_dict(jnp.asarray(best))
             ),
             initial_misfit=self.misfit0,
-            history=self.history,
+            history=[h.to_json() for h in self.history],
             optimiser=dict(optimiser),
-            warm_start=self.warm,
+            warm_start=self.warm.to_json(self.problem.space.pset) if self.warm else None,
             global_search=self.glob,
             stop_reason=stop_reason,
+            global_chunks=global_chunks,
         )
         self.on_checkpoint(ckpt)
 
@@ -350,9 +375,9 @@ class _Fit:
             method=opts.method,
             free=tuple(p.space.free),
             parameter_set=p.space.pset,
-            parameters=p.space.as_dict(u),
-            initial_parameters=dict(p.initial_values),
-            prior_parameters=dict(p.prior_values),
+            parameters=p.space.named(u),
+            initial_parameters=ParameterValues.of(p.initial_values),
+            prior_parameters=ParameterValues.of(p.prior_values),
             uncertainty=unc,
             initial_misfit=self.misfit0,
             final_misfit=final,
@@ -365,7 +390,7 @@ class _Fit:
             nonlinear_window_s=(
                 float(p.objective.nonlinear_window_s) if p.objective.extended else None
             ),
-            history=list(self.history),
+            history=tuple(self.history),
             warm_start=self.warm,
             global_search=self.glob,
             loss=opts.loss,
@@ -392,22 +417,20 @@ class _Fit:
                 else f"in the {stage} stage ({model} model)"
             )
             + (
-                "; continue with --resume"
+                "; continue with `resume`"
                 if self.checkpointed
-                else "; no checkpoint yet (none is written before the local stages): "
-                "run the fit again"
+                else "; no checkpoint yet (the first is written when the global stage's "
+                "first chunk of fits ends, or before the local stages): run the fit again"
             ),
             Uncertainty.unavailable(
                 self.problem.space.free,
-                "interrupted: standard errors are computed when a fit ends; continue with --resume",
+                "interrupted: standard errors are computed when a fit ends"
+                + ("; continue with `resume`" if self.checkpointed else ""),
                 self.problem.space.names,
             ),
-            interrupted={
-                "signal": signal_name,
-                "stage": stage,
-                "model": model,
-                "resumable": self.checkpointed,
-            },
+            interrupted=Interruption(
+                signal=signal_name, stage=stage, model=model, resumable=self.checkpointed
+            ),
         )
 
 
@@ -424,6 +447,26 @@ def _stop_again(stepper, info: StepInfo, ckpt: Checkpoint, stopping) -> str | No
     now = dataclasses.replace(info, accepted=bool(last["accepted"]), note=str(last["note"]))
     before = dataclasses.replace(info, objective=float(previous_objective))
     return stepper.terminate(now, before, stopping)
+
+
+def _global_chunks(ckpt: Checkpoint, plan: GlobalPlan):
+    """The end points a checkpoint of stage ``global`` holds, checked against the stage's
+    plan: whole chunks, as many rows as its ``iteration`` chunks have.
+
+    **Raises:** [`identify.UserError`][] naming the file and the field."""
+    ends = ckpt.global_chunks
+    want = plan.rows_done(ckpt.iteration)
+    if ckpt.iteration > 2 * plan.chunks or ends.rows != want:
+        source = getattr(ckpt, "source", "checkpoint.json")
+        raise UserError(
+            f"{source}: field 'global_chunks': expected the end points of "
+            f"{ckpt.iteration} whole chunks of the global stage ({want} fits of "
+            f"{2 * plan.rows} in chunks of {plan.chunk}), got {ends.rows}; drop `resume` to "
+            "start afresh, or use another `out_dir`",
+            source=source,
+            field="global_chunks",
+        )
+    return ends
 
 
 def result_u(fit: _Fit) -> np.ndarray:

@@ -9,7 +9,9 @@ from typing import Any
 import flexjax as fj
 
 from .._io import write_json_atomic
-from ..parameters import GOES8, ParameterSet
+from ..parameters import GOES8, ParameterSet, ParameterValues
+from ._global import GlobalReport
+from ._reports import Interruption, Iteration, WarmStartReport
 from ._uncertainty import Uncertainty
 
 SCHEMA = "identify.fit/4"
@@ -39,11 +41,11 @@ class FitResult:
     """Optimiser of the main stage."""
     free: tuple[str, ...]
     """The free parameters."""
-    parameters: dict[str, float]
+    parameters: ParameterValues
     """Fitted values (the best point found, when interrupted)."""
-    initial_parameters: dict[str, float]
+    initial_parameters: ParameterValues
     """Values at the start point."""
-    prior_parameters: dict[str, float]
+    prior_parameters: ParameterValues
     """Values of the prior centre (the finite-element model)."""
     uncertainty: Uncertainty
     """Standard errors and identifiability."""
@@ -55,20 +57,19 @@ class FitResult:
     """A stopping criterion of convergence was met at a valid model."""
     stop_reason: str
     """Why the fit stopped."""
-    interrupted: dict[str, Any] | None
-    """``{"signal", "stage", "model", "resumable"}`` when the fit was interrupted, else
-    ``None``; ``resumable``: a checkpoint was written to continue from."""
+    interrupted: Interruption | None
+    """How the fit was interrupted, ``None`` when it was not."""
     wall_s: float
     """Wall time of this run of the fit [s]."""
     prior_width: float
     """Prior standard deviation, in units of each parameter's scale."""
     sim_duration_s: float
     """Simulated length [s]."""
-    history: list[dict[str, Any]]
+    history: tuple[Iteration, ...]
     """One entry per iteration of both stages."""
-    warm_start: dict[str, Any] | None = None
+    warm_start: WarmStartReport | None = None
     """The linear warm stage's report."""
-    global_search: dict[str, Any] | None = None
+    global_search: GlobalReport | None = None
     """The global stage's report (:func:`identify.fit.global_search`)."""
     loss: str = "lines"
     """The data loss fitted: ``lines`` or ``welch``."""
@@ -91,14 +92,13 @@ class FitResult:
 
     @property
     def iterations(self) -> int:
-        return sum(1 for h in self.history if h["iteration"] > 0)
+        return sum(1 for h in self.history if h.iteration > 0)
 
     @property
     def iterations_by_stage(self) -> dict[str, int]:
-        stages = sorted({h.get("stage", "main") for h in self.history})
+        stages = sorted({h.stage for h in self.history})
         return {
-            st: sum(1 for h in self.history if h.get("stage", "main") == st and h["iteration"] > 0)
-            for st in stages
+            st: sum(1 for h in self.history if h.stage == st and h.iteration > 0) for st in stages
         }
 
     def to_json(self) -> dict[str, Any]:
@@ -124,17 +124,17 @@ class FitResult:
             "prior_parameters": values_to_nested(self.prior_parameters),
             "standard_errors": values_to_nested(unc.standard_errors),
             "standard_errors_fisher": values_to_nested(unc.standard_errors_fisher),
-            "standard_errors_method": unc.covariance,
-            "relative_standard_errors": unc.relative_standard_errors,
-            "identifiable": unc.identifiable,
-            "not_identifiable": unc.not_identifiable,
-            "prior_share": unc.prior_share,
+            "standard_errors_method": unc.covariance.to_json(),
+            "relative_standard_errors": unc.relative_standard_errors.to_json(),
+            "identifiable": list(unc.identifiable),
+            "not_identifiable": list(unc.not_identifiable),
+            "prior_share": unc.prior_share.to_json(),
             "standard_errors_linearised": values_to_nested(unc.standard_errors_linearised)
             if unc.standard_errors_linearised
             else None,
-            "profile_check": unc.profile,
+            "profile_check": unc.profile.to_json(),
             "identifiability": {
-                "combinations": unc.combinations,
+                "combinations": [c.to_json() for c in unc.combinations],
                 "residual_rms": unc.residual_rms,
                 "noise_scale_prefit": unc.noise_scale_prefit,
                 "noise_level_used": unc.noise_level_used,
@@ -148,13 +148,13 @@ class FitResult:
             "wall_s": self.wall_s,
             "converged": self.converged,
             "stop_reason": self.stop_reason,
-            "fit_quality": unc.fit_quality,
+            "fit_quality": unc.fit_quality.to_json() if unc.fit_quality else None,
             "adequate": unc.adequate,
-            "interrupted": self.interrupted,
+            "interrupted": self.interrupted.to_json() if self.interrupted else None,
             "resumed": self.resumed,
             "prior_width": self.prior_width,
-            "warm_start": self.warm_start,
-            "global_search": self.global_search,
+            "warm_start": self.warm_start.to_json(self.parameter_set) if self.warm_start else None,
+            "global_search": self.global_search.to_json() if self.global_search else None,
             "loss": self.loss,
             "step_rate_hz": self.step_rate_hz,
             "model_step_rate_hz": self.model_step_rate_hz,
@@ -162,7 +162,7 @@ class FitResult:
             "sim_duration_s": self.sim_duration_s,
             "nonlinear_window_s": self.nonlinear_window_s,
             "nulls": NULLS,
-            "history": self.history,
+            "history": [h.to_json() for h in self.history],
         }
 
     def write(self, out_dir: Path, spacecraft: fj.Spacecraft) -> list[Path]:
@@ -179,7 +179,8 @@ class FitResult:
             header=(
                 f"Spacecraft fitted by identify fit ({what}) at theta = {self.theta_deg:g} deg\n"
                 f"to {self.record}; data misfit {self.initial_misfit:.4g} -> "
-                f"{self.final_misfit:.4g}.\nUse with: identify simulate --params THIS_FILE"
+                f"{self.final_misfit:.4g}.\nA spacecraft file: identify simulate and "
+                "identify.spacecraft.load_model read it."
             ),
         )
         return [out_dir / "fit.json", out_dir / "fitted_spacecraft.toml"]

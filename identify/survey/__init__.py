@@ -8,10 +8,11 @@ chosen parameters across the records, or expands them in the array angle. The mo
 - ``_task``: :class:`RecordTask` and :func:`fit_record`, one record's fit on a worker;
 - ``_run``: :func:`run_survey`, the Dask cluster, the records' futures, resumption;
 - ``_table``: ``survey.csv`` and ``survey.json`` (:data:`COLUMNS`);
-- ``_joint``: :class:`JointSpec` and :func:`joint_fit`;
+- ``_joint``: :class:`JointSpec`, :func:`joint_fit` and its :class:`JointResult`;
 - ``_plot``: :func:`plot_survey`, each coefficient against the angle.
 """
 
+from ._joint import JointResult as JointResult
 from ._joint import JointSpec as JointSpec
 from ._joint import fourier_basis as fourier_basis
 from ._joint import joint_fit as joint_fit

@@ -37,8 +37,8 @@ import dataclasses
 import math
 import re
 import time
-from collections.abc import Sequence
-from typing import Any
+from collections.abc import Mapping, Sequence
+from typing import ClassVar
 
 import equinox as eqx
 import jax
@@ -50,7 +50,7 @@ from .._progress import ProgressMeter, silent
 from ..fit._lm import LMState, lm_propose, lm_update
 from ..fit._options import LMSettings, Stopping
 from ..fit._steppers import LMStepper, StepInfo, gauss_newton_decrease, lm_note, lm_stop_reason
-from ..parameters import F_SCALE
+from ..parameters import F_SCALE, ParameterValues
 
 _PARAMETER_NAME = re.compile(r"([^.]+\.)?((alpha|h)_[^.]+\.[xyz]|f_[^.]+_hz)")
 
@@ -81,9 +81,9 @@ class JointSpec:
         both = set(self.shared) & set(self.fourier)
         if both:
             raise UserError(
-                f"--joint-shared and --joint-fourier both name {', '.join(sorted(both))}; "
+                f"`shared` and `fourier` both name {', '.join(sorted(both))}; "
                 "a parameter is either shared or expanded",
-                field="--joint-fourier",
+                field="fourier",
             )
         for n in (*self.shared, *self.fourier):
             # Names of a parameter set (the set's own are checked by the joint fit).
@@ -93,12 +93,13 @@ class JointSpec:
                     "f_T1_hz (identify.parameters)"
                 )
         if not (isinstance(self.order, int) and self.order >= 0):
-            raise UserError(f"--fourier-order {self.order!r}: expected an integer >= 0")
+            raise UserError(f"`order` {self.order!r}: expected an integer >= 0", field="order")
 
     def kind(self, name: str) -> str:
         return "shared" if name in self.shared else "fourier" if name in self.fourier else "record"
 
-    def describe(self) -> dict[str, Any]:
+    def describe(self) -> dict[str, object]:
+        """The spec as ``joint.json`` holds it."""
         return {"shared": list(self.shared), "fourier": list(self.fourier), "order": self.order}
 
 
@@ -113,6 +114,197 @@ def fourier_basis(theta_deg, order: int) -> np.ndarray:
 
 def coefficient_names(order: int) -> list[str]:
     return ["c0"] + [f"{ab}{k}" for k in range(1, order + 1) for ab in ("cos", "sin")]
+
+
+@dataclasses.dataclass(frozen=True)
+class Estimate:
+    """A joint unknown: its value and standard error (in its parameter's unit, or of the
+    series of ``ln f`` for a frequency's series)."""
+
+    value: float
+    se: float
+
+    def to_json(self) -> dict[str, float]:
+        return {"value": self.value, "se": self.se}
+
+
+@dataclasses.dataclass(frozen=True)
+class JointCoefficient:
+    """A shared or expanded parameter of the joint fit: one :class:`Estimate` (``shared``)
+    or its Fourier series' coefficients (``fourier``: ``c0``, ``cos1``, ``sin1``, ...)."""
+
+    name: str
+    """The parameter (``ln_<name>`` for the series of a frequency's logarithm)."""
+    kind: str
+    """``shared`` or ``fourier``."""
+    shared: Estimate | None = None
+    series: tuple[tuple[str, Estimate], ...] = ()
+    unit: str | None = None
+    """``Hz`` for a shared frequency."""
+    series_of: str | None = None
+    """What a frequency's series expands (``ln(f_T1_hz / 1 Hz)``)."""
+
+    def to_json(self) -> dict[str, object]:
+        out: dict[str, object] = {"kind": self.kind}
+        if self.series_of is not None:
+            out["series_of"] = self.series_of
+        if self.shared is not None:
+            out.update(self.shared.to_json())
+        if self.unit is not None:
+            out["unit"] = self.unit
+        out.update({c: e.to_json() for c, e in self.series})
+        return out
+
+
+@dataclasses.dataclass(frozen=True)
+class JointRecord:
+    """One record's parameters under the joint model."""
+
+    record: str
+    theta_deg: float
+    """Its array angle [deg]."""
+    values: ParameterValues
+    """Every parameter of the set [its unit]."""
+    standard_errors: ParameterValues
+    """Their standard errors (``None`` for the held ones)."""
+
+    def to_json(self) -> dict[str, object]:
+        out: dict[str, object] = {"record": self.record, "theta_deg": self.theta_deg}
+        for n, v in self.values.items():
+            out[n] = v
+            out[f"{n}_se"] = self.standard_errors[n]
+        return out
+
+
+@dataclasses.dataclass(frozen=True)
+class JointCurve:
+    """A shared or expanded parameter against the array angle, for the figures."""
+
+    name: str
+    kind: str
+    theta_deg: tuple[float, ...]
+    """Angles [deg], over the records' range."""
+    value: tuple[float, ...]
+    """The parameter [its unit] at each angle."""
+    se: tuple[float, ...]
+    """Its standard error."""
+
+    def to_json(self) -> dict[str, object]:
+        return {
+            "kind": self.kind,
+            "theta_deg": list(self.theta_deg),
+            "value": list(self.value),
+            "se": list(self.se),
+        }
+
+
+@dataclasses.dataclass(frozen=True)
+class LikelihoodRatio:
+    """The test of the sharing: twice the rise of the objective from the per-record optima
+    to the joint optimum, chi-square with ``dof`` degrees of freedom if the sharing is
+    right."""
+
+    statistic: float
+    dof: int
+    """Unknowns the sharing removed."""
+    tail_probability: float | None
+    """``P(chi2(dof) > statistic)`` (``None`` when nothing was shared)."""
+    what: ClassVar[str] = (
+        "2 (joint objective - sum of the per-record objectives at their own fits); "
+        "chi-square with dof degrees of freedom when the sharing is right. A small tail "
+        "probability says the records do not accept it (too low a series order, a "
+        "parameter that does move with the angle)."
+    )
+
+    def to_json(self) -> dict[str, object]:
+        return {
+            "statistic": self.statistic,
+            "dof": self.dof,
+            "tail_probability": self.tail_probability,
+            "what": self.what,
+        }
+
+
+@dataclasses.dataclass(frozen=True)
+class JointIteration:
+    iteration: int
+    objective: float
+    accepted: bool | None = None
+    """``None`` at the start."""
+
+    def to_json(self) -> dict[str, object]:
+        out: dict[str, object] = {"iteration": self.iteration, "objective": self.objective}
+        if self.accepted is not None:
+            out["accepted"] = self.accepted
+        return out
+
+
+@dataclasses.dataclass(frozen=True)
+class JointResult:
+    """What :func:`joint_fit` returns; :meth:`to_json` is ``joint.json``."""
+
+    spec: JointSpec
+    model: str
+    """The records' model (``nonlinear``, ``linear``, ``frozen``)."""
+    records: tuple[str, ...]
+    theta_deg: tuple[float, ...]
+    unknowns: int
+    """Joint unknowns."""
+    iterations: int
+    """Accepted Levenberg-Marquardt steps."""
+    converged: bool
+    stop_reason: str
+    objective_start: float
+    objective: float
+    """Data misfit plus prior at the joint optimum [-]."""
+    data_misfit: float
+    data_misfit_by_record: tuple[float, ...]
+    residuals: int
+    """Data residuals of all records."""
+    se_inflation: float
+    """The standard errors' inflation, ``max(1, sqrt(2 misfit / dof))``."""
+    likelihood_ratio: LikelihoodRatio
+    coefficients: tuple[JointCoefficient, ...]
+    per_record: tuple[JointRecord, ...]
+    curves: tuple[JointCurve, ...]
+    history: tuple[JointIteration, ...]
+    wall_s: float
+    """Wall time of the joint fit [s]."""
+    record_paths: tuple[str, ...] = ()
+    """The records' files (set by the caller that read them)."""
+
+    SCHEMA: ClassVar[str] = "identify.survey.joint/1"
+
+    def curve(self, name: str) -> JointCurve | None:
+        return next((c for c in self.curves if c.name == name), None)
+
+    def to_json(self) -> dict[str, object]:
+        doc: dict[str, object] = {
+            "schema": self.SCHEMA,
+            "spec": self.spec.describe(),
+            "model": self.model,
+            "records": list(self.records),
+            "theta_deg": list(self.theta_deg),
+            "unknowns": self.unknowns,
+            "iterations": self.iterations,
+            "converged": self.converged,
+            "stop_reason": self.stop_reason,
+            "objective_start": self.objective_start,
+            "objective": self.objective,
+            "data_misfit": self.data_misfit,
+            "data_misfit_by_record": list(self.data_misfit_by_record),
+            "residuals": self.residuals,
+            "se_inflation": self.se_inflation,
+            "likelihood_ratio": self.likelihood_ratio.to_json(),
+            "coefficients": {c.name: c.to_json() for c in self.coefficients},
+            "per_record": [r.to_json() for r in self.per_record],
+            "curves": {c.name: c.to_json() for c in self.curves},
+            "history": [h.to_json() for h in self.history],
+            "wall_s": self.wall_s,
+        }
+        if self.record_paths:
+            doc["record_paths"] = list(self.record_paths)
+        return doc
 
 
 @dataclasses.dataclass
@@ -174,18 +366,19 @@ def _residual_and_jacobian(obj, u):
 
 def joint_fit(
     problems: Sequence,
-    rows: Sequence[dict[str, Any]],
+    rows: Sequence[Mapping[str, object]],
     spec: JointSpec,
     *,
     progress: ProgressMeter = silent,
-) -> dict[str, Any]:
+) -> JointResult:
     """Fit `problems` (one :class:`identify.fit.FitProblem` per record, all with the same
     free parameters, start and scales) jointly, from their per-record fits `rows`
     (:data:`identify.survey.COLUMNS`).
 
-    **Returns:** the ``joint.json`` document: the joint unknowns with standard errors (in
-    the parameters' units), every record's parameters under the joint model, curves
-    against the angle for the figures, the misfits and the likelihood-ratio test.
+    **Returns:** the :class:`JointResult` (``to_json()``: ``joint.json``): the joint
+    unknowns with standard errors (in the parameters' units), every record's parameters
+    under the joint model, curves against the angle for the figures, the misfits and the
+    likelihood-ratio test.
 
     **Raises:** [`identify.UserError`][] when the records cannot be fitted jointly (too
     few for the series, different parameter spaces); [`identify.FitFailed`][] when the
@@ -212,7 +405,8 @@ def joint_fit(
     if spec.fourier and n_rec < n_coef:
         raise UserError(
             f"joint fit: a Fourier series of order {spec.order} has {n_coef} coefficients; "
-            f"{n_rec} records cannot determine it (lower --fourier-order)"
+            f"{n_rec} records cannot determine it (lower `order`)",
+            field="order",
         )
     theta = np.array([float(p.record.theta_deg) for p in problems])
     lay = _layout(free, spec, theta)
@@ -300,7 +494,7 @@ def joint_fit(
     max_step = LMSettings().max_step
     cost0 = float(s.cost)
     info = _step_info(s, None)
-    history = [{"iteration": 0, "objective": cost0}]
+    history = [JointIteration(0, cost0)]
     stop = "iteration limit"
     for it in range(1, spec.max_iter + 1):
         previous = info
@@ -310,7 +504,7 @@ def joint_fit(
         R_new = stack(rs_new, g_new)
         s = lm_update(s, delta, pred, jnp.asarray(R_new), jnp.asarray(ok_new), jacobian_at)
         info = _step_info(s, previous)
-        history.append({"iteration": it, "objective": info.objective, "accepted": info.accepted})
+        history.append(JointIteration(it, float(info.objective), bool(info.accepted)))
         progress.update(
             it,
             spec.max_iter,
@@ -333,38 +527,32 @@ def joint_fit(
     C = np.linalg.inv(H) * inflation**2
     removed = n_rec * len(free) - lay.n_g
     lr = 2.0 * (cost - (separate_data + separate_prior))
-    doc = {
-        "schema": "identify.survey.joint/1",
-        "spec": spec.describe(),
-        "model": obj0.model,
-        "records": [p.record.name for p in problems],
-        "theta_deg": theta.tolist(),
-        "unknowns": lay.n_g,
-        "iterations": sum(1 for h in history if h.get("accepted")),
-        "converged": converged,
-        "stop_reason": stop,
-        "objective_start": cost0,
-        "objective": cost,
-        "data_misfit": data_misfit,
-        "data_misfit_by_record": [0.5 * float(r @ r) for r in rs],
-        "residuals": m_data,
-        "se_inflation": inflation,
-        "likelihood_ratio": {
-            "statistic": lr,
-            "dof": removed,
-            "tail_probability": _chi2_sf(lr, removed) if removed > 0 else None,
-            "what": "2 (joint objective - sum of the per-record objectives at their own fits); "
-            "chi-square with dof degrees of freedom when the sharing is right. A small tail "
-            "probability says the records do not accept it (too low a series order, a "
-            "parameter that does move with the angle).",
-        },
-        "coefficients": _coefficients(lay, space, g, C, spec),
-        "per_record": _per_record(lay, space, g, C, problems),
-        "curves": _curves(lay, space, g, C, spec, theta),
-        "history": history,
-        "wall_s": time.perf_counter() - t0,
-    }
-    return doc
+    return JointResult(
+        spec=spec,
+        model=obj0.model.name,
+        records=tuple(p.record.name for p in problems),
+        theta_deg=tuple(theta.tolist()),
+        unknowns=lay.n_g,
+        iterations=sum(1 for h in history if h.accepted),
+        converged=bool(converged),
+        stop_reason=stop,
+        objective_start=cost0,
+        objective=cost,
+        data_misfit=data_misfit,
+        data_misfit_by_record=tuple(0.5 * float(r @ r) for r in rs),
+        residuals=m_data,
+        se_inflation=inflation,
+        likelihood_ratio=LikelihoodRatio(
+            statistic=lr,
+            dof=removed,
+            tail_probability=_chi2_sf(lr, removed) if removed > 0 else None,
+        ),
+        coefficients=_coefficients(lay, space, g, C, spec),
+        per_record=_per_record(lay, space, g, C, problems),
+        curves=_curves(lay, space, g, C, spec, theta),
+        history=tuple(history),
+        wall_s=time.perf_counter() - t0,
+    )
 
 
 def _step_info(s, previous):
@@ -421,8 +609,9 @@ def _joint_parameters(lay):
             yield j, n, lay.kinds[n], lay.slices[n]
 
 
-def _coefficients(lay, space, g, C, spec) -> dict[str, Any]:
-    out = {}
+def _coefficients(lay, space, g, C, spec) -> tuple[JointCoefficient, ...]:
+    out = []
+    names = coefficient_names(spec.order)
     for j, n, k, s in _joint_parameters(lay):
         gg, se = g[s], np.sqrt(np.diag(C)[s])
         x0 = float(np.asarray(space.start)[space.free_index[j]])
@@ -430,70 +619,74 @@ def _coefficients(lay, space, g, C, spec) -> dict[str, Any]:
         if n in space.pset.frequencies:
             if k == "shared":
                 v, dv = _to_value(space, j, gg[0])
-                out[n] = {"kind": k, "value": float(v), "se": float(abs(dv) * se[0]), "unit": "Hz"}
+                est = Estimate(float(v), float(abs(dv) * se[0]))
+                out.append(JointCoefficient(n, k, shared=est, unit="Hz"))
             else:
                 c = F_SCALE * gg
                 c[0] += math.log(x0)
-                out[f"ln_{n}"] = {
-                    "kind": k,
-                    "series_of": f"ln({n} / 1 Hz)",
-                    **{
-                        cn: {"value": float(cv), "se": float(F_SCALE * sv)}
-                        for cn, cv, sv in zip(coefficient_names(spec.order), c, se)
-                    },
-                }
+                terms = tuple(
+                    (cn, Estimate(float(cv), float(F_SCALE * sv))) for cn, cv, sv in zip(names, c, se)
+                )
+                out.append(
+                    JointCoefficient(f"ln_{n}", k, series=terms, series_of=f"ln({n} / 1 Hz)")
+                )
             continue
         if k == "shared":
-            out[n] = {"kind": k, "value": x0 + scale * float(gg[0]), "se": scale * float(se[0])}
+            est = Estimate(x0 + scale * float(gg[0]), scale * float(se[0]))
+            out.append(JointCoefficient(n, k, shared=est))
         else:
             vals = scale * gg
             vals[0] += x0
-            out[n] = {
-                "kind": k,
-                **{
-                    cn: {"value": float(cv), "se": scale * float(sv)}
-                    for cn, cv, sv in zip(coefficient_names(spec.order), vals, se)
-                },
-            }
-    return out
+            terms = tuple(
+                (cn, Estimate(float(cv), scale * float(sv))) for cn, cv, sv in zip(names, vals, se)
+            )
+            out.append(JointCoefficient(n, k, series=terms))
+    return tuple(out)
 
 
-def _per_record(lay, space, g, C, problems) -> list[dict[str, Any]]:
+def _per_record(lay, space, g, C, problems) -> tuple[JointRecord, ...]:
     rows = []
     for i, p in enumerate(problems):
         A = lay.A[i]
         u = A @ g
         cu = A @ C @ A.T
-        row = {"record": p.record.name, "theta_deg": float(p.record.theta_deg)}
         values = dict(zip(space.names, np.asarray(space.values(jnp.asarray(u))).tolist()))
-        for n in space.names:
-            row[n] = values[n]
-            row[f"{n}_se"] = None
+        se: dict[str, float | None] = {n: None for n in space.names}
         for j, n in enumerate(lay.free):
             v, dv = _to_value(space, j, u[j])
-            row[n] = float(v)
-            row[f"{n}_se"] = float(abs(dv) * math.sqrt(max(cu[j, j], 0.0)))
-        rows.append(row)
-    return rows
+            values[n] = float(v)
+            se[n] = float(abs(dv) * math.sqrt(max(cu[j, j], 0.0)))
+        rows.append(
+            JointRecord(
+                record=p.record.name,
+                theta_deg=float(p.record.theta_deg),
+                values=ParameterValues.of(values),
+                standard_errors=ParameterValues.of(se),
+            )
+        )
+    return tuple(rows)
 
 
-def _curves(lay, space, g, C, spec, theta) -> dict[str, Any]:
+def _curves(lay, space, g, C, spec, theta) -> tuple[JointCurve, ...]:
     lo, hi = float(theta.min()), float(theta.max())
     grid = np.linspace(lo, hi, 181) if hi > lo else np.array([lo])
     B = fourier_basis(grid, spec.order)
-    out = {}
+    out = []
     for j, n, k, s in _joint_parameters(lay):
         Bk = np.ones((grid.size, 1)) if k == "shared" else B
         u = Bk @ g[s]
         su = np.sqrt(np.einsum("ij,jk,ik->i", Bk, C[s, s], Bk))
         v, dv = _to_value(space, j, u)
-        out[n] = {
-            "kind": k,
-            "theta_deg": grid.tolist(),
-            "value": np.asarray(v).tolist(),
-            "se": (np.abs(dv) * su).tolist(),
-        }
-    return out
+        out.append(
+            JointCurve(
+                name=n,
+                kind=k,
+                theta_deg=tuple(grid.tolist()),
+                value=tuple(np.broadcast_to(np.asarray(v, dtype=float), grid.shape).tolist()),
+                se=tuple((np.abs(dv) * su).tolist()),
+            )
+        )
+    return tuple(out)
 
 
 def _kinds_text(lay) -> str:

@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 
 from ..parameters import read_values
+from ._joint import JointResult
 
 TABLE5_ANGLES_DEG = (-90.0, 0.0, 45.0, 90.0)
 
@@ -32,14 +33,14 @@ def reference_values() -> tuple[dict[str, float], dict[float, dict[str, float]]]
 def plot_survey(
     rows: list[dict[str, Any]],
     out_dir: Path,
-    joint: dict[str, Any] | None = None,
+    joint: JointResult | None = None,
     *,
     params: str | None = None,
 ) -> list[Path]:
     """Write ``survey_<group>.png`` in `out_dir` for each group of the parameter set of the
     model `params` (``nominal``, ``table5`` or a spacecraft TOML; default GOES-8's five:
-    the coefficients and ``f_T1_hz``); returns the paths. `joint` is the ``joint.json``
-    document of :func:`identify.survey.joint_fit`. GOES-8's figures show the Table 2 and
+    the coefficients and ``f_T1_hz``); returns the paths. `joint` is the
+    :class:`identify.survey.JointResult` of :func:`identify.survey.joint_fit`. GOES-8's figures show the Table 2 and
     Table 5 values; another spacecraft's show its file's values."""
     from ..parameters import GOES8
     from ..plots import _figure, save_figure
@@ -122,11 +123,11 @@ def _panel(ax, name, rows, nominal, table5, joint):
     lo, hi = float(pts.min()), float(pts.max())
     pad = max(0.25 * (hi - lo), 0.05 * max(abs(lo), abs(hi)), 1e-6)
     ax.set_ylim(lo - pad, hi + pad)
-    if joint is not None and name in joint.get("curves", {}):
-        c = joint["curves"][name]
-        t = np.asarray(c["theta_deg"])
-        v, s = np.asarray(c["value"]), np.asarray(c["se"])
-        ax.plot(t, v, color="C2", lw=1.2, label=f"joint fit ({c['kind']})")
+    c = joint.curve(name) if joint is not None else None
+    if c is not None:
+        t = np.asarray(c.theta_deg)
+        v, s = np.asarray(c.value), np.asarray(c.se)
+        ax.plot(t, v, color="C2", lw=1.2, label=f"joint fit ({c.kind})")
         ax.fill_between(t, v - s, v + s, color="C2", alpha=0.2, lw=0)
 
 

@@ -154,7 +154,7 @@ def test_global_stage_finds_the_basin_the_local_fit_misses(tmp_path):
     local = dataclasses.replace(opts, global_search=GlobalSearch(enabled=False))
     without = fit_in_folder(build_problem(rec, base, local), local, tmp_path / "l", progress=silent)
     g = with_global.global_search
-    assert g["fits"] == 41 * 4 and g["reached_best"] >= 1
+    assert g.fits == 41 * 4 and g.reached_best >= 1
     assert with_global.parameters["f_T1_hz"] == pytest.approx(truth["f_T1_hz"], rel=1e-3)
     assert with_global.uncertainty.adequate
     unc = with_global.uncertainty
@@ -170,7 +170,7 @@ def test_global_stage_finds_the_basin_the_local_fit_misses(tmp_path):
 def test_white_noise_level_from_the_record():
     """The record's noise level, with the model's own high-band spectrum (the stepping's)
     subtracted: within 12 % of the truth (40 s); without the subtraction it reads 2-4x high."""
-    from identify.objective import white_noise_rms
+    from identify.losses import white_noise_rms
 
     sc = goes8(variant="table5", theta_deg=0.0)
     clean, rec = _linear_record(sc, 0.0, 40.0, 100.0, 0.03, seed=7)
@@ -291,7 +291,7 @@ def test_interrupted_fit_resumes_to_the_uninterrupted_answer(
     for name in FREE:
         assert resumed.parameters[name] == pytest.approx(full.parameters[name], rel=1e-8)
     assert resumed.iterations_by_stage == full.iterations_by_stage
-    assert [h["iteration"] for h in resumed.history] == [h["iteration"] for h in full.history]
+    assert [h.iteration for h in resumed.history] == [h.iteration for h in full.history]
 
 
 @pytest.mark.slow
@@ -300,16 +300,17 @@ def test_converged_is_false_when_no_step_succeeds(truth_record, tmp_path):
     import dataclasses
 
     from identify.fit import LMSettings, with_model
+    from identify.models import LinearModel
 
     problem, opts, truth = _problem(truth_record)
-    problem.objective = with_model(problem.objective, "linear")
+    problem.objective = with_model(problem.objective, LinearModel())
     # a vanishing step cap: every proposal is too small to lower the misfit measurably...
     opts = dataclasses.replace(
         opts, model="linear", lm=LMSettings(max_step=1e-300), stopping=Stopping(max_iter=40)
     )
     result = fit_in_folder(problem, opts, tmp_path, progress=silent)
     # ... (1e-300 added to O(1) values leaves them unchanged), so all are rejected
-    assert not [h for h in result.history if h["iteration"] > 0 and h["accepted"]]
+    assert not [h for h in result.history if h.iteration > 0 and h.accepted]
     assert not result.converged
     assert "no step accepted" in result.stop_reason
 
@@ -398,5 +399,5 @@ def test_an_interruption_names_the_stage_it_came_in(truth_record, tmp_path, stag
     assert fit.stage_name == "start"
     fit.stage_name = stage
     result = fit._interrupted_result("SIGINT")
-    assert says in result.stop_reason and result.interrupted["stage"] == stage
+    assert says in result.stop_reason and result.interrupted.stage == stage
     assert not result.converged

@@ -79,13 +79,17 @@ def test_the_joint_layout_maps_each_kind():
 # layout).
 
 
+class _TestModel(eqx.Module):
+    name = "linear-test"
+
+
 class _LinearObjective(eqx.Module):
     M: jnp.ndarray
     y: jnp.ndarray
     u_prior: jnp.ndarray
     prior_width: jnp.ndarray
     noise_scale: jnp.ndarray
-    model: str = eqx.field(static=True, default="linear-test")
+    model: _TestModel = eqx.field(static=True, default=_TestModel())
 
     def data_residuals(self, u, *, forward_mode=False):
         return self.M @ u - self.y, jnp.array(True)
@@ -159,7 +163,8 @@ def test_the_joint_fit_is_the_least_squares_solution_of_a_linear_model():
     truth = rng.normal(size=12)
     probs, design, space = _linear_problems(rng, truth)
     spec = JointSpec(shared=("f_T1_hz",), fourier=("h_IP1.z",), order=1)
-    doc = joint_fit(probs, _separate_rows(probs, design, space), spec)
+    result = joint_fit(probs, _separate_rows(probs, design, space), spec)
+    doc = result.to_json()  # joint.json's layout
     g, C, X, Y = _gls(design)
     infl = max(1.0, math.sqrt(float(np.sum((X @ g - Y)[:-12] ** 2)) / (X.shape[0] - 12 - 12)))
     c = doc["coefficients"]["h_IP1.z"]
@@ -173,7 +178,10 @@ def test_the_joint_fit_is_the_least_squares_solution_of_a_linear_model():
     for i, r in enumerate(doc["per_record"]):
         sx = float(np.asarray(space.scale)[NAMES.index("h_T1.x")])
         assert math.isclose(r["h_T1.x_se"], sx * infl * math.sqrt(C[3 + i, 3 + i]), rel_tol=1e-4)
-    assert doc["converged"]
+    assert doc["converged"] and result.converged
+    assert [r.standard_errors["h_T1.x"] for r in result.per_record] == [
+        r["h_T1.x_se"] for r in doc["per_record"]
+    ]
     # The likelihood ratio against the per-record fits: 2 x the objective's rise.
     sep = sum(
         float(np.sum((np.vstack([M, np.eye(3) / 30.0]) @ u - np.concatenate([y, np.zeros(3)])) ** 2))
@@ -183,7 +191,7 @@ def test_the_joint_fit_is_the_least_squares_solution_of_a_linear_model():
     )  # fmt: skip
     joint = float(np.sum((X @ g - Y) ** 2))
     assert math.isclose(doc["likelihood_ratio"]["statistic"], joint - sep, rel_tol=1e-4)
-    assert doc["likelihood_ratio"]["dof"] == 8 * 3 - 12
+    assert doc["likelihood_ratio"]["dof"] == result.likelihood_ratio.dof == 8 * 3 - 12
 
 
 def test_the_joint_standard_errors_cover_the_truth_as_often_as_they_should():
@@ -199,7 +207,7 @@ def test_the_joint_standard_errors_cover_the_truth_as_often_as_they_should():
         rng = np.random.default_rng(1000 + seed)
         truth = rng.normal(size=12)
         probs, design, space = _linear_problems(rng, truth)
-        doc = joint_fit(probs, _separate_rows(probs, design, space), spec)
+        doc = joint_fit(probs, _separate_rows(probs, design, space), spec).to_json()
         c = doc["coefficients"]["h_IP1.z"]
         scale = float(np.asarray(space.scale)[NAMES.index("h_IP1.z")])
         x0 = float(np.asarray(space.start)[NAMES.index("h_IP1.z")])
