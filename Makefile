@@ -3,7 +3,7 @@ PY ?= python3
 VENV ?= .venv
 BIN := $(VENV)/bin
 
-.PHONY: setup run test test-e2e test-studies test-slow bench bench-readme records records-flight records-survey docs clean
+.PHONY: setup run test test-e2e test-studies test-slow bench bench-readme records records-flight records-survey docs notebooks clean
 
 setup: $(VENV)/.installed
 
@@ -58,6 +58,10 @@ records-survey: setup
 # commands; minutes: it runs full fits). `make docs DOCS_ARGS=--cheap` for the quick ones.
 docs: setup
 	$(BIN)/python docs/make_docs.py $(DOCS_ARGS)
+
+# The notebooks executed and stored with their figures (notebooks/execute.py; minutes).
+notebooks: setup
+	$(BIN)/python notebooks/execute.py
 
 clean:
 	rm -rf $(VENV) runs .pytest_cache

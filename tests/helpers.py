@@ -187,3 +187,37 @@ def linear_record(sc, theta_deg, duration, fs, noise, seed):
     return clean, Record(
         t_s=t, attitude_urad=att, fs_hz=fs, theta_deg=theta_deg, sensor="corrected"
     )
+
+
+NUMBER = r"([-+]?\d+(?:\.\d+)?(?:e[-+]?\d+)?)"
+"""A printed number, as a regular expression group."""
+
+
+def landscape_minimum(text: str) -> tuple[float, float, float]:
+    """What the loss-landscape notebook printed (its stream output `text`), checked: both
+    slices have their grid minimum at the fitted point, with the fit's objective and data
+    misfit. Returns the fit's objective, its data misfit and the profile's minimum
+    distance from the fitted f_T1 in grid steps (``nan`` where the notebook did not
+    print the fitted f_T1)."""
+    import math
+    import re
+
+    m = re.search(rf"fit: objective {NUMBER}, data misfit {NUMBER}", text)
+    assert m, text
+    f_fit, m_fit = float(m[1]), float(m[2])
+    slices = re.findall(
+        rf"slice ([\w ]+): minimum at offset \({NUMBER}, {NUMBER}\) GN std, objective {NUMBER}, "
+        rf"data misfit {NUMBER}",
+        text,
+    )
+    assert len(slices) == 2, text
+    for name, a, b, f, mis in slices:
+        # The grid's minimum is the fitted point (offset 0, 0), with the fit's numbers.
+        assert float(a) == 0 and float(b) == 0, (name, a, b)
+        assert math.isclose(float(f), f_fit, rel_tol=1e-5), (name, f, f_fit)
+        assert math.isclose(float(mis), m_fit, rel_tol=1e-5), (name, mis, m_fit)
+    m = re.search(rf"profile minimum at f_T1 = {NUMBER} Hz \(grid step {NUMBER} Hz\)", text)
+    assert m, text
+    fitted = re.search(rf"fitted f_T1 = {NUMBER} Hz", text)
+    steps = abs(float(m[1]) - float(fitted[1])) / float(m[2]) if fitted else math.nan
+    return f_fit, m_fit, steps

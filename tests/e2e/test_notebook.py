@@ -13,12 +13,9 @@ import re
 
 import nbformat
 import pytest
-from helpers import ROOT
+from helpers import NUMBER, ROOT, landscape_minimum
 
 nbclient = pytest.importorskip("nbclient")
-
-NUMBER = r"([-+]?\d+(?:\.\d+)?(?:e[-+]?\d+)?)"
-
 
 def _execute(name, tmp_path, env):
     nb = nbformat.read(ROOT / "notebooks" / name, as_version=4)
@@ -47,24 +44,11 @@ def test_loss_landscape_notebook_shows_the_landscape_and_the_fits_minimum(tmp_pa
     # profile, 1-D cuts, two slices, spectra
     assert len(images) >= 4, text
     fit = json.loads((tmp_path / "runs" / "landscape" / "fit.json").read_text())
-    m = re.search(rf"fit: objective {NUMBER}, data misfit {NUMBER}", text)
-    assert m, text
-    f_fit, m_fit = float(m[1]), float(m[2])
+    _, m_fit, steps = landscape_minimum(text)
     assert m_fit == pytest.approx(fit["final_loss"], rel=1e-5)
-    slices = re.findall(
-        rf"slice ([\w ]+): minimum at offset \({NUMBER}, {NUMBER}\) GN std, objective {NUMBER}, "
-        rf"data misfit {NUMBER}",
-        text,
-    )
-    assert len(slices) == 2, text
-    for name, a, b, f, mis in slices:
-        # The grid minimum is the fitted point (offset 0, 0), with the fit's numbers.
-        assert float(a) == 0 and float(b) == 0, (name, a, b)
-        assert float(f) == pytest.approx(f_fit, rel=1e-5)
-        assert float(mis) == pytest.approx(fit["final_loss"], rel=1e-5)
     m = re.search(rf"profile minimum at f_T1 = {NUMBER} Hz \(grid step {NUMBER} Hz\)", text)
-    assert m, text
     assert abs(float(m[1]) - fit["parameters"]["f_T1_hz"]) <= float(m[2])
+    assert steps <= 1, text
 
 
 def test_fit_your_own_record_notebook_fits_the_flight_like_record(tmp_path):
