@@ -155,7 +155,7 @@ def fit_one(record: Record, nom, x_true, opts: FitOptions, out_dir: Path) -> dic
         for n in problem.space.free
         if unc.standard_errors.get(n)
     }
-    g = res.global_search or {}
+    g = res.global_search
     return {
         "misfit": float(res.final_misfit),
         "misfit_at_truth": m_true,
@@ -170,9 +170,9 @@ def fit_one(record: Record, nom, x_true, opts: FitOptions, out_dir: Path) -> dic
         "wall_s": wall,
         "truth_f_T1_hz": truth["f_T1_hz"],
         "fitted_f_T1_hz": res.parameters["f_T1_hz"],
-        "global_reached_best": g.get("reached_best"),
+        "global_reached_best": g.reached_best if g else None,
         "global_runner_up_ratio": (
-            g["runner_up_objective"] / g["best_objective"] if g.get("runner_up_objective") else None
+            g.runner_up_objective / g.best_objective if g and g.runner_up_objective else None
         ),
         "uncertainty_error": unc.error,
     }

@@ -1,6 +1,8 @@
 """Checkpoints: the state of a fit after its last completed iteration, in
-``checkpoint.json``, written atomically after every iteration, and once before the local
-stages begin (stage ``start``: the start misfit and the global stage done).
+``checkpoint.json``, written atomically after every iteration, after every chunk of the
+global stage's fits (stage ``global``: the end points of its finished chunks), and once
+before the local stages begin (stage ``start``: the start misfit and the global stage
+done).
 
 A checkpoint names the fit it belongs to (:func:`identity`: the record's contents by their
 SHA-256, wherever the file lies and however its path is spelled, the angle, the free
@@ -35,14 +37,16 @@ import numpy as np
 from .._errors import UserError
 from .._io import Fields, read_json, strict, write_json_atomic
 from ..parameters import AXES, GOES8, ParameterSet
+from ._global import ChunkEnds, GlobalReport
 from ._options import FitOptions
 from ._problem import FitProblem
 
 FILENAME = "checkpoint.json"
-SCHEMA = "identify.checkpoint/5"
-STAGES = ("start", "warm", "main")
-"""``start``: the start misfit and the global stage done, ``u`` is where the local stages
-begin; ``warm``, ``main``: an iteration of that stage."""
+SCHEMA = "identify.checkpoint/6"
+STAGES = ("global", "start", "warm", "main")
+"""``global``: ``iteration`` chunks of the global stage's fits done (their end points in
+``global_chunks``); ``start``: the start misfit and the global stage done, ``u`` is where
+the local stages begin; ``warm``, ``main``: an iteration of that stage."""
 MAX_U = 1e6
 """The largest magnitude of a scaled free parameter a checkpoint may hold (the prior's
 width is one unit)."""
@@ -119,15 +123,22 @@ class Checkpoint:
     residual ``r``, the Jacobian ``J``, ``cost``, ``ok``, ``grad_norm``)."""
     warm_start: dict[str, Any] | None = None
     """The warm stage's report, once it has ended."""
-    global_search: dict[str, Any] | None = None
+    global_search: GlobalReport | None = None
     """The global stage's report, once it has run."""
     stop_reason: str | None = None
     """Why the stage stopped at this iteration (``None`` while it goes on); a record of
     what happened, not obeyed on a resume (:meth:`stop_inputs`)."""
+    global_chunks: ChunkEnds | None = None
+    """At stage ``global``: the end points of the global stage's finished chunks (the
+    profile's fits, then the release's); ``None`` at the other stages."""
 
     def to_json(self) -> dict[str, Any]:
         """The file's content: the fields, the schema and ``sha256`` (:func:`content_digest`)."""
-        doc = strict({"schema": SCHEMA, **dataclasses.asdict(self)})
+        fields = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
+        for k in ("global_search", "global_chunks"):
+            if fields[k] is not None:
+                fields[k] = fields[k].to_json()
+        doc = strict({"schema": SCHEMA, **fields})
         return {**doc, "sha256": content_digest(doc)}
 
     def write(self, out_dir: Path) -> None:
@@ -227,19 +238,27 @@ def _checked(
     parameter set `pset`) can have written (types, shapes, ranges, and the saved state's
     agreement with itself)."""
     n = len(ident["free"])
-    stages = ["start"] + (["warm"] if ident.get("warm_start") else []) + ["main"]
+    global_enabled = bool(ident.get("global_search", [False])[0])
+    local = (["warm"] if ident.get("warm_start") else []) + ["main"]
+    stages = (["global"] if global_enabled else []) + ["start"] + local
     stage = F.string(data, "stage", choices=stages)
     iteration = F.number(data, "iteration", integer=True, lo=0, hi=10**9)
     if stage == "start" and iteration != 0:
         raise F.fail("iteration", "0 at stage 'start'", iteration)
+    chunks = _global_chunks(F, data, stage, iteration, n, ident)
     u = F.array(data, "u", shape=(n,), lo=-MAX_U, hi=MAX_U)
     best_u = F.array(data, "best_u", shape=(n,), lo=-MAX_U, hi=MAX_U)
     best_objective = F.number(data, "best_objective", lo=0, nullable=True)
     initial_misfit = F.number(data, "initial_misfit", lo=0)
     best_parameters = _nested(F, F.mapping(data, "best_parameters"), "best_parameters", pset)
-    history = _history(F, data, stages, ident)
-    global_enabled = bool(ident.get("global_search", [False])[0])
-    glob = _global_report(F, data, required=global_enabled)
+    history = _history(F, data, local, ident)
+    glob = _global_report(F, data, ident, required=global_enabled and stage != "global")
+    if stage == "global":
+        # Nothing but the global stage's chunks has happened yet.
+        if history:
+            raise F.fail("history", "an empty list at stage 'global'", history)
+        if glob is not None:
+            raise F.fail("global_search", "null at stage 'global' (it has not ended)", "object")
     warm = F.mapping(data, "warm_start", nullable=True)
     if warm is not None:
         F.number(warm, "final_mu", "warm_start.final_mu", lo=0, lo_open=True)
@@ -266,10 +285,12 @@ def _checked(
                     "optimiser.nu", f"{nu:g}, as the history's steps give", optimiser["nu"]
                 )
     stop_reason = F.string(data, "stop_reason", nullable=True)
-    if stop_reason is not None and (stage == "start" or len(stop_reason) > 500):
-        raise F.fail("stop_reason", "null at stage 'start', else a short text", stop_reason)
+    if stop_reason is not None and (stage in ("global", "start") or len(stop_reason) > 500):
+        raise F.fail(
+            "stop_reason", "null at stage 'global' and 'start', else a short text", stop_reason
+        )
     mine = [h for h in history if h["stage"] == stage]
-    if stage != "start":
+    if stage in local:
         # (The main stage's first checkpoint after the warm stage has no entry of its own.)
         handover = not mine and iteration == 0
         if not handover and (not mine or mine[-1]["iteration"] != iteration):
@@ -292,8 +313,9 @@ def _checked(
         history=history,
         optimiser=optimiser,
         warm_start=warm,
-        global_search=glob,
+        global_search=None if glob is None else GlobalReport.from_json(glob),
         stop_reason=stop_reason,
+        global_chunks=None if chunks is None else ChunkEnds.from_json(chunks, n),
     )
 
 
@@ -318,7 +340,7 @@ def _history(F: Fields, data: dict, stages: list[str], ident: dict[str, Any]) ->
         F.number(h, "data_misfit", f"{where}.data_misfit", lo=0, nullable=True)
         F.boolean(h, "accepted", f"{where}.accepted")
         F.string(h, "note", f"{where}.note")
-        F.string(h, "stage", f"{where}.stage", choices=stages[1:])
+        F.string(h, "stage", f"{where}.stage", choices=stages)
         F.string(h, "model", f"{where}.model", choices=("nonlinear", "linear", "frozen"))
         model = {"warm": "linear", "main": ident.get("model")}[h["stage"]]
         if h["model"] != model:
@@ -360,34 +382,127 @@ def _damping_path(F: Fields, history: list[dict]) -> float | None:
     return nu
 
 
-def _global_report(F: Fields, data: dict, *, required: bool) -> dict | None:
+def _global_report(F: Fields, data: dict, ident: dict, *, required: bool) -> dict | None:
+    """The ``global_search`` block, every field of :meth:`GlobalReport.to_json`'s layout
+    checked (no field missing, none extra)."""
     g = F.mapping(data, "global_search", nullable=True)
     if g is None:
-        if required and data.get("stage") in STAGES:
+        if required:
             raise F.fail("global_search", "the global stage's report (it ran before)", None)
         return None
-    for key in ("grid_points", "starts_per_point", "fits", "reached_best"):
-        if key in g:
-            F.number(g, key, f"global_search.{key}", integer=True, lo=0, hi=10**7)
-    for key in ("best_mu", "best_objective", "runner_up_objective"):
-        if key in g:
-            F.number(g, key, f"global_search.{key}", lo=0, nullable=True)
-    if "best_values" in g:
-        F.mapping(g, "best_values", "global_search.best_values")
-    if "equivalent" in g:
-        eq = F.mapping(g, "equivalent", "global_search.equivalent", nullable=True)
-        if eq is not None and "spread" in eq:
-            spread = F.mapping(eq, "spread", "global_search.equivalent.spread", nullable=True)
-            for k, v in (spread or {}).items():
-                F.check_number(v, f"global_search.equivalent.spread.{k}", lo=0, nullable=True)
+    where = "global_search"
+    _keys(F, g, where, GLOBAL_KEYS)
+    F.string(g, "model", f"{where}.model", choices=(GlobalReport.model,))
+    F.number(g, "theta_mean_deg", f"{where}.theta_mean_deg", lo=-1e6, hi=1e6)
+    for key in ("grid_points", "starts_per_point", "fits", "reached_best", "iterations"):
+        F.number(g, key, f"{where}.{key}", integer=True, lo=0, hi=10**7)
+    F.number(g, "seed", f"{where}.seed", integer=True, lo=-(2**63), hi=2**64)
+    F.number(g, "best_mu", f"{where}.best_mu", lo=0, lo_open=True, hi=1e300)
+    for key in ("best_objective", "runner_up_objective"):
+        F.number(g, key, f"{where}.{key}", lo=0, nullable=key == "runner_up_objective")
+    profile = F.mapping(g, "profile", f"{where}.profile")
+    names = [k for k in profile if k != "objective"]
+    if len(names) != 1 or "objective" not in profile:
+        raise F.fail(f"{where}.profile", "an object of two lists: a frequency's, 'objective'")
+    key = names[0]
+    for k in (key, "objective"):
+        v = F.get(profile, k, f"{where}.profile.{k}")
+        if not isinstance(v, list) or len(v) != g["grid_points"]:
+            raise F.fail(f"{where}.profile.{k}", "a list of 'grid_points' numbers", v)
+        for i, x in enumerate(v):
+            F.check_number(x, f"{where}.profile.{k}[{i}]", lo=0, nullable=True)
+    basins = F.get(g, "basins", f"{where}.basins")
+    if not isinstance(basins, list) or not 1 <= len(basins) <= 10:
+        raise F.fail(f"{where}.basins", "a list of 1 to 10 basins", basins)
+    for i, b in enumerate(basins):
+        w = f"{where}.basins[{i}]"
+        if not isinstance(b, dict):
+            raise F.fail(w, "an object", b)
+        _keys(F, b, w, ("objective", "fits", key))
+        F.number(b, "objective", f"{w}.objective", lo=0)
+        F.number(b, "fits", f"{w}.fits", integer=True, lo=1, hi=10**7)
+        F.number(b, key, f"{w}.{key}", lo=0, nullable=True)
+    free = list(ident["free"])
+    _values(F, F.mapping(g, "best_values", f"{where}.best_values"), f"{where}.best_values", free)
+    eq = F.mapping(g, "equivalent", f"{where}.equivalent")
+    _keys(F, eq, f"{where}.equivalent", ("delta", "fits", "spread"))
+    F.number(eq, "delta", f"{where}.equivalent.delta", lo=0)
+    F.number(eq, "fits", f"{where}.equivalent.fits", integer=True, lo=1, hi=10**7)
+    spread = F.mapping(eq, "spread", f"{where}.equivalent.spread")
+    _values(F, spread, f"{where}.equivalent.spread", free, lo=0)
+    modes = F.mapping(g, "negated_modes", f"{where}.negated_modes")
+    for k in modes:
+        F.number(modes, k, f"{where}.negated_modes.{k}", integer=True, lo=0, hi=10**7)
     return g
+
+
+GLOBAL_KEYS = tuple(
+    "model theta_mean_deg grid_points starts_per_point seed fits iterations profile basins "
+    "best_objective runner_up_objective reached_best best_values best_mu equivalent "
+    "negated_modes".split()
+)
+"""The fields of the ``global_search`` block (:meth:`GlobalReport.to_json`)."""
+
+
+def _keys(F: Fields, d: dict, where: str, keys) -> None:
+    """`d` has the fields `keys`, no other."""
+    for k in keys:
+        F.get(d, k, f"{where}.{k}")
+    extra = sorted(set(d) - set(keys))
+    if extra:
+        raise F.fail(f"{where}.{extra[0]}", "no such field")
+
+
+def _values(F: Fields, d: dict, where: str, free: list[str], lo=None) -> None:
+    """`d` maps exactly the free parameters to numbers."""
+    if sorted(d) != sorted(free):
+        raise F.fail(where, "an object of the free parameters' values", d)
+    for k in free:
+        F.number(d, k, f"{where}.{k}", lo=lo)
+
+
+def _global_chunks(
+    F: Fields, data: dict, stage: str, iteration: int, n: int, ident: dict
+) -> dict | None:
+    """The ``global_chunks`` block: the end points of the global stage's finished chunks,
+    at stage ``global`` only, as many rows as the stage's fits at most (the driver checks
+    that they are whole chunks: ``_Fit``)."""
+    where = "global_chunks"
+    c = F.mapping(data, where, nullable=True)
+    if stage != "global":
+        if c is not None:
+            raise F.fail(where, f"null at stage {stage!r}", "object")
+        return None
+    if c is None:
+        raise F.fail(where, "the end points of the global stage's finished chunks", None)
+    if iteration < 1:
+        raise F.fail("iteration", "at least 1 (the global stage's chunks done)", iteration)
+    _keys(F, c, where, ("u", "cost", "ok", "mu"))
+    g = ident.get("global_search") or [False, 0, 0, 0]
+    most = 2 * int(g[1]) * int(g[3])  # two phases of grid points times starts
+    u = F.array(c, "u", f"{where}.u", shape=(None, n), lo=-MAX_U, hi=MAX_U)
+    rows = u.shape[0]
+    if not 1 <= rows <= most:
+        raise F.fail(f"{where}.u", f"1 to {most} rows (the global stage's fits)", f"{rows}")
+    for key in ("cost", "ok", "mu"):
+        v = F.get(c, key, f"{where}.{key}")
+        if not isinstance(v, list) or len(v) != rows:
+            raise F.fail(f"{where}.{key}", f"a list of {rows} entries (one per row of 'u')", v)
+    for i in range(rows):
+        F.check_number(c["cost"][i], f"{where}.cost[{i}]", lo=0, nullable=True)
+        F.check_number(c["mu"][i], f"{where}.mu[{i}]", lo=0, lo_open=True, nullable=True)
+        if not isinstance(c["ok"][i], bool):
+            raise F.fail(f"{where}.ok[{i}]", "true or false", c["ok"][i])
+        if c["ok"][i] and c["cost"][i] is None:
+            raise F.fail(f"{where}.cost[{i}]", "a number where 'ok' is true", None)
+    return c
 
 
 def _optimiser(F: Fields, data: dict, stage: str, n: int, method) -> dict:
     opt = F.mapping(data, "optimiser")
-    if stage == "start" or method != "lm" or not opt:
-        if stage == "start" and opt:
-            raise F.fail("optimiser", "an empty object at stage 'start'", opt)
+    if stage in ("global", "start") or method != "lm" or not opt:
+        if stage in ("global", "start") and opt:
+            raise F.fail("optimiser", f"an empty object at stage {stage!r}", opt)
         return opt
     extra = sorted(set(opt) - {"mu", "nu", "state"})
     if extra:
@@ -438,7 +553,7 @@ def check_point(obj, ckpt: Checkpoint, source: str | None = None) -> None:
     if not bool(ok) or not np.isclose(model, saved, rtol=1e-6, atol=1e-12 * max(saved, 1.0)):
         raise UserError(
             f"{source}: field 'optimiser.state.r': its data misfit {saved:.9g} is not the "
-            f"{obj.model} model's at 'u' ({model:.9g}): the checkpoint is not of its own "
+            f"{obj.model.name} model's at 'u' ({model:.9g}): the checkpoint is not of its own "
             "point; drop --resume to start afresh, or use another --out",
             source=source,
             field="optimiser.state.r",

@@ -21,20 +21,31 @@ no time series, so one model evaluation is cheap. What that model leaves out (th
 the record, the nonlinear terms) is of order 1e-4 of the response, far below what
 separates basins; the later stages fit with the full model. Where ``f_T1`` is not free
 the profile has one point.
+
+The fits run in a few equal chunks (:func:`chunk_rows`), each one interruptible compiled
+call. After every chunk the fit is handed a checkpoint of stage ``global`` holding the end
+points of the finished chunks (:class:`ChunkEnds`); a fit continued from it runs only the
+other chunks, and since each fit is the same whatever chunk it runs in, it ends where
+the uninterrupted stage ends. The stage's result is a typed [`GlobalReport`][], whose
+``to_json`` is the ``global_search`` block of ``fit.json``.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
-from typing import Any
+from collections.abc import Callable, Mapping, Sequence
+from typing import ClassVar
 
 import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .._errors import FitFailed
+from .._signals import call_interruptibly
 from ..objective import Objective, mass_matrix_ok
-from ..parameters import F_SCALE
+from ..parameters import F_SCALE, ParameterValues
 from ._lm import blank_state, lm_step, started
 from ._options import FitOptions
 from ._problem import with_model
@@ -105,39 +116,109 @@ def _run_lm(
     iterations: int,
     max_step: float,
     chunk: int | None = None,
+    on_chunk: Callable[[ChunkEnds], None] | None = None,
 ):
     """``iterations`` LM steps from every row of ``U0``, one after another in one
     executable per ``chunk`` rows (default all; the last chunk is padded with copies of
-    the first row); ``held`` and ``mask`` (the entries each fit may move) per row, (B, n),
+    its first row); ``held`` and ``mask`` (the entries each fit may move) per row, (B, n),
     or ``mask`` (n,) for all. Each row's fit is the same whatever the chunk: the rows run
     one after another (``lax.map``), not batched. Returns (u, cost, ok, mu), ``mu`` each
-    fit's final damping."""
+    fit's final damping. ``on_chunk``: called with the end points of every finished chunk
+    (its padding left out), in the calling thread; each chunk's compiled call is
+    interruptible (:func:`identify._signals.call_interruptibly`)."""
     # Padding and chunks on the host (small arrays): eager device ops would each compile
     # a program of their own, behind any compilation in flight.
     U0 = np.asarray(U0, dtype=float)
     rows = U0.shape[0]
     held = np.broadcast_to(np.asarray(held, dtype=float), U0.shape)
     masks = np.broadcast_to(np.asarray(mask, dtype=bool), U0.shape)
-    chunk = rows if chunk is None else chunk
-    pad = -rows % chunk
-    if pad:
-        U0, held, masks = (
-            np.concatenate([x, np.repeat(x[:1], pad, axis=0)]) for x in (U0, held, masks)
-        )
+    chunk = max(rows, 1) if chunk is None else chunk
+    m = jax.eval_shape(lambda u: model(u)[0], jnp.asarray(U0[0])).shape[0] if rows else 0
+    out = [ChunkEnds.empty(U0.shape[1])]
+    for k in range(0, rows, chunk):
+        c = slice(k, k + chunk)
+        take = min(chunk, rows - k)
+        x = [U0[c], held[c], masks[c]]
+        if take < chunk:
+            x = [np.concatenate([a, np.repeat(a[:1], chunk - take, axis=0)]) for a in x]
+        u, cost, ok, mu = call_interruptibly(_run_chunk, model, *x, iterations, max_step, m)
+        ends = ChunkEnds(u[:take], cost[:take], ok[:take], mu[:take])
+        out.append(ends)
+        if on_chunk is not None:
+            on_chunk(ends)
+    done = ChunkEnds.joined(out)
+    return tuple(jnp.asarray(a) for a in (done.u, done.cost, done.ok, done.mu))
+
+
+def _run_chunk(model, U0, held, masks, iterations, max_step, m):
+    """One chunk of :func:`_run_lm` (rows already padded): its end points as NumPy arrays."""
     # The start is one step from a blank state (:func:`identify.fit._lm.lm_init`): one
     # compiled function for the whole stage.
-    m = jax.eval_shape(lambda u: model(u)[0], jnp.asarray(U0[0])).shape[0]
-    out = []
-    for k in range(0, rows + pad, chunk):
-        c = slice(k, k + chunk)
-        h, mk = jnp.asarray(held[c]), jnp.asarray(masks[c])
-        blank = blank_state(jnp.asarray(U0[c]), m)
-        S = started(_step(model, blank, h, mk, max_step), blank)
-        for _ in range(iterations):
-            S = _step(model, S, h, mk, max_step)
-        out.append([np.asarray(x) for x in (S.u, S.cost, S.ok, S.mu)])
-    u, cost, ok, mu = (jnp.asarray(np.concatenate(x)[:rows]) for x in zip(*out))
-    return u, cost, ok, mu
+    h, mk = jnp.asarray(held), jnp.asarray(masks)
+    blank = blank_state(jnp.asarray(U0), m)
+    S = started(_step(model, blank, h, mk, max_step), blank)
+    for _ in range(iterations):
+        S = _step(model, S, h, mk, max_step)
+    return tuple(np.asarray(a) for a in (S.u, S.cost, S.ok, S.mu))
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class ChunkEnds:
+    """The end points of consecutive fits of the global stage: per row the point ``u``
+    (n_free,), the cost, whether the model was valid there (``ok``) and the final damping
+    ``mu``. A checkpoint of the global stage holds those of its finished chunks, the
+    profile's rows then the release's (:meth:`to_json`, :meth:`from_json`)."""
+
+    u: np.ndarray
+    """(rows, n_free) end points [u units]."""
+    cost: np.ndarray
+    """(rows,) ``0.5 |r|^2`` of the frozen model's line residuals there [-]."""
+    ok: np.ndarray
+    """(rows,) the model was valid there."""
+    mu: np.ndarray
+    """(rows,) the damping the fit ended with."""
+
+    @property
+    def rows(self) -> int:
+        return int(self.cost.shape[0])
+
+    @classmethod
+    def empty(cls, n: int) -> ChunkEnds:
+        return cls(np.zeros((0, n)), np.zeros(0), np.zeros(0, dtype=bool), np.zeros(0))
+
+    @classmethod
+    def joined(cls, parts: Sequence[ChunkEnds]) -> ChunkEnds:
+        return cls(*(np.concatenate([getattr(p, f) for p in parts]) for f in _ENDS))
+
+    def head(self, rows: int) -> ChunkEnds:
+        return ChunkEnds(*(getattr(self, f)[:rows] for f in _ENDS))
+
+    def tail(self, rows: int) -> ChunkEnds:
+        return ChunkEnds(*(getattr(self, f)[rows:] for f in _ENDS))
+
+    def to_json(self) -> dict[str, list]:
+        """Lists of plain numbers (a cost or damping that is not finite: ``null``); a
+        float64 written by ``json`` reads back bit for bit."""
+        return {
+            "u": self.u.tolist(),
+            "cost": [_finite_or_none(c) for c in self.cost],
+            "ok": [bool(b) for b in self.ok],
+            "mu": [_finite_or_none(c) for c in self.mu],
+        }
+
+    @classmethod
+    def from_json(cls, d: Mapping, n: int) -> ChunkEnds:
+        """From :meth:`to_json`'s layout, already checked
+        (:func:`identify.fit._checkpoint._checked`)."""
+
+        def numbers(v):
+            return np.array([np.inf if x is None else float(x) for x in v], dtype=float)
+
+        u = np.array(d["u"], dtype=float).reshape(-1, n)
+        return cls(u, numbers(d["cost"]), np.array(d["ok"], dtype=bool), numbers(d["mu"]))
+
+
+_ENDS = ("u", "cost", "ok", "mu")
 
 
 def _with(model, h, mask):
@@ -204,6 +285,28 @@ class GlobalPlan:
         self.U0, self.held, self.mask = U0, held, mask
         self.chunk = chunk_rows(n_grid * n_starts, n)
 
+    @property
+    def rows(self) -> int:
+        """Fits of each phase (the profile's, the release's): grid points times starts."""
+        return int(self.U0.shape[0])
+
+    @property
+    def chunks(self) -> int:
+        """Chunks of each phase."""
+        return -(-self.rows // self.chunk)
+
+    def chunks_done(self, rows_done: int) -> int:
+        """Chunks finished when the first ``rows_done`` fits of the stage (the profile's,
+        then the release's) have ended."""
+        p = min(rows_done, self.rows)
+        return -(-p // self.chunk) + -(-(rows_done - p) // self.chunk)
+
+    def rows_done(self, chunks_done: int) -> int:
+        """Fits ended after ``chunks_done`` whole chunks (the inverse of
+        :meth:`chunks_done`)."""
+        p = min(chunks_done, self.chunks)
+        return min(p * self.chunk, self.rows) + min((chunks_done - p) * self.chunk, self.rows)
+
 
 def profiled_frequency(space) -> str | None:
     """The frequency the global stage profiles along: the first free frequency of the
@@ -215,12 +318,25 @@ def profiled_frequency(space) -> str | None:
 
 
 def global_search(
-    obj: Objective, opts: FitOptions, plan: GlobalPlan | None = None
-) -> tuple[jnp.ndarray, dict[str, Any]]:
-    """The global stage (module docstring). Returns the best end point and a report: the
-    profile along ``f_T1``, the basins (objective and values), how many of the fits
-    reached the best, and the objective of the runner-up basin. ``plan``: the
-    [`GlobalPlan`][] of ``obj`` and ``opts`` if the caller built it earlier."""
+    obj: Objective,
+    opts: FitOptions,
+    plan: GlobalPlan | None = None,
+    *,
+    finished: ChunkEnds | None = None,
+    on_chunk: Callable[[ChunkEnds, int], None] | None = None,
+) -> tuple[jnp.ndarray, GlobalReport]:
+    """The global stage (module docstring). Returns the best end point and its
+    [`GlobalReport`][]: the profile along ``f_T1``, the basins (objective and values), how
+    many of the fits reached the best, and the objective of the runner-up basin.
+
+    - `plan`: the [`GlobalPlan`][] of ``obj`` and ``opts`` if the caller built it earlier.
+    - `finished`: the end points of the chunks a checkpoint holds (the profile's rows,
+      then the release's, whole chunks); those fits are not run again.
+    - `on_chunk`: called after every chunk with the end points of all finished chunks and
+      their number (a checkpoint to continue from).
+
+    **Raises:** [`identify.FitFailed`][] when no fit ended at a valid model.
+    """
     g = opts.global_search
     space = obj.space
     n = space.n_free
@@ -229,16 +345,39 @@ def global_search(
     model, frozen, jf, grid = plan.model, plan.frozen, plan.jf, plan.grid
     n_grid = grid.size
     U0, held, mask, chunk = plan.U0, plan.held, plan.mask, plan.chunk
-    u1, c1, ok1, _ = _run_lm(model, U0, held, mask, g.iterations, opts.lm.max_step, chunk)
+    rows = U0.shape[0]
+    parts = [finished if finished is not None else ChunkEnds.empty(n)]
+
+    def done(ends: ChunkEnds) -> None:
+        parts.append(ends)
+        if on_chunk is not None:
+            whole = ChunkEnds.joined(parts)
+            on_chunk(whole, plan.chunks_done(whole.rows))
+
+    def run(phase_U0, phase_mask, before: int):
+        # The rows of this phase the checkpoint holds, then the others.
+        have = ChunkEnds.joined(parts).tail(before).head(rows)
+        k = have.rows
+        rest = _run_lm(
+            model, phase_U0[k:], held[k:], phase_mask, g.iterations, opts.lm.max_step, chunk, done
+        )
+        return tuple(
+            np.concatenate([getattr(have, f), np.asarray(x)]) for f, x in zip(_ENDS, rest)
+        )
+
+    u1, c1, ok1, _ = run(U0, mask, 0)
     n_starts = plan.starts.shape[0]
-    profile_cost = np.where(np.asarray(ok1), np.asarray(c1), np.inf).reshape(n_grid, n_starts)
+    profile_cost = np.where(ok1, c1, np.inf).reshape(n_grid, n_starts)
     # Release: every profile end point, all parameters free.
-    mask_all = jnp.ones(n, dtype=bool)
-    u2, c2, ok2, mu2 = _run_lm(model, u1, held, mask_all, g.iterations, opts.lm.max_step, chunk)
-    cost = np.where(np.asarray(ok2), np.asarray(c2), np.inf)
-    u2, cost, negated = canonical_signs(obj, np.asarray(u2), cost)
+    u2, c2, ok2, mu2 = run(u1, np.ones(n, dtype=bool), rows)
+    cost = np.where(ok2, c2, np.inf)
+    u2, cost, negated = canonical_signs(obj, u2, cost)
     if not np.any(np.isfinite(cost)):
-        return jnp.zeros(n), {"error": "no start point gave a valid model", "model": _MODEL}
+        raise FitFailed(
+            f"global stage: none of its {cost.size} fits ended at a valid model ({_MODEL}); "
+            "check `start`/`params` and `theta_deg`, or fit without the global stage "
+            "(`global_search`)"
+        )
     basins = _basins(u2, cost, jf, (grid[1] - grid[0]) if n_grid > 1 else 1e-3)
     best = basins[0]
     x_best = space.free_values(jnp.asarray(u2[best["index"]]))
@@ -248,42 +387,183 @@ def global_search(
     def f_hz(u):
         return float(space.as_dict(jnp.asarray(u))[fname]) if fname else None
 
-    report = {
-        "model": _MODEL,
-        "theta_mean_deg": float(np.degrees(np.asarray(frozen.theta_mean)[0])),
-        "grid_points": int(n_grid),
-        "starts_per_point": int(n_starts),
-        "seed": int(g.seed),
-        "fits": int(cost.size),
-        "iterations": int(g.iterations),
-        "profile": {
-            fname or "frequency": [f_hz(np.where(np.arange(n) == jf, x, 0.0)) for x in grid]
+    report = GlobalReport(
+        theta_mean_deg=float(np.degrees(np.asarray(frozen.theta_mean)[0])),
+        grid_points=int(n_grid),
+        starts_per_point=int(n_starts),
+        seed=int(g.seed),
+        fits=int(cost.size),
+        iterations=int(g.iterations),
+        profiled=fname,
+        profile=Profile(
+            frequency_hz=tuple(f_hz(np.where(np.arange(n) == jf, x, 0.0)) for x in grid)
             if jf is not None
-            else [f_hz(np.zeros(n))],
-            "objective": [_finite_or_none(c) for c in profile_cost.min(axis=1)],
-        },
-        "basins": [
-            {
-                "objective": float(b["objective"]),
-                "fits": int(b["count"]),
-                fname or "frequency": f_hz(u2[b["index"]]),
-            }
+            else (f_hz(np.zeros(n)),),
+            objective=tuple(_finite_or_none(c) for c in profile_cost.min(axis=1)),
+        ),
+        basins=tuple(
+            Basin(float(b["objective"]), int(b["count"]), f_hz(u2[b["index"]]))
             for b in basins[:10]
-        ],
-        "best_objective": float(best["objective"]),
-        "runner_up_objective": float(basins[1]["objective"]) if len(basins) > 1 else None,
-        "reached_best": int(best["count"]),
-        "best_values": {nm: float(x) for nm, x in zip(free, x_best)},
+        ),
+        best_objective=float(best["objective"]),
+        runner_up_objective=float(basins[1]["objective"]) if len(basins) > 1 else None,
+        reached_best=int(best["count"]),
+        best_values=ParameterValues.of(dict(zip(free, np.asarray(x_best).tolist()))),
         # The damping the best fit ended with: the main stage starts from it (times 10),
         # as after a warm stage; from the default damping it crawls along weak directions.
-        "best_mu": float(np.asarray(mu2)[best["index"]]),
-        "equivalent": _equivalent(space, u2, cost, best),
-        "negated_modes": negated,
-    }
+        best_mu=float(mu2[best["index"]]),
+        equivalent=_equivalent(space, u2, cost, best),
+        negated_modes=tuple(negated.items()),
+    )
     return jnp.asarray(u2[best["index"]]), report
 
 
 _MODEL = "frozen linear model at the mean array angle, line-spectrum residuals"
+
+
+@dataclasses.dataclass(frozen=True)
+class Profile:
+    """The objective along the profiled frequency: its lowest value over the starts at
+    every grid point."""
+
+    frequency_hz: tuple[float | None, ...]
+    """The grid [Hz] (one point, the start's value, where the frequency is not free;
+    ``None`` for a set without frequencies)."""
+    objective: tuple[float | None, ...]
+    """The lowest objective of the profile fits at each grid point [-] (``None``: no fit
+    there ended at a valid model)."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Basin:
+    """End points of the released fits grouped as one minimum (:data:`BASIN_ABS_TOL`)."""
+
+    objective: float
+    """Its lowest objective [-]."""
+    fits: int
+    """How many end points fell into it."""
+    frequency_hz: float | None
+    """The profiled frequency at its best end point [Hz] (``None``: a set without one)."""
+
+
+@dataclasses.dataclass(frozen=True)
+class EquivalentReport:
+    """The end points within ``delta`` of the best objective (:data:`EQUIVALENT_DELTA`)."""
+
+    delta: float
+    """The objective margin [-]."""
+    fits: int
+    """How many end points lie within it (the best included)."""
+    spread: ParameterValues
+    """Per free parameter, the largest distance of their values from the best one's [its
+    unit]."""
+
+    def to_json(self) -> dict[str, object]:
+        return {"delta": self.delta, "fits": self.fits, "spread": self.spread.to_json()}
+
+    @classmethod
+    def from_json(cls, d: Mapping) -> EquivalentReport:
+        return cls(float(d["delta"]), int(d["fits"]), ParameterValues.of(d["spread"]))
+
+
+@dataclasses.dataclass(frozen=True)
+class GlobalReport:
+    """What the global stage found ([`global_search`][]); :meth:`to_json` is the
+    ``global_search`` block of ``fit.json`` and of a checkpoint."""
+
+    theta_mean_deg: float
+    """The array angle the frozen model was linearised at [deg]."""
+    grid_points: int
+    """Points of the profile grid."""
+    starts_per_point: int
+    """Start points fitted at each grid point."""
+    seed: int
+    """Seed of the start points' draws."""
+    fits: int
+    """Released fits (grid points times starts)."""
+    iterations: int
+    """Levenberg-Marquardt steps of every fit."""
+    profiled: str | None
+    """The profiled frequency's name (``f_T1_hz``; ``None``: a set without frequencies)."""
+    profile: Profile
+    basins: tuple[Basin, ...]
+    """The best ten basins, best first."""
+    best_objective: float
+    """The objective of the best basin [-]."""
+    runner_up_objective: float | None
+    """That of the second best (``None``: one basin)."""
+    reached_best: int
+    """Released fits that ended in the best basin."""
+    best_values: ParameterValues
+    """The free parameters at the best end point [their units]."""
+    best_mu: float
+    """The damping the best fit ended with."""
+    equivalent: EquivalentReport
+    negated_modes: tuple[tuple[str, int], ...]
+    """Per mode whose shape's sign is free, how many end points were negated to the sign
+    nearer the prior (:func:`canonical_signs`)."""
+    model: ClassVar[str] = _MODEL
+
+    def to_json(self) -> dict[str, object]:
+        key = self.profiled or "frequency"
+        return {
+            "model": self.model,
+            "theta_mean_deg": self.theta_mean_deg,
+            "grid_points": self.grid_points,
+            "starts_per_point": self.starts_per_point,
+            "seed": self.seed,
+            "fits": self.fits,
+            "iterations": self.iterations,
+            "profile": {
+                key: list(self.profile.frequency_hz),
+                "objective": list(self.profile.objective),
+            },
+            "basins": [
+                {"objective": b.objective, "fits": b.fits, key: b.frequency_hz}
+                for b in self.basins
+            ],
+            "best_objective": self.best_objective,
+            "runner_up_objective": self.runner_up_objective,
+            "reached_best": self.reached_best,
+            "best_values": self.best_values.to_json(),
+            "best_mu": self.best_mu,
+            "equivalent": self.equivalent.to_json(),
+            "negated_modes": dict(self.negated_modes),
+        }
+
+    @classmethod
+    def from_json(cls, d: Mapping) -> GlobalReport:
+        """From :meth:`to_json`'s layout, already checked (a checkpoint's:
+        :func:`identify.fit._checkpoint._checked`)."""
+        key = next(k for k in d["profile"] if k != "objective")
+        return cls(
+            theta_mean_deg=float(d["theta_mean_deg"]),
+            grid_points=int(d["grid_points"]),
+            starts_per_point=int(d["starts_per_point"]),
+            seed=int(d["seed"]),
+            fits=int(d["fits"]),
+            iterations=int(d["iterations"]),
+            profiled=None if key == "frequency" else key,
+            profile=Profile(
+                tuple(_float_or_none(x) for x in d["profile"][key]),
+                tuple(_float_or_none(x) for x in d["profile"]["objective"]),
+            ),
+            basins=tuple(
+                Basin(float(b["objective"]), int(b["fits"]), _float_or_none(b[key]))
+                for b in d["basins"]
+            ),
+            best_objective=float(d["best_objective"]),
+            runner_up_objective=_float_or_none(d["runner_up_objective"]),
+            reached_best=int(d["reached_best"]),
+            best_values=ParameterValues.of(d["best_values"]),
+            best_mu=float(d["best_mu"]),
+            equivalent=EquivalentReport.from_json(d["equivalent"]),
+            negated_modes=tuple((str(k), int(v)) for k, v in d["negated_modes"].items()),
+        )
+
+
+def _float_or_none(x) -> float | None:
+    return None if x is None else float(x)
 
 
 def canonical_signs(obj: Objective, U: np.ndarray, cost: np.ndarray):
@@ -312,7 +592,7 @@ def canonical_signs(obj: Objective, U: np.ndarray, cost: np.ndarray):
     return U, cost, negated
 
 
-def _equivalent(space, u: np.ndarray, cost: np.ndarray, best: dict) -> dict[str, Any]:
+def _equivalent(space, u: np.ndarray, cost: np.ndarray, best: dict) -> EquivalentReport:
     """The end points within :data:`EQUIVALENT_DELTA` of the best objective: how many, and
     per free parameter the largest distance of their values from the best one's [its
     unit]."""
@@ -320,11 +600,11 @@ def _equivalent(space, u: np.ndarray, cost: np.ndarray, best: dict) -> dict[str,
     x = space.free_of_u(u[near])
     x0 = space.free_of_u(u[best["index"]])
     spread = np.max(np.abs(x - x0[None, :]), axis=0)
-    return {
-        "delta": EQUIVALENT_DELTA,
-        "fits": int(near.size),
-        "spread": {nm: float(v) for nm, v in zip(space.free, spread)},
-    }
+    return EquivalentReport(
+        delta=EQUIVALENT_DELTA,
+        fits=int(near.size),
+        spread=ParameterValues.of(dict(zip(space.free, np.asarray(spread).tolist()))),
+    )
 
 
 def _finite_or_none(x) -> float | None:

@@ -114,9 +114,9 @@ def test_equivalent_end_points_set_a_floor_under_the_standard_errors():
     u = np.array([[0.0, 0.0], [0.5, 0.01], [-3.0, 0.2], [2.0, -0.4]])
     cost = np.array([10.0, 10.0 + 0.9 * EQUIVALENT_DELTA, 10.0 + 1.1 * EQUIVALENT_DELTA, np.inf])
     eq = _equivalent(space, u, cost, {"objective": 10.0, "index": 0})
-    assert eq["fits"] == 2
+    assert eq.fits == 2
     x0 = space.free_values(jnp.zeros(2))
     x1 = space.free_values(jnp.asarray(u[1]))
     np.testing.assert_allclose(
-        [eq["spread"]["h_IP1.y"], eq["spread"]["h_T1.y"]], np.abs(x1 - x0), rtol=1e-12
+        [eq.spread["h_IP1.y"], eq.spread["h_T1.y"]], np.abs(x1 - x0), rtol=1e-12
     )
