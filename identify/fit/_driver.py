@@ -26,7 +26,7 @@ from ..losses import step_rate_of
 from ..models import LinearModel, NonlinearModel
 from ..parameters import ParameterValues
 from ._checkpoint import Checkpoint, check_point, identity
-from ._global import GlobalPlan, global_search
+from ._global import GlobalPlan, ends_disagree, global_search
 from ._options import FitOptions
 from ._problem import FitProblem, with_model
 from ._reports import Interruption, Iteration, WarmStartReport
@@ -465,6 +465,17 @@ def _global_chunks(ckpt: Checkpoint, plan: GlobalPlan):
             "start afresh, or use another `out_dir`",
             source=source,
             field="global_chunks",
+        )
+    wrong = ends_disagree(plan, ends)
+    if wrong is not None:
+        source = getattr(ckpt, "source", "checkpoint.json")
+        field, expected = wrong
+        raise UserError(
+            f"{source}: field 'global_chunks.{field}': expected {expected}: the checkpoint "
+            "is not of its own end points; drop `resume` to start afresh, or use another "
+            "`out_dir`",
+            source=source,
+            field=f"global_chunks.{field}",
         )
     return ends
 

@@ -221,6 +221,38 @@ class ChunkEnds:
 _ENDS = ("u", "cost", "ok", "mu")
 
 
+def ends_disagree(plan: GlobalPlan, ends: ChunkEnds) -> tuple[str, str] | None:
+    """Whether the end points ``ends`` (a checkpoint's, first rows of the stage) are the
+    model's: per row the validity and, where valid, the cost of the frozen model at its
+    point, to rounding, and in the profile's rows the held frequency at its grid value.
+    ``None`` where they agree, else the field (``cost[3]``) and what it should be. One
+    compiled evaluation of every row: a checkpoint whose points or costs were forged (its
+    digest forged to match) steers the stage to no basin."""
+    k_p = min(ends.rows, plan.rows)
+    if plan.jf is not None:
+        bad = np.flatnonzero(ends.u[:k_p, plan.jf] != plan.held[:k_p, plan.jf])
+        if bad.size:
+            return f"u[{bad[0]}]", "the profile's held frequency at its grid value"
+    cost, ok = (np.asarray(x) for x in _costs(plan.model, jnp.asarray(ends.u)))
+    for i in range(ends.rows):
+        if bool(ok[i]) != bool(ends.ok[i]):
+            return f"ok[{i}]", f"{bool(ok[i])}, the model's validity at the row's point"
+        if ok[i] and not np.isclose(ends.cost[i], cost[i], rtol=1e-9, atol=1e-300):
+            return f"cost[{i}]", f"{cost[i]:.9g}, 0.5 |r|^2 of the model at the row's point"
+    return None
+
+
+@eqx.filter_jit
+def _costs(model, U):
+    """``(0.5 |r|^2, ok)`` of ``model`` at every row of ``U``, one after another."""
+
+    def one(u):
+        r, ok = model(u)
+        return 0.5 * jnp.sum(r**2), ok
+
+    return jax.lax.map(one, U)
+
+
 def _with(model, h, mask):
     return eqx.tree_at(lambda m: (m.held, m.free_mask), model, (h, mask))
 

@@ -34,6 +34,8 @@ OPTS = FitOptions(
     stopping=Stopping(max_iter=3),
 )
 CHUNKS = 4
+F_COLUMN = 0
+"""f_T1's column in the free vector (the order of ``free``)."""
 
 
 @pytest.fixture(scope="module")
@@ -74,6 +76,7 @@ def test_the_global_stage_is_checkpointed_after_every_chunk(problem, uninterrupt
     _, seen = uninterrupted
     plan = GlobalPlan(prob.objective, opts)
     assert (plan.rows, plan.chunk, 2 * plan.chunks) == (10, 5, CHUNKS)
+    assert plan.jf == F_COLUMN
     glob = [c for c in seen if c.stage == "global"]
     assert [c.iteration for c in glob] == list(range(1, CHUNKS + 1))
     assert [c.global_chunks.rows for c in glob] == [5, 10, 15, 20]
@@ -205,6 +208,39 @@ def test_a_global_checkpoint_of_partial_chunks_is_refused_by_the_fit(problem, un
     with pytest.raises(UserError, match="whole chunks") as e:
         run_fit(prob, opts, checkpoint=ckpt)
     assert e.value.field == "global_chunks"
+
+
+def _scale(key, row, factor, col=None):
+    def change(doc):
+        v = doc["global_chunks"][key]
+        if col is None:
+            v[row] *= factor
+        else:
+            v[row][col] *= factor
+
+    return change
+
+
+@pytest.mark.parametrize(
+    "change, field",
+    [
+        (_scale("cost", 1, 0.5), "global_chunks.cost[1]"),
+        (_scale("u", 2, 1.01, col=F_COLUMN), "global_chunks.u[2]"),  # f_T1 off its grid
+        (_set(["global_chunks", "ok", 3], False), "global_chunks.ok[3]"),
+    ],
+)
+def test_a_global_checkpoint_of_forged_end_points_is_refused_by_the_fit(
+    problem, uninterrupted, change, field
+):
+    """End points or costs that are not the frozen model's (the digest forged to match):
+    the fit evaluates the model at every saved point and refuses them."""
+    prob, opts = problem
+    _, seen = uninterrupted
+    doc = _forged(seen[0], change)
+    ckpt = Checkpoint.from_json(doc, identity(prob, opts), source="checkpoint.json")
+    with pytest.raises(UserError, match="not of its own end points") as e:
+        run_fit(prob, opts, checkpoint=ckpt)
+    assert e.value.field == field
 
 
 @pytest.mark.parametrize(
