@@ -24,7 +24,8 @@ linear fast path (the warm start) comes first. The modules:
 - ``_checkpoint``: :class:`Checkpoint` and the identity of a fit;
 - ``_uncertainty``: standard errors and identifiability;
 - ``_reports``: the typed reports of the stages (:class:`Iteration`,
-  :class:`WarmStartReport`, :class:`Interruption`);
+  :class:`WarmStartReport`, :class:`Interruption`; the global stage's
+  :class:`GlobalReport` is ``_global``'s);
 - ``_result``: :class:`FitResult` and its files;
 """
 
@@ -35,6 +36,9 @@ from ._checkpoint import Checkpoint as Checkpoint
 from ._checkpoint import identity as identity
 from ._driver import FitInterrupted as FitInterrupted
 from ._driver import run_fit as run_fit
+from ._global import Basin as Basin
+from ._global import EquivalentReport as EquivalentReport
+from ._global import GlobalReport as GlobalReport
 from ._global import global_search as global_search
 from ._lm import LMState as LMState
 from ._lm import jacobian as jacobian
