@@ -365,11 +365,11 @@ class OutputLock:
 
     - `folder`: the output folder (it must exist).
     - `command`: what holds it, for the message of a refused run (e.g. ``identify fit``).
-    - `flag`: the option that named the folder (default ``--out``).
+    - `field`: the setting that named the folder, for the message (default ``out_dir``).
     """
 
-    def __init__(self, folder, command: str, *, flag: str = "--out"):
-        self.folder, self.command, self.flag = Path(folder), command, flag
+    def __init__(self, folder, command: str, *, field: str = "out_dir"):
+        self.folder, self.command, self.field = Path(folder), command, field
         self.path = self.folder / LOCK_FILE
         self._fd: int | None = None
 
@@ -392,8 +392,10 @@ class OutputLock:
                 fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
             except OSError as e:
                 raise UserError(
-                    f"{self.flag} {self.folder}: cannot create its lock file ({e.strerror or e})",
+                    f"`{self.field}` {self.folder}: cannot create its lock file "
+                    f"({e.strerror or e})",
                     source=str(self.folder),
+                    field=self.field,
                 ) from None
             try:
                 fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
@@ -443,10 +445,10 @@ class OutputLock:
 
     def _refusal(self, holder: str) -> UserError:
         return UserError(
-            f"{self.flag} {self.folder}: in use by another run ({holder}); wait for it to "
-            f"end or choose another {self.flag}",
+            f"`{self.field}` {self.folder}: in use by another run ({holder}); wait for it to "
+            f"end or choose another `{self.field}`",
             source=str(self.folder),
-            field=self.flag,
+            field=self.field,
         )
 
 

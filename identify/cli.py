@@ -112,7 +112,7 @@ def _run(argv: list[str] | None) -> int:
     from identify import _signals
     from identify._errors import FitFailed, ResourceError, UserError
     from identify._runtime import setup_jax
-    from identify.commands._args import join_dash_values
+    from identify.commands._args import flag_text, join_dash_values
 
     parser = build_parser()
     args = parser.parse_args(join_dash_values(list(sys.argv[1:] if argv is None else argv)))
@@ -126,14 +126,15 @@ def _run(argv: list[str] | None) -> int:
             with _signals.interruptible():
                 return int(args.func(args) or 0)
         return int(args.func(args) or 0)
+    # The library names settings in its own terms (`theta_deg`); the user reads the flags.
     except ResourceError as e:
-        print(f"identify {args.command}: refused: {e}", file=sys.stderr)
+        print(f"identify {args.command}: refused: {flag_text(str(e))}", file=sys.stderr)
         return 2
     except UserError as e:
-        print(f"identify {args.command}: error: {e}", file=sys.stderr)
+        print(f"identify {args.command}: error: {flag_text(str(e))}", file=sys.stderr)
         return 2
     except FitFailed as e:
-        print(f"identify {args.command}: failed: {e}", file=sys.stderr)
+        print(f"identify {args.command}: failed: {flag_text(str(e))}", file=sys.stderr)
         return 1
     except BrokenPipeError:  # e.g. `identify ... --json | head`
         return 0

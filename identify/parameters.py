@@ -163,12 +163,12 @@ class ParameterSet:
         return name if name in self.frequencies else name.rsplit(".", 1)[0]
 
     def expand_names(
-        self, spec: str | Sequence[str] | None, flag: str = "--free"
+        self, spec: str | Sequence[str] | None, field: str = "free"
     ) -> tuple[str, ...]:
         """``"h_T1,f_T1_hz"`` -> the scalar names, in canonical order. ``None``/"all": all.
 
-        **Raises:** [`identify.UserError`][] for an unknown name or an empty list (``flag``
-        names the option in the message)."""
+        **Raises:** [`identify.UserError`][] for an unknown name or an empty list (`field`
+        names the setting in the message)."""
         if spec is None or spec == "all":
             return self.names
         items = [
@@ -183,16 +183,16 @@ class ParameterSet:
             else:
                 example = self.coefficient_groups[-1] + ".x" if self.coefficient_groups else ""
                 raise UserError(
-                    f"{flag}: unknown parameter {it!r}; expected one of "
+                    f"`{field}`: unknown parameter {it!r}; expected one of "
                     f"{', '.join(self.groups)}"
                     + (f", or a component such as {example}" if example else ""),
-                    field=flag,
+                    field=field,
                 )
         if not out:
             raise UserError(
-                f"{flag} {spec!r}: expected at least one parameter, e.g. "
+                f"`{field}` {spec!r}: expected at least one parameter, e.g. "
                 f"{','.join(self.groups[-2:])} or all",
-                field=flag,
+                field=field,
             )
         return tuple(n for n in self.names if n in out)
 
@@ -434,10 +434,10 @@ def _mode_index(app: fj.Appendage, mode: str) -> int:
 
 
 def expand_names(
-    spec: str | Sequence[str] | None, flag: str = "--free", pset: ParameterSet | None = None
+    spec: str | Sequence[str] | None, field: str = "free", pset: ParameterSet | None = None
 ) -> tuple[str, ...]:
     """:meth:`ParameterSet.expand_names` of `pset` (default :data:`GOES8`)."""
-    return (pset or GOES8).expand_names(spec, flag)
+    return (pset or GOES8).expand_names(spec, field)
 
 
 def read_values(sc: fj.Spacecraft, pset: ParameterSet | None = None) -> dict[str, float]:
@@ -618,7 +618,7 @@ def parameter_space(
             raise UserError(
                 f"start values for parameters the set lacks: {unknown}; expected names from "
                 f"{names}",
-                field="--start",
+                field="start",
             )
         v0.update({k: float(v) for k, v in start.items()})
     x0 = np.array([v0[n] for n in names])

@@ -61,11 +61,12 @@ def check_memory(estimate_bytes: int, what: str, *, limit_gb: float | None, hint
     """
     limit = limit_gb * 1e9 if limit_gb is not None else 0.8 * available_memory_bytes()
     if estimate_bytes > limit:
+        of = "`max_memory_gb`" if limit_gb else "80 % of the memory available"
         raise ResourceError(
             f"{what} needs about {estimate_bytes / 1e9:.3g} GB of memory, more than the "
-            f"{limit / 1e9:.3g} GB limit ({'--max-memory-gb' if limit_gb else '80 % of the memory available'}); "
-            f"{hint}; or raise the limit with --max-memory-gb if you know better",
-            field="memory",
+            f"{limit / 1e9:.3g} GB limit ({of}); "
+            f"{hint}; or raise the limit with `max_memory_gb` if you know better",
+            field="max_memory_gb",
         )
 
 
@@ -113,19 +114,19 @@ def solver_steps(sc, duration_s: float, rtol: float = 1e-7) -> float:
 
 
 def check_steps(
-    estimate: float, what: str, *, limit: float | None, flag: str = "--max-steps", hint: str
+    estimate: float, what: str, *, limit: float | None, field: str = "max_steps", hint: str
 ) -> None:
     """Refuse `what` when its estimated solver steps exceed `limit` (default
     :data:`MAX_SOLVER_STEPS`).
 
     **Raises:** [`identify.ResourceError`][] with the estimate, the limit, `hint` and
-    the flag that raises the limit.
+    the setting `field` that raises the limit.
     """
     limit = MAX_SOLVER_STEPS if limit is None else limit
     if not estimate <= limit:
         raise ResourceError(
             f"{what} needs about {estimate:.3g} solver steps, more than the limit of "
-            f"{limit:.3g} ({flag}); {hint}; or raise the limit with {flag} if you know "
-            "better",
-            field=flag,
+            f"{limit:.3g} (`{field}`); {hint}; or raise the limit with `{field}` if you "
+            "know better",
+            field=field,
         )

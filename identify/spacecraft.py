@@ -50,11 +50,12 @@ def load_model(
     - `modes`: modes kept per appendage name (default: each file's ``default_modes``).
     - `damping_ratio`: modal damping ratio of every mode [-] (default: the file's).
 
-    **Raises:** [`identify.UserError`][] naming the file and field, or the flag.
+    **Raises:** [`identify.UserError`][] naming the file and field, or the setting.
     """
     if damping_ratio is not None and not (math.isfinite(damping_ratio) and 0 <= damping_ratio < 1):
         raise UserError(
-            f"--damping {damping_ratio!r}: expected a damping ratio in [0, 1)", field="--damping"
+            f"`damping_ratio` {damping_ratio!r}: expected a damping ratio in [0, 1)",
+            field="damping_ratio",
         )
     kwargs = dict(modes=dict(modes or {}), damping_ratio=damping_ratio)
     if params in ("nominal", "table5"):
@@ -64,9 +65,14 @@ def load_model(
     else:
         path = Path(params)
         if path.is_dir():
-            raise UserError(f"--params {params}: is a folder; expected a spacecraft TOML file")
+            raise UserError(
+                f"`params` {params}: is a folder; expected a spacecraft TOML file",
+                field="params",
+            )
         if not path.exists():
-            raise UserError(f"--params {params}: no such file (or 'nominal', 'table5')")
+            raise UserError(
+                f"`params` {params}: no such file (or 'nominal', 'table5')", field="params"
+            )
         sc = _load(path, **kwargs)
     check_physical(sc, [math.radians(theta_deg)] * sc.n_joints, source=str(path))
     return sc
@@ -83,7 +89,7 @@ def parameter_set_for(params: str):
         return GOES8
     path = Path(params)
     if path.is_dir() or not path.exists():
-        raise UserError(f"--params {params}: no such file (or 'nominal', 'table5')")
+        raise UserError(f"`params` {params}: no such file (or 'nominal', 'table5')", field="params")
     return parameter_set_of(_load(path))
 
 
@@ -158,7 +164,11 @@ def read_start_values(path: str | Path | None, pset=None) -> dict[str, float] | 
 
     p = Path(path)
     if p.is_dir() or not p.exists():
-        raise UserError(f"--start {p}: expected a fit.json or spacecraft TOML file", source=str(p))
+        raise UserError(
+            f"`start` {p}: expected a fit.json or spacecraft TOML file",
+            source=str(p),
+            field="start",
+        )
     if p.suffix.lower() != ".json":
         return (pset or GOES8).read_values(_load(p))
     d = read_json(p, "start values file")

@@ -22,14 +22,14 @@ from ._signals import call_interruptibly
 from .objective import Objective, value_and_grad
 
 
-def parse_values(text: str, flag: str = "--values") -> np.ndarray:
+def parse_values(text: str, field: str = "values") -> np.ndarray:
     """``"A:B:N"`` -> N >= 2 values from A to B inclusive (A != B); ``"v1,v2,..."`` -> those
     values (distinct). Every value finite.
 
-    **Raises:** [`identify.UserError`][] naming `flag` and what was expected.
+    **Raises:** [`identify.UserError`][] naming the setting `field` and what was expected.
     """
     msg = (
-        f"{flag} {text!r}: expected A:B:N (N >= 2 points from A to B, A != B, all finite) or "
+        f"`{field}` {text!r}: expected A:B:N (N >= 2 points from A to B, A != B, all finite) or "
         "a comma list of distinct finite numbers"
     )
     try:
@@ -50,7 +50,7 @@ def parse_values(text: str, flag: str = "--values") -> np.ndarray:
             raise ValueError
         return vals
     except ValueError:
-        raise UserError(msg, field=flag) from None
+        raise UserError(msg, field=field) from None
 
 
 def grid_size(text: str) -> int:

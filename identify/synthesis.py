@@ -81,9 +81,9 @@ def simulate_record(
     extend = nonlinear_window_s is not None and duration_s > nonlinear_window_s
     if extend and start != "steady":
         raise UserError(
-            f"--nonlinear-window extends the periodic steady state; it needs --start steady, "
-            f"got --start {start}",
-            field="--nonlinear-window",
+            f"`nonlinear_window_s` extends the periodic steady state; it needs `start` "
+            f"steady, got `start` {start}",
+            field="nonlinear_window_s",
         )
     integrated = nonlinear_window_s if extend else duration_s
     check_steps(
@@ -92,7 +92,7 @@ def simulate_record(
         f"{min((float(a.motor.period) for a in sc.articulated), default=math.inf):g} s, "
         f"fastest mode or joint {fastest_motion_hz(sc):.4g} Hz, rtol {config.rtol:g})",
         limit=max_steps,
-        hint="simulate a shorter --duration, or check the spacecraft file's motor and modes",
+        hint="simulate a shorter `duration_s`, or check the spacecraft file's motor and modes",
     )
     if max_steps is not None and max_steps != config.max_steps:
         config = fj.SolverConfig(
@@ -103,7 +103,7 @@ def simulate_record(
         simulation_bytes(n, state_size(sc)),
         f"simulating {duration_s:g} s at {fs_hz:g} Hz ({n} samples)",
         limit_gb=max_memory_gb,
-        hint="lower --fs or --duration",
+        hint="lower `fs_hz` or `duration_s`",
     )
     t0 = time.perf_counter()
     theta0 = [math.radians(theta_deg)] * sc.n_joints
@@ -170,9 +170,9 @@ def synthesize(
 
     if not (math.isfinite(noise_urad) and 0 <= noise_urad <= MAX_NOISE_URAD):
         raise UserError(
-            f"--noise-urad {noise_urad!r}: expected an RMS [microrad] from 0 to "
+            f"`noise_urad` {noise_urad!r}: expected an RMS [microrad] from 0 to "
             f"{MAX_NOISE_URAD:g} (one radian)",
-            field="--noise-urad",
+            field="noise_urad",
         )
     rec, _, wall = simulate_record(
         sc,

@@ -115,6 +115,78 @@ def memory_gb(text: str) -> float:
     return positive(text)
 
 
+FLAGS: dict[str, str] = {
+    # identify.fit.FitOptions, Stopping, WarmStart, GlobalSearch, OptaxSettings
+    "theta_deg": "--theta",
+    "free": "--free",
+    "method": "--method",
+    "model": "--model",
+    "loss": "--loss",
+    "prior_width": "--prior-width",
+    "sim_duration_s": "--sim-duration",
+    "nonlinear_window_s": "--nonlinear-window",
+    "max_iter": "--max-iter",
+    "ftol": "--ftol",
+    "gtol": "--gtol",
+    "warm_max_iter": "--warm-max-iter",
+    "global_search": "--global",
+    "starts": "--starts",
+    "seed": "--seed",
+    "learning_rate": "--learning-rate",
+    # identify.fit.RecordSource, fit_record, fit_in_folder
+    "record": "--record",
+    "window": "--window",
+    "fs_model_hz": "--fs-model",
+    "params": "--params",
+    "start": "--start",
+    "resume": "--resume",
+    "out": "--out",
+    "out_dir": "--out",
+    # identify.synthesis, identify.spacecraft, identify.resources
+    "duration_s": "--duration",
+    "fs_hz": "--fs",
+    "noise_urad": "--noise-urad",
+    "damping_ratio": "--damping",
+    "max_memory_gb": "--max-memory-gb",
+    "max_steps": "--max-steps",
+    # identify.sweep
+    "param": "--param",
+    "values": "--values",
+    # identify.survey: run_survey, JointSpec
+    "scheduler": "--scheduler",
+    "workers": "--workers",
+    "shared": "--joint-shared",
+    "fourier": "--joint-fourier",
+    "order": "--fourier-order",
+}
+"""The flag of each setting a library message names (`` `theta_deg` ``,
+:func:`identify._errors.render_fields`): the command line shows its messages with these
+(:func:`flag_text`)."""
+
+
+def flag_text(text: str) -> str:
+    """A library message or progress text with its settings named by their flags
+    (:data:`FLAGS`): ``"... asks for `theta_deg` 45"`` -> ``"... asks for --theta 45"``."""
+    from identify._errors import render_fields
+
+    return render_fields(text, FLAGS)
+
+
+def flag_progress(unit: str = "", *, enabled: bool = True):
+    """A :class:`identify.TextProgress` whose lines name settings by their flags
+    (:func:`flag_text`)."""
+    from identify._progress import TextProgress
+
+    class FlagProgress(TextProgress):
+        def update(self, done: int, total: int, text: str = "") -> None:
+            super().update(done, total, flag_text(text))
+
+        def message(self, text: str) -> None:
+            super().message(flag_text(text))
+
+    return FlagProgress(unit, enabled=enabled)
+
+
 # Options whose values may start with '-' (negative ranges, e.g. --values -3:0:50): argparse
 # takes such a value for an option unless it is a plain negative number.
 DASH_VALUES = ("--values", "--window", "--band")

@@ -128,7 +128,7 @@ def run(args) -> int:
     pset = parameter_set_for(args.params)
     names = []
     for n in args.param:
-        e = expand_names(n, flag="--param", pset=pset)
+        e = expand_names(n, field="param", pset=pset)
         if len(e) != 1:
             raise UserError(f"--param {n!r}: give a single component, e.g. {e[0]}")
         names.append(e[0])

@@ -182,7 +182,7 @@ class Checkpoint:
         """The checkpoint of the parsed JSON `data` (from the file `source`), checked as
         :meth:`read` says."""
         F = Fields(source, "checkpoint")
-        hint = "drop --resume to start afresh, or use another --out"
+        hint = "drop `resume` to start afresh, or use another `out_dir`"
         if not isinstance(data, dict):
             raise F.fail("schema", f"a JSON object with 'schema': {SCHEMA!r}", data, hint)
         if data.get("schema") != SCHEMA:
@@ -554,7 +554,7 @@ def check_point(obj, ckpt: Checkpoint, source: str | None = None) -> None:
         raise UserError(
             f"{source}: field 'optimiser.state.r': its data misfit {saved:.9g} is not the "
             f"{obj.model.name} model's at 'u' ({model:.9g}): the checkpoint is not of its own "
-            "point; drop --resume to start afresh, or use another --out",
+            "point; drop `resume` to start afresh, or use another `out_dir`",
             source=source,
             field="optimiser.state.r",
         )

@@ -21,7 +21,7 @@ METHODS = ("lm", "lbfgs", "adam")
 
 def _check(cond: bool, field: str, expected: str, value) -> None:
     if not cond:
-        raise UserError(f"{field}: expected {expected}, got {value!r}", field=field)
+        raise UserError(f"`{field}`: expected {expected}, got {value!r}", field=field)
 
 
 def _finite(x) -> bool:
@@ -226,7 +226,7 @@ class FitOptions(eqx.Module):
             self.nonlinear_window_s is None
             or (_finite(self.nonlinear_window_s) and self.nonlinear_window_s >= 15.0),
             "nonlinear_window_s",
-            "a window of at least 15 s (8 step periods; --nonlinear-window S, 0 for none) or None",
+            "a window of at least 15 s (8 step periods) or None",
             self.nonlinear_window_s,
         )
 

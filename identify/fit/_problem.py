@@ -78,7 +78,7 @@ def build_problem(
     if abs(record.theta_deg - opts.theta_deg) > 1e-6:
         raise UserError(
             f"{record.name}: the record was taken at theta = {record.theta_deg:g} deg, the fit asks "
-            f"for --theta {opts.theta_deg:g}",
+            f"for `theta_deg` {opts.theta_deg:g}",
             source=record.name,
             field="theta_deg",
         )

@@ -61,7 +61,7 @@ def fit_angle(record_theta_deg: float, asked_deg: float | None, where: str) -> f
     if asked_deg is not None and abs(record_theta_deg - asked_deg) > ANGLE_TOLERANCE_DEG:
         raise UserError(
             f"{where}: the record was taken at theta = {record_theta_deg:g} deg, the fit asks "
-            f"for theta = {asked_deg:g} deg",
+            f"for `theta_deg` {asked_deg:g}",
             source=where,
             field="theta_deg",
         )

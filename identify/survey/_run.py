@@ -115,9 +115,10 @@ def run_survey(
     old = read_rows(out_dir)
     if old and not resume:
         raise UserError(
-            f"--out {out_dir}: holds a survey already (survey.json, {len(old)} rows); "
-            "continue it with --resume or choose another --out",
+            f"`out_dir` {out_dir}: holds a survey already (survey.json, {len(old)} rows); "
+            "continue it with `resume` or choose another `out_dir`",
             source=str(out_dir),
+            field="out_dir",
         )
     rows: dict[str, dict[str, Any]] = {}
     todo: list[RecordTask] = []
@@ -224,8 +225,8 @@ def _connect(scheduler: str | None, workers: int | None, n_tasks: int):
             return Client(scheduler, timeout="30s"), None
         except (OSError, TimeoutError) as e:
             raise UserError(
-                f"--scheduler {scheduler}: cannot reach a Dask scheduler there ({e})",
-                source="--scheduler",
+                f"`scheduler` {scheduler}: cannot reach a Dask scheduler there ({e})",
+                field="scheduler",
             ) from None
     n = workers or min(os.cpu_count() or 1, n_tasks)
     cluster = LocalCluster(

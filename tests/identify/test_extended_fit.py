@@ -31,5 +31,5 @@ def test_fit_uses_the_extension_only_beyond_its_window():
 
 def test_simulate_record_refuses_the_extension_from_rest():
     sc = goes8()
-    with pytest.raises(UserError, match="--start steady"):
+    with pytest.raises(UserError, match="`start` steady"):
         simulate_record(sc, 0.0, duration_s=600.0, fs_hz=FS, start="rest", nonlinear_window_s=90.0)

@@ -49,7 +49,7 @@ def test_problem_for_reads_the_angle_and_the_model_named():
     # Table 5 at 45 deg: T1 at 1.79 Hz against the finite-element 1.832541 Hz (Table 2).
     assert nominal["f_T1_hz"] == pytest.approx(1.832541)
     assert problem5.prior_values["f_T1_hz"] == pytest.approx(1.79)
-    with pytest.raises(UserError, match="the fit asks for theta = 0"):
+    with pytest.raises(UserError, match="the fit asks for `theta_deg` 0"):
         problem_for(RecordSource(record=str(RECORD)), FitOptions(theta_deg=0.0))
 
 

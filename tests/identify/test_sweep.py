@@ -42,7 +42,7 @@ def test_interrupted_sweep_keeps_the_computed_points():
 def test_bad_values_are_refused(text):
     from identify import UserError
 
-    with pytest.raises(UserError, match="--values"):
+    with pytest.raises(UserError, match="`values`"):
         parse_values(text)
 
 
