@@ -84,6 +84,7 @@ from identify.fit import (  # noqa: E402
     with_model,
 )
 from identify.fit import jacobian as _jac  # noqa: E402
+from identify.models import NonlinearModel, response_model  # noqa: E402
 from identify.objective import value_and_grad  # noqa: E402
 from identify.records import read_record  # noqa: E402
 from identify.spacecraft import default_spacecraft_file  # noqa: E402
@@ -569,7 +570,7 @@ def costs(obj, repeats: int, fd_steps: list[float]) -> dict:
     n = obj.space.n_free
     u = jnp.zeros(n)
     for model in ("nonlinear", "linear"):
-        o = with_model(obj, model)
+        o = with_model(obj, response_model(model))
         print(f"\n[costs: {model} model, {o.duration_s:g} s]  (load {load()})", flush=True)
         row = {}
         for name, fn in (("forward", _misfit), ("grad", _grad), ("jacfwd", _jac_fwd)):
@@ -643,7 +644,7 @@ def fd_fit(
     """
     from scipy.optimize import least_squares
 
-    o = with_model(obj, model)
+    o = with_model(obj, response_model(model))
     n = o.space.n_free
     x0 = np.zeros(n)
     step = SCIPY_STEP if diff_step is None else diff_step
@@ -747,7 +748,7 @@ def fd_fit(
     }
     if model != "nonlinear":
         out["nonlinear_misfit_at_x"] = float(
-            _misfit(with_model(obj, "nonlinear"), jnp.asarray(x))[0]
+            _misfit(with_model(obj, NonlinearModel()), jnp.asarray(x))[0]
         )
     print(
         f"    {st['calls']} residual calls ({stop['nfev']} steps, {stop['njev']} Jacobians) in "

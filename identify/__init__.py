@@ -4,8 +4,12 @@ The public API, by module (each one concept):
 
 - :mod:`identify.records`: read, validate, write, window and resample attitude records
   (``read_record``, ``write_record``, ``Record``);
-- :mod:`identify.loss`: the PSD/CSD-matching loss (``LossSettings``, ``precompute``,
-  ``residuals``, ``loss``);
+- :mod:`identify.losses`: the data losses, each with its record data, residuals, noise
+  scale and noise draws (``LineLoss``, the step harmonics' lines; ``WelchLoss``, the
+  PSD/CSD matching; ``LineSettings``, ``LossSettings``, ``precompute``, ``residuals``);
+  :mod:`identify.lines` and :mod:`identify.loss` hold the same under their own names;
+- :mod:`identify.models`: the response models (``NonlinearModel``, ``LinearModel``,
+  ``FrozenModel``; ``response_model`` of a name);
 - :mod:`identify.parameters`: the fitted parameters, declared per spacecraft
   (``ParameterSet``; GOES-8's 13 by default, ``NAMES``), and their scaling
   (``ParameterSpace``, ``parameter_space``);

@@ -44,6 +44,7 @@ import numpy as np
 
 from .._errors import FitFailed
 from .._signals import call_interruptibly
+from ..models import FrozenModel
 from ..objective import Objective, mass_matrix_ok
 from ..parameters import F_SCALE, ParameterValues
 from ._lm import blank_state, lm_step, started
@@ -291,7 +292,7 @@ class GlobalPlan:
         space = obj.space
         n = space.n_free
         free = list(space.free)
-        self.frozen = with_model(obj, "frozen", loss="lines")
+        self.frozen = with_model(obj, FrozenModel(), loss=obj.line_loss)
         self.model = HeldResiduals(self.frozen, jnp.zeros(n), jnp.ones(n, dtype=bool))
         # Draws at half the prior's unit whatever its width: a wide prior leaves the weak
         # directions free, and starts far out in them land in other basins.

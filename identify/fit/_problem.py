@@ -11,9 +11,9 @@ import numpy as np
 import flexjax as fj
 
 from .._errors import UserError
-from ..lines import LineSettings, precompute_lines, step_rate_of
-from ..loss import LossSettings, precompute, welch_runs
-from ..objective import Objective, record_noise_scale
+from ..losses import LineLoss, LineSettings, Loss, LossSettings, WelchLoss, step_rate_of
+from ..models import ResponseModel, response_model
+from ..objective import Objective
 from ..parameters import ParameterSpace, parameter_set_of, parameter_space
 from ..records import Record
 from ._options import FitOptions
@@ -91,32 +91,26 @@ def build_problem(
             f"of {settings.nperseg} samples ({settings.nperseg / fs:g} s)",
             source=record.name,
         )
-    att = record.attitude_urad
-    if opts.loss == "lines" and record.has_gaps and not welch_runs(record.valid, settings.nperseg):
-        # The line loss does not read the Welch spectra; gaps that leave no room for a
-        # segment do not refuse it (the spectra of the record with its gaps at zero fill
-        # the objective's field).
-        att = np.where(record.valid[:, None], att, 0.0)
-    spectra = precompute(att, fs, settings, sensor=record.sensor)
-    line_settings = LineSettings()
     lines = None
     if opts.loss == "lines" or opts.global_search.enabled:
-        lines = precompute_lines(
+        lines = LineLoss.of_record(
             record.attitude_urad,
             fs,
             step_rate_of(base_nominal),
-            line_settings,
+            LineSettings(),
             sensor=record.sensor,
         )
         # The model steps at the record's rate where it differs measurably from the
         # model's (a flight motor's need not be the nominal).
-        rate = float(lines.step_rate_hz)
+        rate = float(lines.lines.step_rate_hz)
         if abs(rate / step_rate_of(base_nominal) - 1.0) > STEP_RATE_TOLERANCE:
             base_nominal = with_step_rate(base_nominal, rate)
+    # FitOptions.loss names the loss; here it becomes the loss object.
+    loss: Loss
     if opts.loss == "lines":
-        s0 = 1.0  # the line residuals are in units of their noise already
+        loss = lines
     else:
-        s0 = record_noise_scale(record.attitude_urad, fs, settings, record.sensor)
+        loss = WelchLoss.of_record(record.attitude_urad, fs, settings, record.sensor)
     pset = parameter_set_of(base_nominal)
     prior_values = pset.read_values(base_nominal)
     space = parameter_space(base_nominal, opts.free, start=start_values, pset=pset)
@@ -125,20 +119,17 @@ def build_problem(
     n = space.n_free
     obj = Objective(
         space=space,
-        spectra=spectra,
+        loss=loss,
         theta0=jnp.array([math.radians(opts.theta_deg)] * base_nominal.n_joints),
         prior_width=jnp.asarray(prior_widths(space, prior_values, opts.prior_width)),
         u_prior=space.u_of(prior_values),
-        noise_scale=jnp.asarray(s0),
         settings=settings,
         duration_s=float(duration),
         fs_hz=float(fs),
-        model=opts.model,
+        model=response_model(opts.model),
         config=opts.solver,
         nonlinear_window_s=opts.nonlinear_window_s,
-        lines=lines,
-        line_settings=line_settings,
-        loss=opts.loss,
+        line_loss=lines,
     )
     return FitProblem(
         objective=obj,
@@ -160,18 +151,8 @@ def with_step_rate(sc: fj.Spacecraft, rate_hz: float) -> fj.Spacecraft:
     return dataclasses.replace(sc, appendages=apps)
 
 
-def with_model(obj: Objective, model: str, *, loss: str | None = None) -> Objective:
-    """The same objective evaluated with another model (one of
-    :data:`identify.objective.MODELS`) and, if given, another loss. The line residuals
-    are in units of their noise: the noise scale of a ``lines`` objective is 1."""
-    fields = {f.name: getattr(obj, f.name) for f in dataclasses.fields(obj)}
-    fields["model"] = model
-    if loss is not None and loss != obj.loss:
-        fields["loss"] = loss
-        if loss == "lines":
-            fields["noise_scale"] = jnp.asarray(1.0)
-        else:
-            raise ValueError(
-                "with_model: a Welch objective needs its noise scale from build_problem"
-            )
-    return Objective(**fields)
+def with_model(obj: Objective, model: ResponseModel, *, loss: Loss | None = None) -> Objective:
+    """The same objective evaluated with another response model (:mod:`identify.models`)
+    and, if given, another loss (:mod:`identify.losses`; e.g. ``obj.line_loss``, for the
+    global stage and the profile check). Each loss carries its own noise scale."""
+    return dataclasses.replace(obj, model=model, **({} if loss is None else {"loss": loss}))

@@ -27,11 +27,15 @@ apart.
 
 from __future__ import annotations
 
+import dataclasses
 import math
+from collections.abc import Mapping
+from typing import Any
 
 import jax.numpy as jnp
 import numpy as np
 
+from ..models import FrozenModel, ResponseModel
 from ._global import HeldResiduals, _run_lm, chunk_rows
 from ._problem import FitProblem, with_model
 
@@ -46,6 +50,55 @@ MAX_FACTOR = 10.0
 of rising: another minimum within reach) or down."""
 
 
+@dataclasses.dataclass(frozen=True)
+class ProfileRound:
+    """One round of the profile check of a parameter."""
+
+    offset_u: float
+    """The offset the parameter was held at, either side of the optimum [u units]."""
+    rise: tuple[float | None, float | None]
+    """The rise of the objective at ``-offset_u`` and ``+offset_u`` [-] (``None`` where
+    the refit gave no valid model)."""
+    rise_quadratic: float
+    """The rise of the quadratic approximation there [-]."""
+
+    def to_json(self) -> dict[str, Any]:
+        return {
+            "offset_u": self.offset_u,
+            "rise": list(self.rise),
+            "rise_quadratic": self.rise_quadratic,
+        }
+
+
+@dataclasses.dataclass(frozen=True)
+class ProfileCheck:
+    """The profile check of one parameter: the factor its standard error was scaled by
+    and its rounds, or why it could not be read (``error``, factor 1)."""
+
+    factor: float
+    rounds: tuple[ProfileRound, ...] = ()
+    error: str | None = None
+
+    def to_json(self) -> dict[str, Any]:
+        if self.error is not None:
+            return {"factor": self.factor, "error": self.error}
+        return {"factor": self.factor, "rounds": [r.to_json() for r in self.rounds]}
+
+
+@dataclasses.dataclass(frozen=True)
+class ProfileReport:
+    """The profile check of the parameters tested (``fit.json``'s ``profile_check``): one
+    :class:`ProfileCheck` per parameter, or why the check failed as a whole (``error``)."""
+
+    parameters: Mapping[str, ProfileCheck] = dataclasses.field(default_factory=dict)
+    error: str | None = None
+
+    def to_json(self) -> dict[str, Any]:
+        if self.error is not None:
+            return {"error": self.error}
+        return {nm: c.to_json() for nm, c in self.parameters.items()}
+
+
 def profile_factors(
     problem: FitProblem,
     u,
@@ -53,30 +106,31 @@ def profile_factors(
     posterior_var_u: dict[str, float],
     *,
     max_step: float = 1.0,
-    model: str = "frozen",
+    surrogate: ResponseModel | None = None,
     batch: int = 1,
-) -> dict[str, dict]:
+) -> ProfileReport:
     """Per parameter of ``se_u`` (its standard error in ``u`` units): the factor its
     standard error is scaled by, and for each round the rise of the objective at ``-z
     SE`` and ``+z SE`` against its quadratic approximation (module docstring).
 
     - `posterior_var_u`: the diagonal of ``H^-1`` for the same parameters.
-    - `model`: ``frozen`` (the surrogate, default) or ``own``: the fit's own model (the
-      linear path for a nonlinear fit), for checking the surrogate; seconds a refit.
+    - `surrogate`: the response model of the refits on the fit's own loss (e.g.
+      :class:`identify.models.LinearModel`, for checking the surrogate; seconds a refit);
+      ``None`` (default): the frozen model on the record's line loss.
     - `batch`: the global stage's fits (grid points times starts): the refits run in
       chunks of its chunk size ([`identify.fit._global.chunk_rows`][]), whose compiled
       step they reuse, one chunk for the refits of a round."""
     if not se_u:
-        return {}
+        return ProfileReport()
     obj = problem.objective
     space = problem.space
     n = space.n_free
     free = list(space.free)
-    if model == "frozen":
-        surrogate = with_model(obj, "frozen", loss="lines")
+    if surrogate is None:
+        refit = with_model(obj, FrozenModel(), loss=obj.line_loss)
     else:
-        surrogate = with_model(obj, "linear" if obj.model == "nonlinear" else obj.model)
-    base = HeldResiduals(surrogate, jnp.zeros(n), jnp.ones(n, dtype=bool))
+        refit = with_model(obj, surrogate)
+    base = HeldResiduals(refit, jnp.zeros(n), jnp.ones(n, dtype=bool))
     names = list(se_u)
     # Chunks of the global stage's shape, so that its compiled step serves here too;
     # without a global stage, one chunk for a round's refits.
@@ -90,12 +144,13 @@ def profile_factors(
     uc, cc = run(np.asarray(u, dtype=float)[None, :], np.ones((1, n), dtype=bool))
     uc, c0 = uc[0], float(cc[0])
     if not math.isfinite(c0):
-        return {nm: {"factor": 1.0, "error": "the surrogate model is invalid here"} for nm in se_u}
+        bad = ProfileCheck(factor=1.0, error="the surrogate model is invalid here")
+        return ProfileReport({nm: bad for nm in se_u})
     idx = [free.index(nm) for nm in names]
     se = np.array([se_u[nm] for nm in names])
     pv = np.array([posterior_var_u[nm] for nm in names])
     factor = np.ones(len(names))
-    rounds: list[list[dict]] = [[] for _ in names]
+    rounds: list[list[ProfileRound]] = [[] for _ in names]
     for _ in range(ROUNDS):
         d = PROFILE_Z * se * factor  # u units
         U0 = np.repeat(uc[None, :], 2 * len(names), axis=0)
@@ -110,12 +165,14 @@ def profile_factors(
             rise = cost[2 * k : 2 * k + 2]
             flat = float(np.min(rise))
             f = math.sqrt(dq / min(max(flat, dq / MAX_FACTOR**2), dq * MAX_FACTOR**2))
+            lo, hi = (float(x) if math.isfinite(x) else None for x in rise)
             rounds[k].append(
-                {
-                    "offset_u": float(d[k]),
-                    "rise": [float(x) if math.isfinite(x) else None for x in rise],
-                    "rise_quadratic": float(dq),
-                }
+                ProfileRound(offset_u=float(d[k]), rise=(lo, hi), rise_quadratic=float(dq))
             )
             factor[k] = f
-    return {nm: {"factor": float(factor[k]), "rounds": rounds[k]} for k, nm in enumerate(names)}
+    return ProfileReport(
+        {
+            nm: ProfileCheck(factor=float(factor[k]), rounds=tuple(rounds[k]))
+            for k, nm in enumerate(names)
+        }
+    )

@@ -16,6 +16,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ..models import NonlinearModel
 from ..objective import Objective, value_and_grad
 from ._lm import LMState, StepAhead, lm_init, lm_step
 from ._options import FitOptions, Stopping
@@ -62,7 +63,7 @@ class LMStepper:
         # The nonlinear model's stage starts near the optimum (after the global or the warm
         # stage), so its proposals are rarely rejected, and its simulation is the dear part
         # of a step: residual and Jacobian in one pass.
-        self.jacobian_with_proposal = obj.model == "nonlinear"
+        self.jacobian_with_proposal = isinstance(obj.model, NonlinearModel)
         self._ahead: StepAhead | None = None
 
     def compile_ahead(self, after: LMStepper | None = None) -> None:

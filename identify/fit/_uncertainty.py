@@ -8,12 +8,23 @@ from typing import Any
 
 import numpy as np
 
-from ..lines import line_noise_residuals
-from ..objective import noise_residuals, white_noise_rms
-from ..parameters import NAMES
+from ..parameters import NAMES, ParameterValues
 from ._lm import jacobian
 from ._problem import FitProblem
-from ._profile import profile_factors
+from ._profile import ProfileCheck, ProfileReport, ProfileRound, profile_factors
+
+__all__ = [
+    "Uncertainty",
+    "CovarianceReport",
+    "Combination",
+    "FitQuality",
+    "ProfileReport",
+    "ProfileCheck",
+    "ProfileRound",
+    "uncertainty",
+    "sandwich",
+    "tail_probability_text",
+]
 
 RELATIVE_SE_IDENTIFIABLE = 0.1
 """A parameter is reported identifiable when its standard error (after the profile check)
@@ -23,31 +34,107 @@ ADEQUATE_TAIL_PROBABILITY = 0.01
 """A fit is adequate when at least 1 % of the noise draws give a misfit as large as its own."""
 
 
-def tail_probability_text(quality: dict[str, Any]) -> str:
-    """The tail probability of a ``fit_quality``, ``"< 0.005"`` where no noise draw was
-    as large as the misfit (the draws resolve it no further), else ``"0.03"``."""
-    p = quality["tail_probability"]
-    bound = quality.get("tail_probability_is_bound")
-    return f"< {p:.2g}" if bound else f"{p:.2g}"
+def tail_probability_text(quality: FitQuality) -> str:
+    """The tail probability of a :class:`FitQuality`, ``"< 0.005"`` where no noise draw
+    was as large as the misfit (the draws resolve it no further), else ``"0.03"``."""
+    p = quality.tail_probability
+    return f"< {p:.2g}" if quality.tail_probability_is_bound else f"{p:.2g}"
 
 
-@dataclasses.dataclass
+@dataclasses.dataclass(frozen=True)
+class CovarianceReport:
+    """How the covariance was estimated (``fit.json``'s ``standard_errors_method``)."""
+
+    method: str | None
+    """``sandwich``, ``fisher (noise-free record)``, or ``None`` where none was computed."""
+    white_noise_rms_urad: tuple[float, ...] | None = None
+    """The noise level per axis of the noise draws [microrad] (the loss's,
+    :meth:`identify.losses.LineLoss.noise_draws`); ``None`` where none was computed."""
+    draws: int | None = None
+    """How many noise draws."""
+    inflation: float | None = None
+    """The factor the draws' covariance was scaled up by (the misfit over what noise gives,
+    at least 1); ``None`` for a noise-free record."""
+    equivalent_spread: ParameterValues | None = None
+    """The global stage's spread of equally good end points per parameter [its unit]."""
+
+    def to_json(self) -> dict[str, Any]:
+        if self.white_noise_rms_urad is None:
+            return {"method": self.method}
+        return {
+            "method": self.method,
+            "white_noise_rms_urad": list(self.white_noise_rms_urad),
+            "draws": self.draws,
+            "inflation": self.inflation,
+            "equivalent_spread": None
+            if self.equivalent_spread is None
+            else self.equivalent_spread.to_json(),
+        }
+
+
+@dataclasses.dataclass(frozen=True)
+class Combination:
+    """A singular direction of the scaled Jacobian: a parameter combination and how well
+    the record determines it."""
+
+    singular_value: float
+    """Singular value of ``J / sigma`` [1/u unit]."""
+    std_u: float | None
+    """Standard deviation along the direction, ``1 / singular_value`` [u units] (``None``
+    for a zero singular value)."""
+    determined: bool
+    """The record determines it to better than 0.1 u units."""
+    loadings: ParameterValues
+    """The largest components of the direction (at most four, above 0.05) by parameter."""
+
+    def to_json(self) -> dict[str, Any]:
+        return {
+            "singular_value": self.singular_value,
+            "std_u": self.std_u,
+            "determined": self.determined,
+            "loadings": self.loadings.to_json(),
+        }
+
+
+@dataclasses.dataclass(frozen=True)
+class FitQuality:
+    """The misfit against what noise alone gives at the fitted model."""
+
+    misfit: float
+    """The data misfit ``0.5 |r|^2`` [-]."""
+    expected_misfit_from_noise: float
+    """Its mean over the noise draws [-]."""
+    ratio: float
+    """``misfit / expected_misfit_from_noise`` [-]."""
+    tail_probability: float
+    """The share of draws at least as large, ``(k + 1) / (n + 1)``."""
+    tail_probability_is_bound: bool
+    """No draw was as large: the probability is at most ``1 / (n + 1)``, printed as ``<
+    1/(n + 1)`` (:func:`tail_probability_text`)."""
+    draws: int
+    """How many noise draws."""
+
+    def to_json(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+
+@dataclasses.dataclass(frozen=True)
 class Uncertainty:
     """What :func:`uncertainty` returns. Parameters are named as in
     :data:`identify.parameters.NAMES`; a held (not free) parameter has no standard error
     (``None``) and is listed in ``fixed``."""
 
-    standard_errors: dict[str, float | None]
+    standard_errors: ParameterValues
     """Standard error of each parameter [its unit] (Gauss-Newton sandwich)."""
-    standard_errors_fisher: dict[str, float | None]
+    standard_errors_fisher: ParameterValues
     """``sigma^2 (J^T J + prior)^-1`` with independent residuals, for comparison."""
-    relative_standard_errors: dict[str, float | None]
+    relative_standard_errors: ParameterValues
     """Standard error over the fitted value's magnitude [-]."""
-    identifiable: list[str]
+    identifiable: tuple[str, ...]
     """Free parameters whose relative standard error is below 10 %."""
-    not_identifiable: list[str]
+    not_identifiable: tuple[str, ...]
     """Free parameters that are not."""
-    fixed: list[str]
+    fixed: tuple[str, ...]
     """Parameters held at their start values."""
     residual_rms: float
     """RMS of the data residuals at the optimum [-]."""
@@ -55,26 +142,26 @@ class Uncertainty:
     """The record's noise scale of one residual, from its two halves [-]."""
     noise_level_used: float
     """The residual noise level of the Fisher estimate [-]."""
-    covariance: dict[str, Any]
+    covariance: CovarianceReport
     """How the covariance was estimated (method, white-noise level per axis, draws, inflation)."""
-    combinations: list[dict[str, Any]]
+    combinations: tuple[Combination, ...]
     """The singular directions of the scaled Jacobian: what the record determines."""
-    standard_errors_linearised: dict[str, float | None] = dataclasses.field(default_factory=dict)
+    standard_errors_linearised: ParameterValues = dataclasses.field(
+        default_factory=lambda: ParameterValues.of({})
+    )
     """The sandwich's standard errors before the profile check (:mod:`identify.fit._profile`)."""
-    profile: dict[str, Any] = dataclasses.field(default_factory=dict)
+    profile: ProfileReport = dataclasses.field(default_factory=ProfileReport)
     """The profile check per parameter tested: the factor its standard error was scaled by,
     and the rise of the objective at each offset against its quadratic approximation."""
-    prior_share: dict[str, float | None] = dataclasses.field(default_factory=dict)
+    prior_share: ParameterValues = dataclasses.field(
+        default_factory=lambda: ParameterValues.of({})
+    )
     """The part of each free parameter's variance that comes from the prior, ``(H^-1 P
     H^-1)_ii / Cov(u)_ii`` (``P`` the prior's precision) [-]: 0 for a parameter the record
     determines alone, 1 for one it does not inform."""
-    fit_quality: dict[str, Any] | None = None
-    """The misfit against what noise alone gives at the fitted model: ``misfit``,
-    ``expected_misfit_from_noise`` (mean over the noise draws), their ``ratio``,
-    ``tail_probability`` (the share of draws at least as large, ``(k + 1) / (n + 1)``),
-    ``tail_probability_is_bound`` (no draw was as large: the probability is at most
-    ``1 / (n + 1)``, printed as ``< 1/(n + 1)``, :func:`tail_probability_text`) and
-    ``draws``; ``None`` where there were no draws."""
+    fit_quality: FitQuality | None = None
+    """The misfit against what noise alone gives at the fitted model; ``None`` where there
+    were no draws."""
     error: str | None = None
     """Why some of the above could not be computed (``None`` when all was)."""
 
@@ -84,23 +171,23 @@ class Uncertainty:
         99 % of the draws (``None`` when that could not be computed)."""
         if not self.fit_quality:
             return None
-        return bool(self.fit_quality["tail_probability"] >= ADEQUATE_TAIL_PROBABILITY)
+        return bool(self.fit_quality.tail_probability >= ADEQUATE_TAIL_PROBABILITY)
 
     @classmethod
     def unavailable(cls, free, reason: str, names: tuple[str, ...] = NAMES) -> Uncertainty:
-        none = {n: None for n in names}
+        none = ParameterValues.filled(names)
         return cls(
-            standard_errors=dict(none),
-            standard_errors_fisher=dict(none),
-            relative_standard_errors=dict(none),
-            identifiable=[],
-            not_identifiable=list(free),
-            fixed=[n for n in names if n not in free],
+            standard_errors=none,
+            standard_errors_fisher=none,
+            relative_standard_errors=none,
+            identifiable=(),
+            not_identifiable=tuple(free),
+            fixed=tuple(n for n in names if n not in free),
             residual_rms=math.nan,
             noise_scale_prefit=math.nan,
             noise_level_used=math.nan,
-            covariance={"method": None},
-            combinations=[],
+            covariance=CovarianceReport(method=None),
+            combinations=(),
             error=reason,
         )
 
@@ -144,7 +231,7 @@ def uncertainty(
     Hann window, the overlapping segments and the shared signals, and differ in level by
     orders of magnitude between peaks and the gaps between them. It is estimated by
     ``n_draws`` draws: the fitted model's output plus white noise of the record's level
-    (:func:`identify.objective.white_noise_rms`: the record's spectrum above the structural
+    (:func:`identify.losses.white_noise_rms`: the record's spectrum above the structural
     modes minus the model's), compared with the model through the same loss. If the residual
     at the optimum is larger than those draws say noise makes it (a model error), ``Cov(r)``
     is scaled up by the ratio. Over noise seeds the spread of the fitted values matches these
@@ -204,31 +291,24 @@ def _uncertainty(
     sigma2 = max(sigma2_fit, s0**2, 1e-30)
     cov_fisher = np.linalg.inv(Jd.T @ Jd / sigma2 + np.diag(1.0 / w2))
 
-    rec = problem.record
-    if obj.loss == "lines":
-        # The record's own noise beside each harmonic (not the model's high band).
-        noise = np.sqrt(np.mean(np.asarray(obj.lines.noise_psd), axis=0) * obj.fs_hz / 2.0)
-        draws = line_noise_residuals(output, obj.lines, n_draws)
-    else:
-        model = np.asarray(output)
-        noise = white_noise_rms(rec.attitude_urad, obj.fs_hz, model)
-        draws = noise_residuals(
-            model, noise, obj.fs_hz, obj.settings, rec.sensor, n_draws, runs=obj.spectra.runs
-        )
+    # The loss's own noise: the line loss's beside each harmonic, the Welch loss's white
+    # noise above the structural modes.
+    nd = obj.loss.noise_draws(output, problem.record.attitude_urad, n_draws)
+    noise, draws = nd.white_noise_rms_urad, nd.residuals
     rss_noise = float(np.mean(np.sum(draws**2, axis=1)))
     quality = None
     if rss_noise > 1e-30:
         rss = np.sum(draws**2, axis=1)
         k = int(np.sum(rss >= float(r @ r)))
-        quality = {
-            "misfit": 0.5 * float(r @ r),
-            "expected_misfit_from_noise": 0.5 * rss_noise,
-            "ratio": float(r @ r) / rss_noise,
-            "tail_probability": float((k + 1) / (n_draws + 1)),
+        quality = FitQuality(
+            misfit=0.5 * float(r @ r),
+            expected_misfit_from_noise=0.5 * rss_noise,
+            ratio=float(r @ r) / rss_noise,
+            tail_probability=float((k + 1) / (n_draws + 1)),
             # No draw as large: the draws resolve the probability no further than this.
-            "tail_probability_is_bound": k == 0,
-            "draws": n_draws,
-        }
+            tail_probability_is_bound=k == 0,
+            draws=n_draws,
+        )
         inflation = max(1.0, float(r @ r) / rss_noise)
         g = (draws - draws.mean(axis=0)) @ Jd / s0**2  # gradient noise, (n_draws, n)
         cov_g = inflation * (g.T @ g) / (n_draws - 1)
@@ -241,9 +321,9 @@ def _uncertainty(
     dxdu = np.abs(space.dx_du(x_free))
     se_u = np.sqrt(np.diag(cov_u))
     se_lin = se_u * dxdu
-    profile_report: dict[str, Any] = {}
+    profile_report = ProfileReport()
     factor = np.ones(n)
-    if profile and obj.loss == "lines":
+    if profile and obj.loss.profiled:
         cand = {
             nm: float(e_u)
             for nm, e_u, e, x in zip(space.free, se_u, se_lin, x_free)
@@ -253,10 +333,11 @@ def _uncertainty(
         try:
             profile_report = profile_factors(problem, u, cand, pv, batch=profile_batch)
         except (np.linalg.LinAlgError, FloatingPointError, ValueError) as e:
-            profile_report = {"error": f"{type(e).__name__}: {e}"}
+            profile_report = ProfileReport(error=f"{type(e).__name__}: {e}")
         for i, nm in enumerate(space.free):
-            if isinstance(profile_report.get(nm), dict):
-                factor[i] = profile_report[nm]["factor"]
+            check = profile_report.parameters.get(nm)
+            if check is not None:
+                factor[i] = check.factor
     se = se_lin * factor
     # Another end point of the global stage that explains the record as well (within two
     # units of chi-square) is within two standard errors.
@@ -276,36 +357,38 @@ def _uncertainty(
         v = Vt[k]
         order = np.argsort(-np.abs(v))
         combos.append(
-            {
-                "singular_value": float(sv[k]),
-                "std_u": float(1.0 / sv[k]) if sv[k] > 0 else None,
-                "determined": bool(sv[k] > 0 and 1.0 / sv[k] < 0.1),
-                "loadings": {space.free[i]: float(v[i]) for i in order[:4] if abs(v[i]) > 0.05},
-            }
+            Combination(
+                singular_value=float(sv[k]),
+                std_u=float(1.0 / sv[k]) if sv[k] > 0 else None,
+                determined=bool(sv[k] > 0 and 1.0 / sv[k] < 0.1),
+                loadings=ParameterValues.of(
+                    {space.free[i]: float(v[i]) for i in order[:4] if abs(v[i]) > 0.05}
+                ),
+            )
         )
     share = np.diag(cov_prior) / np.maximum(np.diag(cov_u), 1e-300)
     prior_share = {nm: float(v) for nm, v in zip(space.free, share)}
-    identifiable = [nm for nm in space.free if rel[nm] < RELATIVE_SE_IDENTIFIABLE]
+    identifiable = tuple(nm for nm in space.free if rel[nm] < RELATIVE_SE_IDENTIFIABLE)
     return Uncertainty(
-        standard_errors=se_all,
-        standard_errors_fisher=se_fisher,
-        relative_standard_errors=rel,
+        standard_errors=ParameterValues.of(se_all),
+        standard_errors_fisher=ParameterValues.of(se_fisher),
+        relative_standard_errors=ParameterValues.of(rel),
         identifiable=identifiable,
-        not_identifiable=[nm for nm in space.free if nm not in identifiable],
-        fixed=[nm for nm in space.names if nm not in space.free],
+        not_identifiable=tuple(nm for nm in space.free if nm not in identifiable),
+        fixed=tuple(nm for nm in space.names if nm not in space.free),
         residual_rms=math.sqrt(sigma2_fit),
         noise_scale_prefit=s0,
         noise_level_used=math.sqrt(sigma2),
-        covariance={
-            "method": method,
-            "white_noise_rms_urad": [float(x) for x in noise],
-            "draws": n_draws,
-            "inflation": inflation,
-            "equivalent_spread": dict(spread) or None,
-        },
-        combinations=combos,
-        prior_share=prior_share,
-        standard_errors_linearised=se_linear,
+        covariance=CovarianceReport(
+            method=method,
+            white_noise_rms_urad=tuple(float(x) for x in noise),
+            draws=n_draws,
+            inflation=inflation,
+            equivalent_spread=ParameterValues.of(spread) if spread else None,
+        ),
+        combinations=tuple(combos),
+        prior_share=ParameterValues.of(prior_share),
+        standard_errors_linearised=ParameterValues.of(se_linear),
         profile=profile_report,
         fit_quality=quality,
     )

@@ -8,6 +8,7 @@ from helpers import goes8
 
 from identify import UserError
 from identify.fit import FitOptions
+from identify.models import LinearModel, NonlinearModel
 from identify.objective import Objective
 from identify.synthesis import simulate_record
 
@@ -22,11 +23,11 @@ def test_fit_uses_the_extension_only_beyond_its_window():
         FitOptions(theta_deg=0.0, nonlinear_window_s=5.0)
     assert FitOptions(theta_deg=0.0).nonlinear_window_s == 20.0
     fields = {f.name: None for f in dataclasses.fields(Objective)}
-    fields.update(model="nonlinear", duration_s=600.0, fs_hz=100.0, nonlinear_window_s=90.0)
+    fields.update(model=NonlinearModel(), duration_s=600.0, fs_hz=100.0, nonlinear_window_s=90.0)
     assert Objective(**fields).extended
     assert not Objective(**{**fields, "duration_s": 80.0}).extended
     assert not Objective(**{**fields, "nonlinear_window_s": None}).extended
-    assert not Objective(**{**fields, "model": "linear"}).extended
+    assert not Objective(**{**fields, "model": LinearModel()}).extended
 
 
 def test_simulate_record_refuses_the_extension_from_rest():

@@ -23,7 +23,7 @@ from identify.lines import (
     precompute_lines,
 )
 from identify.loss import LossSettings, attitude_psd, precompute, welch_runs
-from identify.objective import record_noise_scale
+from identify.losses import record_noise_scale
 from identify.records import Record, read_record, require_step_resolution, resample, write_record
 
 F0 = 1.0 / 1.69
@@ -390,7 +390,7 @@ def test_a_welch_fit_uses_the_segments_between_the_gaps():
     out = {}
     for key, r in (("full", rec), ("gaps", gapped)):
         prob = build_problem(r, sc, opts, start_values=start, settings=s)
-        assert prob.objective.spectra.runs == (None if key == "full" else ((0, 1000), (1300, 3000)))
+        assert prob.objective.loss.spectra.runs == (None if key == "full" else ((0, 1000), (1300, 3000)))
         res = run_fit(prob, opts, progress=silent).to_json()
         p, e = res["parameters"], res["standard_errors"]
         out[key] = (

@@ -276,10 +276,13 @@ def test_overridden_fit_options_are_announced(capsys):
 
 
 def test_a_tail_probability_below_the_draws_resolution_prints_as_a_bound():
-    from identify.fit._uncertainty import tail_probability_text
+    from identify.fit._uncertainty import FitQuality, tail_probability_text
 
-    q = {"tail_probability": 1 / 201, "tail_probability_is_bound": True}
+    def quality(p, bound):
+        return FitQuality(1.0, 1.0, 1.0, p, bound, 200)
+
+    q = quality(1 / 201, True)
     assert tail_probability_text(q) == "< 0.005"
-    q = {"tail_probability": 7 / 201, "tail_probability_is_bound": False}
+    q = quality(7 / 201, False)
     assert tail_probability_text(q) == "0.035"
     assert math.isclose(float(tail_probability_text(q)), 7 / 201, rel_tol=0.02)

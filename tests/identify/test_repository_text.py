@@ -40,7 +40,7 @@ TIMING = re.compile(
 ALLOWED = {
     (None, "1.69 s"),  # the step period (Tadikonda 1997), anywhere
     ("identify/commands/psd.py", "20.48 s"),  # the Welch segment: 2048 samples at 100 Hz
-    ("identify/loss.py", "20.48 s"),
+    ("identify/losses/_welch.py", "20.48 s"),
     ("identify/fit/_problem.py", "20.48 s"),
     ("flexjax/_steady.py", "160 s"),  # the OP1 system mode's time constant
     ("flexjax/_sensitivity.py", "10 ms"),  # how fast the gyroscopic terms change

@@ -82,12 +82,12 @@ def test_profile_check_agrees_with_the_quadratic_where_the_record_determines_a_p
     prof = res.uncertainty.profile
     for name in ("h_T1.y", "h_IP1.y", "h_IP1.x", "alpha_IP1.z"):
         assert res.uncertainty.prior_share[name] < 0.2, name
-        first = prof[name]["rounds"][0]
-        for rise in first["rise"]:
-            assert 0.6 < rise / first["rise_quadratic"] < 1.6, (name, first)
-        assert 0.8 < prof[name]["factor"] < 1.25, (name, prof[name])
+        first = prof.parameters[name].rounds[0]
+        for rise in first.rise:
+            assert 0.6 < rise / first.rise_quadratic < 1.6, (name, first)
+        assert 0.8 < prof.parameters[name].factor < 1.25, (name, prof.parameters[name])
     truth = read_values(nom)
-    for name in prof:
+    for name in prof.parameters:
         se = res.uncertainty.standard_errors[name]
         assert math.isfinite(se) and abs(res.parameters[name] - truth[name]) < 3 * se, name
 
