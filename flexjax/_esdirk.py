@@ -169,6 +169,65 @@ def _stage_table(dtype):
     )
 
 
+# The stage equation, written once for the solver's attempts (state, and state with its
+# tangent) and for the replay of the accepted steps in reverse mode (`flexjax/_replay.py`).
+# Stage i of the ESDIRK step solves
+#
+#     k_i = h f(t_i, Y_i),   Y_i = y_0 + sum_{j<i} a_ij k_j + gamma k_i,
+#
+# for k_i, by chord iterations k_i <- k_i - W (k_i - h f(t_i, Y_i)) with the kept inverse
+# iteration matrix W = (I - h gamma J)^{-1}, from the stage predictor sum_{j<i} p_ij k_j.
+# Its tangent (the linearised stage equation, with the field's tangent `f_x dY + f_p dp`
+# in place of `f`) is solved by the same iterations with the same W: the residual has the
+# same form.
+
+
+def _stage_time(t0, t1, c_i, clip: bool):
+    """The time of stage ``i``: ``t0 + c_i h``, exactly ``t1`` for the last stage (``c =
+    1``), and at most ``t1`` when ``clip`` (``Kvaerno5Chord.clip_stage_times``)."""
+    ti = jnp.where(c_i == 1.0, t1, t0 + c_i * (t1 - t0))
+    return jnp.minimum(ti, t1) if clip else ti
+
+
+def _matvec(weights, ks):
+    return weights @ ks
+
+
+def _stage_start(y0, ks, a_row, p_row, combine=_matvec):
+    """``(y_partial, k)``: the known part of the stage point, ``y_0 + sum_{j<i} a_ij k_j``,
+    and the stage predictor ``sum_{j<i} p_ij k_j``, from the earlier stages ``ks`` (7, n)
+    (rows not yet computed are zero). ``combine`` forms the sums: ``@`` for the state,
+    [`_combine`][] for tangents."""
+    return y0 + combine(a_row, ks), combine(p_row, ks)
+
+
+def _stage_point(y_partial, k):
+    """The stage point ``Y_i = y_partial + gamma k_i``."""
+    return y_partial + _G * k
+
+
+def _chord_correction(W, h, k, fk):
+    """The correction ``W (k - h f)`` of one chord iteration of the stage equation, ``fk``
+    the field (or the field's tangent, for the tangent's stage) at the stage point of
+    ``k``; the iteration is ``k - W (k - h f)``."""
+    return W @ (k - h * fk)
+
+
+def _chord_iteration(f, W, h, ti, y_partial, k):
+    """One chord iteration of the stage equation from ``k`` with the field ``f(t, y)``:
+    ``(k_new, correction, f(ti, Y(k)))``."""
+    fk = f(ti, _stage_point(y_partial, k))
+    delta = _chord_correction(W, h, k, fk)
+    return k - delta, delta, fk
+
+
+def _step_from_stages(y0, ks, combine=_matvec):
+    """``(y1, y_error)``: the step's result and its error estimate from the stages."""
+    b_sol = jnp.asarray(_B_SOL, dtype=ks.dtype)
+    b_err = jnp.asarray(_B_ERR, dtype=ks.dtype)
+    return y0 + combine(b_sol, ks), combine(b_err, ks)
+
+
 class Kvaerno5Chord(diffrax.AbstractImplicitSolver, diffrax.AbstractAdaptiveSolver):
     """Kvaerno's 5(4) ESDIRK with chord iterations on a kept Jacobian (see module doc).
 
@@ -294,27 +353,24 @@ class Kvaerno5Chord(diffrax.AbstractImplicitSolver, diffrax.AbstractAdaptiveSolv
         kx0 = jnp.zeros((7,) + x0.shape, x0.dtype).at[0].set(h * f0x)
         ks0 = jnp.zeros((7,) + s0.shape, s0.dtype).at[0].set(h * f0s)
 
+        def field(t, x):
+            return terms.vf(t, (x, None), args)[0]
+
         def stage(carry, inp):
             kxs, kss, rate, biggest, _ = carry
             i, a_row, p_row, c_i = inp
-            x_partial = x0 + a_row @ kxs
-            s_partial = s0 + _combine(a_row, kss)
-            kx = p_row @ kxs
-            ks = _combine(p_row, kss)
-            ti = jnp.where(c_i == 1.0, t1, t0 + c_i * h)
-            if self.clip_stage_times:
-                ti = jnp.minimum(ti, t1)
-            fk = terms.vf(ti, (x_partial + _G * kx, None), args)[0]
-            delta = W @ (kx - h * fk)
-            kx = kx - delta
+            x_partial, kx = _stage_start(x0, kxs, a_row, p_row)
+            s_partial, ks = _stage_start(s0, kss, a_row, p_row, _combine)
+            ti = _stage_time(t0, t1, c_i, self.clip_stage_times)
+            kx, delta, _ = _chord_iteration(field, W, h, ti, x_partial, kx)
             size1 = wnorm(delta)
-            x_iterate = x_partial + _G * kx
+            x_iterate = _stage_point(x_partial, kx)
             ks_at = ks
-            f1, tf = terms.vf(ti, (x_iterate, s_partial + _G * ks), args)
-            ks = ks - W @ (ks - h * tf)
+            f1, tf = terms.vf(ti, (x_iterate, _stage_point(s_partial, ks)), args)
+            ks = ks - _chord_correction(W, h, ks, tf)
 
             def second(kx):
-                delta2 = W @ (kx - h * f1)
+                delta2 = _chord_correction(W, h, kx, f1)
                 size2 = wnorm(delta2)
                 return kx - delta2, size2, size2 / size1
 
@@ -333,7 +389,7 @@ class Kvaerno5Chord(diffrax.AbstractImplicitSolver, diffrax.AbstractAdaptiveSolv
                 _, dtf, _ = terms.vf(ti, (x_iterate, _G * (ks - ks_at), None), args)
                 tf = tf + dtf
                 ks_at = ks
-                ks = ks - W @ (ks - h * tf)
+                ks = ks - _chord_correction(W, h, ks, tf)
             carry = (
                 kxs.at[i].set(kx),
                 kss.at[i].set(ks),
@@ -352,11 +408,10 @@ class Kvaerno5Chord(diffrax.AbstractImplicitSolver, diffrax.AbstractAdaptiveSolv
         (kxs, kss, rate, biggest, f_last), _ = jax.lax.scan(stage, init, xs)
         left = biggest * rate / (1 - rate)
         ok = (rate < 1) & (left < kappa)
-        b_sol = jnp.asarray(_B_SOL, dtype=x0.dtype)
-        b_err = jnp.asarray(_B_ERR, dtype=x0.dtype)
-        y1 = (x0 + b_sol @ kxs, s0 + _combine(b_sol, kss))
-        y_error = (b_err @ kxs, _combine(b_err, kss))
-        ok = ok & jnp.all(jnp.isfinite(y1[0]))
+        x1, x_error = _step_from_stages(x0, kxs)
+        s1, s_error = _step_from_stages(s0, kss, _combine)
+        y1, y_error = (x1, s1), (x_error, s_error)
+        ok = ok & jnp.all(jnp.isfinite(x1))
         return y1, y_error, (kxs[0], kss[0]), (kxs[6], kss[6]), f_last, ok, rate
 
     def _attempt_state(self, terms, t0, t1, y0, args, f0, W, iterations, kappa):
@@ -374,21 +429,20 @@ class Kvaerno5Chord(diffrax.AbstractImplicitSolver, diffrax.AbstractAdaptiveSolv
         def wnorm(x):
             return norm(x / scale)
 
+        def field(t, y):
+            return terms.vf(t, y, args)
+
         def iterate(ti, yi_partial, k):
-            fk = terms.vf(ti, yi_partial + _G * k, args)
-            delta = W @ (k - h * fk)
-            return k - delta, wnorm(delta), fk
+            k, delta, fk = _chord_iteration(field, W, h, ti, yi_partial, k)
+            return k, wnorm(delta), fk
 
         ks0 = jnp.zeros((7,) + y0.shape, y0.dtype).at[0].set(h * f0)
 
         def stage(carry, inp):
             ks, rate, biggest, _ = carry
             i, a_row, p_row, c_i = inp
-            yi_partial = y0 + a_row @ ks
-            k = p_row @ ks
-            ti = jnp.where(c_i == 1.0, t1, t0 + c_i * h)
-            if self.clip_stage_times:
-                ti = jnp.minimum(ti, t1)
+            yi_partial, k = _stage_start(y0, ks, a_row, p_row)
+            ti = _stage_time(t0, t1, c_i, self.clip_stage_times)
             k, size1, fk = iterate(ti, yi_partial, k)
 
             def second(k, fk):
@@ -412,8 +466,7 @@ class Kvaerno5Chord(diffrax.AbstractImplicitSolver, diffrax.AbstractAdaptiveSolv
         # two iterations (the same matrix and step for every stage).
         left = biggest * rate / (1 - rate)
         ok = (rate < 1) & (left < kappa)
-        y1 = y0 + jnp.asarray(_B_SOL, dtype=y0.dtype) @ ks
-        y_error = jnp.asarray(_B_ERR, dtype=y0.dtype) @ ks
+        y1, y_error = _step_from_stages(y0, ks)
         ok = ok & jnp.all(jnp.isfinite(y1))
         return y1, y_error, ks[0], ks[6], f_last, ok, rate
 

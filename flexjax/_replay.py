@@ -60,7 +60,18 @@ import jax.numpy as jnp
 import jax.tree_util as jtu
 import optimistix as optx
 
-from ._esdirk import _B_SOL, _G, _inverse, _iteration_inverse, _stage_table
+from ._esdirk import (
+    _B_SOL,
+    _G,
+    _chord_iteration,
+    _inverse,
+    _iteration_inverse,
+    _stage_point,
+    _stage_start,
+    _stage_table,
+    _stage_time,
+    _step_from_stages,
+)
 from ._sensitivity import _diffeqsolve
 
 
@@ -206,16 +217,20 @@ def _solve_bwd(
         # One chord iteration per stage from the stage predictor, with no convergence
         # test: the forward pass accepted this step, and its contraction rate (~1e-5 on
         # the stepping problem) leaves the stages within that rate times the predictor's
-        # error of the converged ones.
+        # error of the converged ones. The stage times, predictors and chord iteration
+        # are the solver's own (`flexjax/_esdirk.py`); only ``W`` differs, from the
+        # Jacobian at the segment's start.
         h = t1 - t0
         ks = jnp.zeros((7,) + y.shape, y.dtype).at[0].set(h * f(t0, y, flat))
 
+        def field(t, yy):
+            return f(t, yy, flat)
+
         def stage(ks, row):
             i, a_row, p_row, c_i = row
-            ti = jnp.minimum(jnp.where(c_i == 1.0, t1, t0 + c_i * h), t1)
-            y_partial = y + a_row @ ks
-            k = p_row @ ks
-            k = k - W @ (k - h * f(ti, y_partial + _G * k, flat))
+            ti = _stage_time(t0, t1, c_i, True)
+            y_partial, k = _stage_start(y, ks, a_row, p_row)
+            k, _, _ = _chord_iteration(field, W, h, ti, y_partial, k)
             return ks.at[i].set(k), None
 
         ks, _ = jax.lax.scan(stage, ks, (stage_index, a_rows, p_rows, c_rows))
@@ -236,7 +251,7 @@ def _solve_bwd(
             t0, t1, valid = times(n0 + k)
             W = _iteration_inverse(jac, t1 - t0, W)
             ks = stages(t0, t1, y, W)
-            y1 = jnp.where(valid, y + b_sol @ ks, y)
+            y1 = jnp.where(valid, _step_from_stages(y, ks)[0], y)
             return (y1, W, t1), (y, ks, W, t0, t1, t_prev_end, valid)
 
         _, rec = jax.lax.scan(one, (y_start, W_first, t_before), jnp.arange(every))
@@ -274,8 +289,8 @@ def _solve_bwd(
         def stage(c, row):
             kappa, ybar, pbar = c
             i, a_row, c_i = row
-            ti = jnp.minimum(jnp.where(c_i == 1.0, t1, t0 + c_i * h), t1)
-            Yi = y + a_row @ ks + _G * ks[i]
+            ti = _stage_time(t0, t1, c_i, True)
+            Yi = _stage_point(y + a_row @ ks, ks[i])
             _, vjp = jax.vjp(lambda yy, p: h * f(ti, yy, p), Yi, flat)
             k_i = kappa[i]
             nu = k_i @ W

@@ -92,3 +92,49 @@ def test_stage_sensitivities_only_for_kvaerno5chord():
             config=fj.SolverConfig(solver="tsit5"),
             adjoint=fj.StageSensitivities(),
         )
+
+
+TABLE5 = (
+    "alpha_IP1.x",
+    "alpha_IP1.y",
+    "alpha_IP1.z",
+    "alpha_T1.x",
+    "alpha_T1.y",
+    "alpha_T1.z",
+    "h_IP1.x",
+    "h_IP1.y",
+    "h_IP1.z",
+    "h_T1.x",
+    "h_T1.y",
+    "h_T1.z",
+    "f_T1_hz",
+)
+"""The 13 parameters of Table 5 (``identify.parameters.NAMES``), as the fit frees them."""
+
+
+def test_thirteen_column_jacobian_matches_diffrax_kvaerno5():
+    """All 13 tangents together (one batch through each stage, with the state's kept
+    iteration matrix) against an independent implicit solver: diffrax's ``Kvaerno5``, its
+    own Newton iterations differentiated in forward mode."""
+    spacecraft = array_parameters(goes8(theta_deg=0.0), TABLE5)
+    u0 = jnp.zeros(len(TABLE5))
+
+    def attitude(u, config=None, adjoint=None):
+        return fj.simulate(
+            spacecraft(u),
+            0.0,
+            duration_s=4.0,
+            fs_hz=100.0,
+            config=config,
+            adjoint=adjoint,
+            throw=False,
+        ).attitude_urad
+
+    stage = np.asarray(jax.jit(jax.jacfwd(attitude))(u0)).reshape(-1, len(TABLE5))
+    k5 = fj.SolverConfig(solver="kvaerno5")
+    reference = jax.jit(jax.jacfwd(lambda u: attitude(u, k5, diffrax.ForwardMode())))(u0)
+    reference = np.asarray(reference).reshape(-1, len(TABLE5))
+    err = np.abs(stage - reference).max() / np.abs(reference).max()
+    print("13-column Jacobian against diffrax Kvaerno5 (of its largest entry):", err)
+    assert np.all(np.isfinite(stage))
+    assert err < 1e-6, err
