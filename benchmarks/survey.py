@@ -21,6 +21,13 @@ Parts (each optional, all by default):
   ``identify survey identify/data/records/goes8_theta*_table5.csv`` with every default,
   each identifiable parameter against Tadikonda's Table 5 value at its angle (within 3
   standard errors). ``--table5-dir DIR`` only checks a survey made before.
+- ``speed`` (not in the default parts): the four Table 5 records fitted one after another
+  by ``identify fit`` and surveyed by ``identify survey --workers 2`` (``--workers``), each
+  as a whole process, in the same run and with the same compilation cache (``--cache``,
+  warmed by a survey first unless ``--no-warm-up``; ``--rounds`` repeats). Reported: both
+  wall times, their ratio, the CPU time of each (the survey's workers included), the load
+  average around each, and whether every record's ``fit.json`` (parameters, standard
+  errors, iterations, final loss) is the same from both. Issue 34 asks for at most 0.6.
 - ``joint``: the survey of the full-turn set and its joint fit (every alpha and h component
   a first-order Fourier series in the angle, f_T1 shared), against the truth in
   ``identify/data/records/survey/truth.json``: each identifiable coefficient's Fourier coefficients
@@ -29,8 +36,9 @@ Parts (each optional, all by default):
 
 Usage::
 
-    python benchmarks/survey.py [--parts throughput,kill,resume,joint,table5] [--model linear]
-        [--json OUT.json] [--joint-dir DIR | --table5-dir DIR]
+    python benchmarks/survey.py [--parts throughput,kill,resume,joint,table5,speed]
+        [--model linear] [--json OUT.json] [--joint-dir DIR | --table5-dir DIR]
+        [--workers 2] [--rounds 1] [--cache DIR] [--no-warm-up]
 
 The records are made by ``identify/data/records/make_survey_set.sh`` (the independent NumPy/SciPy
 model). The model is ``--model`` (default linear: the exact linear fast path, so that the
@@ -43,6 +51,7 @@ import argparse
 import json
 import math
 import os
+import resource
 import signal
 import statistics
 import subprocess
@@ -57,6 +66,7 @@ SET = ROOT / "identify" / "data" / "records" / "survey"
 EXE = Path(sys.executable).with_name("identify")
 FOURIER = ("alpha_IP1", "alpha_T1", "h_IP1", "h_T1")
 WEAK = ("h_IP1.z", "alpha_IP1.z", "h_T1.x")
+ARGS: argparse.Namespace
 
 
 def full_turn() -> list[Path]:
@@ -349,8 +359,94 @@ def joint_check(d: Path) -> dict:
     return res
 
 
+TABLE5 = ROOT / "identify" / "data" / "records"
+
+
+def table5_records() -> list[Path]:
+    return sorted(TABLE5.glob("goes8_theta*_table5.csv"))
+
+
+def load() -> list[float]:
+    return [round(x, 2) for x in os.getloadavg()]
+
+
+def timed_children(cmd, env) -> dict:
+    """`cmd` run to its end: wall time [s], CPU time of it and its children [s] (the
+    survey's workers included), the load average before and after."""
+    before, r0 = load(), resource.getrusage(resource.RUSAGE_CHILDREN)
+    p, wall = run(cmd, env)
+    r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    if p.returncode != 0:
+        raise SystemExit(f"{' '.join(map(str, cmd[:2]))} failed:\n{p.stderr[-3000:]}")
+    cpu = (r1.ru_utime - r0.ru_utime) + (r1.ru_stime - r0.ru_stime)
+    return {"wall_s": wall, "cpu_s": cpu, "load_before": before, "load_after": load()}
+
+
+def fit_values(path: Path) -> dict:
+    """A fit.json's parameters, standard errors, iterations and final loss."""
+    d = json.loads(path.read_text())
+    keys = ("parameters", "standard_errors", "iterations", "final_loss", "adequate")
+    return {k: d.get(k) for k in keys}
+
+
+def speed(_records, _model) -> dict:
+    """The four Table 5 records fitted one after another by ``identify fit`` and surveyed
+    on ``--workers`` local workers, each as a whole process, in the same run and with the
+    same compilation cache (``--cache``; warmed first by a survey of the records unless
+    ``--no-warm-up``). Reported: both wall times and their ratio, the CPU time of each
+    (the workers included), the load average around each, and whether every record's
+    fit.json parameters, standard errors, iterations and final loss are the same in both."""
+    recs = table5_records()
+    cache = ARGS.cache or Path(tempfile.mkdtemp(prefix="flexjax-cache-"))
+    env = {**os.environ, "FLEXJAX_CACHE_DIR": str(cache)}
+    base = Path(tempfile.mkdtemp(prefix="survey-speed-"))
+    workers = str(ARGS.workers)
+
+    def survey(d):
+        cmd = [str(EXE), "survey", *map(str, recs), "--out", str(d), "--workers", workers,
+               "--no-plots", "--quiet"]  # fmt: skip
+        return timed_children(cmd, env)
+
+    res: dict = {"cache": str(cache), "workers": ARGS.workers, "records": [p.name for p in recs]}
+    if ARGS.warm_up:
+        res["warm_up"] = survey(base / "warm_up")
+        print(f"speed: warm-up survey {res['warm_up']}", flush=True)
+    rounds = []
+    for k in range(ARGS.rounds):
+        # The survey first: a program that the cache lacks is compiled in its time.
+        sv = survey(base / f"survey{k}")
+        print(f"speed: round {k}: survey: {sv}", flush=True)
+        seq = []
+        for p in recs:
+            cmd = [str(EXE), "fit", "--record", str(p), "--out", str(base / f"fit{k}_{p.stem}"),
+                   "--no-plots", "--quiet"]  # fmt: skip
+            seq.append(timed_children(cmd, env))
+            print(f"speed: round {k}: identify fit {p.name}: {seq[-1]}", flush=True)
+        same = {}
+        for p in recs:
+            a = fit_values(base / f"fit{k}_{p.stem}" / "fit.json")
+            b = fit_values(base / f"survey{k}" / "records" / p.stem / "fit.json")
+            same[p.stem] = a == b
+        rows = rows_of(base / f"survey{k}")
+        seq_wall = sum(s["wall_s"] for s in seq)
+        rounds.append({
+            "sequential": {"wall_s": seq_wall, "cpu_s": sum(s["cpu_s"] for s in seq), "fits": seq},
+            "survey": {**sv, "per_worker": per_worker(rows)},
+            "ratio_wall": sv["wall_s"] / seq_wall,
+            "ratio_cpu": sv["cpu_s"] / sum(s["cpu_s"] for s in seq),
+            "results_identical": same,
+        })  # fmt: skip
+        print(f"speed: round {k}: survey / sequential wall {rounds[-1]['ratio_wall']:.3f}, "
+              f"CPU {rounds[-1]['ratio_cpu']:.3f}; identical results {same}", flush=True)  # fmt: skip
+    res["rounds"] = rounds
+    res["out"] = str(base)
+    res["passed"] = all(r["ratio_wall"] <= 0.6 and all(r["results_identical"].values())
+                        for r in rounds)  # fmt: skip
+    return res
+
+
 def table5(_records, _model) -> dict:
-    recs = sorted((ROOT / "identify" / "data" / "records").glob("goes8_theta*_table5.csv"))
+    recs = table5_records()
     d = Path(tempfile.mkdtemp(prefix="survey-table5-"))
     p, wall = run([str(EXE), "survey", *map(str, recs), "--out", str(d)], cold_env())
     if p.returncode != 0:
@@ -394,7 +490,15 @@ def main(argv=None) -> int:
     )
     ap.add_argument("--joint-dir", type=Path, help="only check the joint fit of this survey folder")
     ap.add_argument("--table5-dir", type=Path, help="only check this survey of the Table 5 records")
+    ap.add_argument("--workers", type=int, default=2, help="workers of the speed part")
+    ap.add_argument("--rounds", type=int, default=1, help="rounds of the speed part")
+    ap.add_argument("--cache", type=Path, help="compilation cache of the speed part "
+                    "(default: a new one, warmed by the warm-up survey)")  # fmt: skip
+    ap.add_argument("--no-warm-up", dest="warm_up", action="store_false",
+                    help="speed part: no warm-up survey (a --cache warm already)")  # fmt: skip
     a = ap.parse_args(argv)
+    global ARGS
+    ARGS = a
     if a.joint_dir or a.table5_dir:
         res = joint_check(a.joint_dir) if a.joint_dir else table5_check(a.table5_dir)
         name = "survey_joint" if a.joint_dir else "survey_table5"
@@ -410,7 +514,7 @@ def main(argv=None) -> int:
     }
     for part, fn, rr in (("throughput", throughput, recs[: a.records]), ("kill", kill, recs),
                          ("resume", resume, recs), ("joint", joint, recs),
-                         ("table5", table5, recs)):  # fmt: skip
+                         ("table5", table5, recs), ("speed", speed, recs)):  # fmt: skip
         if part in parts:
             res[part] = fn(rr, a.model)
             write_result(res, a.json or default_result(__file__))

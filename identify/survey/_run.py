@@ -31,6 +31,11 @@ ALLOWED_FAILURES = 2
 record is then a ``failed`` row, the survey goes on)."""
 
 
+BLAS_THREADS = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS")
+"""The BLAS thread counts that Dask sets to 1 in its workers unless told otherwise; the
+survey's local workers keep this process's (:func:`worker_env`)."""
+
+
 HEARTBEAT_S = 60.0
 """Seconds without a finished record after which ``progress`` is called with no row."""
 
@@ -63,7 +68,16 @@ class SurveyRun:
 def worker_env() -> dict[str, str]:
     """Environment of the local workers: set before their first import of equinox and
     JAX (equinox's checks as NaN, so that the compiled simulation can be cached; the XLA
-    flags of :mod:`flexjax.xla`; float64; this process's compilation cache)."""
+    flags of :mod:`flexjax.xla`; float64; this process's compilation cache).
+
+    The BLAS thread counts (``OMP_NUM_THREADS``, ``OPENBLAS_NUM_THREADS``, ...) stay
+    those of this process, as ``identify fit`` would have them: OpenBLAS sums in another
+    order on one thread than on several, so the record's lines (a NumPy regression) and
+    with them the fit's path and end point would differ from ``identify fit``'s in the
+    last digits, and the programs that hold the lines as constants (the noise draws of
+    the standard errors) would miss the compilation cache that ``identify fit`` fills.
+    The BLAS work of a fit is the record's regression, once: the threads cost nothing
+    worth that difference (``benchmarks/survey.py``, part ``speed``)."""
     from flexjax.xla import apply_xla_workarounds
 
     from .._runtime import cache_dir
@@ -74,8 +88,6 @@ def worker_env() -> dict[str, str]:
         "XLA_FLAGS": os.environ["XLA_FLAGS"],
         "JAX_ENABLE_X64": "1",
         "FLEXJAX_CACHE_DIR": str(cache_dir()),
-        # One fit per worker process; the worker's own thread pools stay small.
-        "OMP_NUM_THREADS": "1",
     }
 
 
@@ -218,6 +230,9 @@ def _connect(scheduler: str | None, workers: int | None, n_tasks: int):
             "distributed.scheduler.allowed-failures": ALLOWED_FAILURES,
             # JAX is running in this process: its workers are spawned, never forked.
             "distributed.worker.multiprocessing-method": "spawn",
+            # Dask pins the workers' BLAS to one thread by default; they keep this
+            # process's thread counts instead, as `identify fit` has them (worker_env).
+            **{f"distributed.nanny.pre-spawn-environ.{k}": None for k in BLAS_THREADS},
         }
     )
     if scheduler:
