@@ -344,6 +344,25 @@ def r_generic(d):
     return table(["result", "value"], rows[:8])
 
 
+def r_global_stage(d):
+    """benchmarks/global_stage.py: both implementations' first and warm calls and best
+    basin, and how far their end points differ."""
+    rows = [
+        [name, num(d[name]["first_call_s"]), num(d[name]["warm_s"]),
+         num(d[name]["best_objective"], ".9g"), num(d[name]["reached_best"])]
+        for name in ("fixed", "rows") if name in d
+    ]  # fmt: skip
+    a = d.get("agreement", {})
+    out = table(["fits", "first call [s]", "warm [s]", "best objective", "reached best"], rows)
+    return out + [
+        "",
+        f"End points of {a.get('fits')} fits: largest difference of u "
+        f"{num(a.get('max_abs_u_difference'))}, of cost (relative) "
+        f"{num(a.get('max_rel_cost_difference'))}; reports equal: "
+        f"{num(a.get('reports_equal'))}.",
+    ]
+
+
 def r_gaps(d):
     """benchmarks/gaps.py: per parameter, coverage at 2 SE and SD over SE with and without
     gaps, and the SE growth, against their intervals."""
@@ -456,6 +475,12 @@ SCRIPTS = [
      "driven by finite differences (`scipy.optimize.least_squares`).",
      "python benchmarks/fit.py [--quick] [--skip-cli] [--skip-fd] [--baseline COMMIT]",
      [("fit.json", r_generic)]),
+    ("global_stage.py",
+     "The global stage (`identify.fit.global_search`, 41 x 4 starts, default options) warm, "
+     "its fits stopped once settled against every fit run its full count; the end points of "
+     "both compared.",
+     "python benchmarks/global_stage.py",
+     [("global_stage.json", r_global_stage)]),
     ("recovery.py",
      "Does `identify fit` reach the global minimum and do its standard errors cover the truth, "
      "on records it did not make: drawn truths per angle, a linear tier (exact linear records) "

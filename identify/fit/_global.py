@@ -14,8 +14,10 @@ finite-element start does not leave. So the stage
    ``f_T1`` within a grid spacing) and returns the best.
 
 Every fit is ``iterations`` Levenberg-Marquardt steps, the fits one after another in one
-compiled ``lax.map`` (not ``vmap``: see ``_step``), on the line-
-spectrum residuals of :mod:`identify.lines` evaluated from the *frozen* linear model's
+compiled ``lax.map`` per chunk (not ``vmap``: see ``_fit_rows``), each a ``while_loop``
+that stops once its steps no longer move its point (the rest would all be rejected; the
+damping they would leave is computed exactly, so a fit ends as after the full count), on
+the line-spectrum residuals of :mod:`identify.lines` evaluated from the *frozen* linear model's
 transfer function at the record's mean array angle (:func:`identify.lines.linear_lines`):
 no time series, so one model evaluation is cheap. What that model leaves out (the array's turn over
 the record, the nonlinear terms) is of order 1e-4 of the response, far below what
@@ -47,7 +49,7 @@ from .._signals import call_interruptibly
 from ..models import FrozenModel
 from ..objective import Objective, mass_matrix_ok
 from ..parameters import F_SCALE, ParameterValues
-from ._lm import blank_state, lm_step, started
+from ._lm import blank_state, lm_propose, lm_step, started
 from ._options import FitOptions
 from ._problem import with_model
 
@@ -152,15 +154,12 @@ def _run_lm(
 
 
 def _run_chunk(model, U0, held, masks, iterations, max_step, m):
-    """One chunk of :func:`_run_lm` (rows already padded): its end points as NumPy arrays."""
-    # The start is one step from a blank state (:func:`identify.fit._lm.lm_init`): one
-    # compiled function for the whole stage.
-    h, mk = jnp.asarray(held), jnp.asarray(masks)
-    blank = blank_state(jnp.asarray(U0), m)
-    S = started(_step(model, blank, h, mk, max_step), blank)
-    for _ in range(iterations):
-        S = _step(model, S, h, mk, max_step)
-    return tuple(np.asarray(a) for a in (S.u, S.cost, S.ok, S.mu))
+    """One chunk of :func:`_run_lm` (rows already padded): its end points as NumPy arrays,
+    from one compiled call (:func:`_fit_rows`)."""
+    S = _fit_rows(
+        model, jnp.asarray(U0), jnp.asarray(held), jnp.asarray(masks), iterations, max_step, m
+    )
+    return tuple(np.asarray(a) for a in S)
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -262,12 +261,50 @@ def _with(model, h, mask):
 # batched LAPACK calls (the solves and eigenvalues of the model, the LM step) parallelise
 # over the batch on XLA's intra-op thread pool, and two of them running at once can wait
 # on each other's workers for ever (seen on 2 cores: every thread idle inside
-# ``jax::ParallelBatchMap`` of two triangular solves). One fit is microseconds.
+# ``jax::ParallelBatchMap`` of two triangular solves).
 @eqx.filter_jit
-def _step(model, S, held, masks, max_step):
-    return jax.lax.map(
-        lambda a: lm_step(_with(model, a[1], a[2]), a[0], max_step), (S, held, masks)
-    )
+def _fit_rows(model, U0, held, masks, iterations: int, max_step: float, m: int):
+    """``(u, cost, ok, mu)`` of every row's fit: the start (one step from a blank state,
+    :func:`identify.fit._lm.lm_init`), then ``iterations`` LM steps, each row a
+    ``while_loop`` that stops where it has settled (:func:`_settled`).
+
+    A settled row's remaining steps would all be rejected, leaving its point, cost and
+    validity as they are and multiplying its damping by ``nu``, then ``2 nu``, ...: that
+    damping is computed without the model, exactly (the factors are powers of two), so
+    each row ends as after the full count."""
+
+    def one(a):
+        u0, h, mk = a
+        fun = _with(model, h, mk)
+        blank = blank_state(u0, m)
+        s = started(lm_step(fun, blank, max_step), blank)
+
+        def going(c):
+            k, s = c
+            return (k < iterations) & ~_settled(s, max_step)
+
+        def step(c):
+            k, s = c
+            return k + 1, lm_step(fun, s, max_step)
+
+        k, s = jax.lax.while_loop(going, step, (0, s))
+
+        def rejected(c):
+            k, mu, nu = c
+            return k + 1, mu * nu, 2.0 * nu
+
+        _, mu, _ = jax.lax.while_loop(lambda c: c[0] < iterations, rejected, (k, s.mu, s.nu))
+        return s.u, s.cost, s.ok, mu
+
+    return jax.lax.map(one, (U0, held, masks))
+
+
+def _settled(s, max_step: float):
+    """Whether LM's proposal from ``s`` changes no entry of its point (every entry of the
+    step below half its spacing of floats): the step is then rejected (its cost is the
+    cost), the damping grows and every later step is smaller still."""
+    delta, _ = lm_propose(s, max_step)
+    return jnp.all(s.u + delta == s.u)
 
 
 class GlobalPlan:
