@@ -109,6 +109,13 @@ class NonlinearModel(ResponseModel):
         return sim.attitude_urad, sim.ok
 
 
+def _linear_attitude(obj, sc, theta0, *, track_angle: bool):
+    """The linear steady response's attitude [microrad] (n, 3) over ``obj``'s record."""
+    return fj.linear_steady_response(
+        sc, theta0, duration_s=obj.duration_s, fs_hz=obj.fs_hz, track_angle=track_angle
+    ).attitude_urad
+
+
 class LinearModel(ResponseModel):
     """The exact linear steady response, following the array's turn over the record
     (:func:`flexjax.linear_steady_response`, ``track_angle=True``)."""
@@ -116,10 +123,7 @@ class LinearModel(ResponseModel):
     name: ClassVar[str] = "linear"
 
     def response_urad(self, obj, sc, *, forward_mode: bool = False):
-        att = fj.linear_steady_response(
-            sc, obj.theta0, duration_s=obj.duration_s, fs_hz=obj.fs_hz, track_angle=True
-        ).attitude_urad
-        return att, None
+        return _linear_attitude(obj, sc, obj.theta0, track_angle=True), None
 
 
 class FrozenModel(ResponseModel):
@@ -131,10 +135,7 @@ class FrozenModel(ResponseModel):
     name: ClassVar[str] = "frozen"
 
     def response_urad(self, obj, sc, *, forward_mode: bool = False):
-        att = fj.linear_steady_response(
-            sc, obj.theta_mean, duration_s=obj.duration_s, fs_hz=obj.fs_hz, track_angle=False
-        ).attitude_urad
-        return att, None
+        return _linear_attitude(obj, sc, obj.theta_mean, track_angle=False), None
 
     def lines_urad(self, obj, u, loss, *, forward_mode: bool = False):
         sc = obj.space.spacecraft(u)

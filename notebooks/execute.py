@@ -41,6 +41,7 @@ def _normalise():
     """``docs/make_docs.py``'s normalisation of a transcript (wall times, paths)."""
     spec = importlib.util.spec_from_file_location("make_docs", ROOT / "docs" / "make_docs.py")
     mod = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = mod  # its dataclasses look their module up
     spec.loader.exec_module(mod)
     return mod.normalise
 

@@ -212,8 +212,9 @@ def landscape_minimum(text: str) -> tuple[float, float, float]:
     )
     assert len(slices) == 2, text
     for name, a, b, f, mis in slices:
-        # The grid's minimum is the fitted point (offset 0, 0), with the fit's numbers.
-        assert float(a) == 0 and float(b) == 0, (name, a, b)
+        # The grid's minimum is the fitted point (offset 0, 0 to rounding of the grid),
+        # with the fit's numbers.
+        assert abs(float(a)) < 1e-9 and abs(float(b)) < 1e-9, (name, a, b)
         assert math.isclose(float(f), f_fit, rel_tol=1e-5), (name, f, f_fit)
         assert math.isclose(float(mis), m_fit, rel_tol=1e-5), (name, mis, m_fit)
     m = re.search(rf"profile minimum at f_T1 = {NUMBER} Hz \(grid step {NUMBER} Hz\)", text)
