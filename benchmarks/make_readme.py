@@ -21,7 +21,7 @@ from pathlib import Path
 HERE = Path(__file__).resolve().parent
 RESULTS = HERE / "results"
 README = HERE / "README.md"
-MAX_LINES = 250
+MAX_LINES = 275
 
 
 # --------------------------------------------------------------------------------------
@@ -416,6 +416,35 @@ def r_cts_recovery(d):
     return table(head, rows) + ["", note]
 
 
+def r_optimiser_choice(d):
+    """benchmarks/optimiser_choice.py: per solver, over the problems, how often it ends at
+    identify's end point and at the best of all solvers, its steps, evaluations, warm step
+    and first call."""
+    s = d["summary"]
+    rows = [
+        [f"`{k}`", f"{v['same_minimum_as_identify']} / {v['reached_best']} / {v['higher_basin']}",
+         num(v["median_steps"]), num(v["median_steps_to_best"]),
+         f"{v['total_residual_evaluations']} / {v['total_jacobians']}", num(v["invalid_proposals"]),
+         num(1e3 * v["warm_step_median_s"], ".2f") if v.get("warm_step_median_s") else "-",
+         num(v["compile_s"], ".1f")]
+        for k, v in s.items()
+    ]  # fmt: skip
+    head = ["solver", "identify's / best / higher end", "steps", "steps to best",
+            "residuals / Jacobians", "invalid", "warm step [ms]", "first call [s]"]  # fmt: skip
+    st = d["settings"]
+    caps = "; ".join(
+        f"`{k}` against `{c['against']}`: higher end on {c['uncapped_higher']}, lower on "
+        f"{c['capped_higher']}, the same on {c['same_objective']}"
+        for k, c in ((k, v.get("cap_comparison")) for k, v in s.items()) if c
+    )  # fmt: skip
+    note = (
+        f"{len(d['problems'])} problems ({st['model']} model, {st['loss']} loss, from the "
+        f"finite-element start), at most {st['max_steps']} steps; load "
+        f"{d.get('load_average_start')}. Without the cap: {caps or '-'}."
+    )
+    return table(head, rows) + ["", note]
+
+
 # --------------------------------------------------------------------------------------
 # The scripts
 # --------------------------------------------------------------------------------------
@@ -487,6 +516,12 @@ SCRIPTS = [
      "and a reference tier (the independent NumPy/SciPy model, the full fit).",
      "python benchmarks/recovery.py --angles 0 --truths 50 --json benchmarks/results/recovery_theta0.json",
      "recovery"),
+    ("optimiser_choice.py",
+     "identify's Levenberg-Marquardt (`identify.fit.lm_step`, step capped) against optimistix's "
+     "(`LevenbergMarquardt`, and with its step capped by a descent), step by step, on the fit's "
+     "stacked residual from the finite-element start: end points, steps, evaluations, cost.",
+     "python benchmarks/optimiser_choice.py [--max-steps 1500] [--truths 0]",
+     [("optimiser_choice.json", r_optimiser_choice)]),
     ("robustness_lines.py",
      "An unmodelled line: the flight-like 800-Hz records with and without a 0.5-microrad line, "
      "fitted with each loss: identifiable sets, errors over standard errors, `adequate`.",

@@ -11,10 +11,24 @@ scales away into a wrong basin). Steps are also capped at ``max_step`` (u units,
 A step into an invalid model (mass matrix not positive definite, solver failure) is
 rejected like a step that increases the cost.
 
-Written by hand rather than with ``optimistix.LevenbergMarquardt``: the fit needs the step
-cap above, a step that is a pure function so that multi-start fits are one compiled map, and
-control between iterations (progress, checkpoints, interruption), which optimistix's
-``least_squares`` loop does not give.
+Hand-written rather than optimistix's Gauss-Newton family, on measurement:
+``benchmarks/optimiser_choice.py`` compares this step with ``optimistix.LevenbergMarquardt``,
+and with the same solver whose descent caps its step as this one does, on the fit's stacked
+residual from the finite-element start, each solver driven one step at a time through its
+``init``/``step``/``terminate``. Optimistix offers the same control between iterations
+(progress, checkpoints, interruption) and a pure step, and the cap is a small custom
+descent: none of these decides. Where the solvers end in the same basin they end at the same
+minimum. Each step of this one costs less (a Jacobian only after an accepted step;
+optimistix linearises at every proposal, accepted or not), and over all the records it
+needs fewer steps and far less time. The cap matters to both: without it, each falls into
+a higher basin on a record where its capped form does not. With optimistix's damping
+(absolute, ``1 / step size``, driven towards Gauss-Newton by its trust region) the capped
+solver takes fewer steps than this one on some records but creeps one capped step at a
+time on others, far out along the poorly determined directions and back, needing many
+times the steps or more than the benchmark allows. From the finite-element start at 45
+degrees, though, this step stops at an invalid-model wall that both optimistix solvers
+pass; in a fit it starts from the basin the global stage (:mod:`identify.fit._global`)
+found.
 """
 
 from __future__ import annotations
