@@ -155,7 +155,7 @@ def test_no_project_history_in_prose():
 
 def test_benchmarks_readme_is_generated():
     text = (ROOT / "benchmarks" / "README.md").read_text(encoding="utf-8")
-    assert len(text.splitlines()) <= 275
+    assert len(text.splitlines()) <= 250
     assert text == _make_readme().render(), (
         "benchmarks/README.md differs from what benchmarks/make_readme.py generates: "
         "run `make bench-readme`"
