@@ -277,23 +277,25 @@ def _fit_rows(model, U0, held, masks, iterations: int, max_step: float, m: int):
         u0, h, mk = a
         fun = _with(model, h, mk)
         blank = blank_state(u0, m)
-        s = started(lm_step(fun, blank, max_step), blank)
+        steps = iterations + 1  # the start, then the fit's steps: one step compiled
 
         def going(c):
             k, s = c
-            return (k < iterations) & ~_settled(s, max_step)
+            return (k == 0) | ((k < steps) & ~_settled(s, max_step))
 
         def step(c):
             k, s = c
-            return k + 1, lm_step(fun, s, max_step)
+            t = lm_step(fun, s, max_step)
+            t = jax.tree.map(lambda x, y: jnp.where(k == 0, x, y), started(t, blank), t)
+            return k + 1, t
 
-        k, s = jax.lax.while_loop(going, step, (0, s))
+        k, s = jax.lax.while_loop(going, step, (0, blank))
 
         def rejected(c):
             k, mu, nu = c
             return k + 1, mu * nu, 2.0 * nu
 
-        _, mu, _ = jax.lax.while_loop(lambda c: c[0] < iterations, rejected, (k, s.mu, s.nu))
+        _, mu, _ = jax.lax.while_loop(lambda c: c[0] < steps, rejected, (k, s.mu, s.nu))
         return s.u, s.cost, s.ok, mu
 
     return jax.lax.map(one, (U0, held, masks))
