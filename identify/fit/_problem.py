@@ -10,7 +10,7 @@ import numpy as np
 
 import flexjax as fj
 
-from .._errors import UserError
+from .._errors import ResourceError, UserError
 from ..losses import LineLoss, LineSettings, Loss, LossSettings, WelchLoss, step_rate_of
 from ..models import ResponseModel, response_model
 from ..objective import Objective
@@ -116,6 +116,8 @@ def build_problem(
     space = parameter_space(base_nominal, opts.free, start=start_values, pset=pset)
     duration = opts.sim_duration_s or record.duration_s
     duration = max(duration, settings.nperseg / fs)
+    if opts.model == "nonlinear":
+        _check_solver_steps(base_nominal, opts, float(duration))
     n = space.n_free
     obj = Objective(
         space=space,
@@ -138,6 +140,28 @@ def build_problem(
         initial_values=space.as_dict(jnp.zeros(n)),
         prior_values=prior_values,
     )
+
+
+def _check_solver_steps(sc: fj.Spacecraft, opts: FitOptions, duration_s: float) -> None:
+    """Refuse a nonlinear fit whose every simulation would take more solver steps than
+    :data:`identify.resources.MAX_SOLVER_STEPS` (a spacecraft file whose fastest mode or
+    motor is far beyond a spacecraft's): each iteration simulates the record once, so the
+    fit would not end in any useful time.
+
+    **Raises:** [`identify.ResourceError`][] with the estimate and what to change."""
+    from ..resources import MAX_SOLVER_STEPS, fastest_motion_hz, solver_steps
+
+    window = opts.nonlinear_window_s
+    integrated = min(duration_s, window) if window else duration_s
+    steps = solver_steps(sc, integrated, opts.solver.rtol)
+    if not steps <= MAX_SOLVER_STEPS:
+        raise ResourceError(
+            f"one simulation of the nonlinear model ({integrated:g} s integrated) needs about "
+            f"{steps:.3g} solver steps, more than the limit of {MAX_SOLVER_STEPS:.3g}: the "
+            f"spacecraft's fastest motion is at {fastest_motion_hz(sc):.3g} Hz; check the "
+            "spacecraft file's modes and motors, or fit with `model` linear",
+            field="model",
+        )
 
 
 def with_step_rate(sc: fj.Spacecraft, rate_hz: float) -> fj.Spacecraft:

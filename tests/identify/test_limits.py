@@ -251,6 +251,16 @@ def test_a_runaway_simulation_is_refused_with_its_estimate_and_flag(tmp_path):
     assert solver_steps(fj.load_spacecraft(GOES8), 900.0) < 5e5
 
 
+def test_a_runaway_nonlinear_fit_is_refused_before_it_starts(tmp_path):
+    # The same 10-kHz mode: every simulation of the 80-s record would take about 1e7 steps.
+    path = _toml_with(tmp_path, "frequency_hz = 2.507761", "frequency_hz = 1e4")
+    record = ROOT / "identify" / "data" / "records" / "goes8_theta0_table5.csv"
+    p = cli("fit", "--record", record, "--params", path, "--out", tmp_path / "fit",
+            check=False)  # fmt: skip
+    _refused(p, "solver steps", "--model")
+    assert not (tmp_path / "fit" / "fit.json").exists()
+
+
 def test_a_sweep_of_1e8_points_is_refused_naming_max_points():
     p = cli("sweep", "--theta", "0", "--param", "f_T1_hz", "--values", "1.7:1.9:100000000",
             "--max-memory-gb", "1000", check=False)  # fmt: skip
