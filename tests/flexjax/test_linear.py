@@ -161,7 +161,9 @@ def test_tracking_matches_independent_piecewise_evaluation():
         ref -= ref[0]
         got = linear_steady_response(sc, th0, duration_s=dur, fs_hz=fs, phase_s=phase)
         err = np.abs(np.asarray(got.attitude) - ref).max() / np.abs(ref).max()
-        assert err < 1e-10, (fs, phase, err)
+        # The round-off of a matrix exponential per step, carried over the steps: about
+        # 1e-10 of the response, varying with the BLAS's summation order.
+        assert err < 1e-9, (fs, phase, err)
 
 
 def test_harmonics_are_the_transfer_function():
