@@ -533,12 +533,18 @@ def line_noise_residuals(m, lines: RecordLines, n_draws: int, seed: int = 0) -> 
     z = rng.standard_normal((n_draws, 2) + sig.shape)
     d = m[None] + sig[None] * (z[:, 0] + 1j * z[:, 1])
 
+    return np.asarray(_draw_residuals(jnp.asarray(d), jnp.asarray(m), lines))
+
+
+# Compiled whole (op by op, each of the alignment's operations would compile on its own),
+# and once per shape: the record's lines are an argument, not constants of a new closure.
+@eqx.filter_jit
+def _draw_residuals(d, m, lines: RecordLines):
     def one(dk):
-        e = (dk - _aligned(dk, jnp.asarray(m), lines)) / lines.sigma
+        e = (dk - _aligned(dk, m, lines)) / lines.sigma
         return jnp.concatenate([jnp.real(e).ravel(), jnp.imag(e).ravel()])
 
-    # Compiled whole: op by op, each of the alignment's operations would compile on its own.
-    return np.asarray(jax.jit(jax.vmap(one))(jnp.asarray(d)))
+    return jax.vmap(one)(d)
 
 
 def line_residuals(sim_urad, lines: RecordLines, model_step_rate_hz, settings: LineSettings):
