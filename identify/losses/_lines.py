@@ -41,9 +41,10 @@ parts each):
 ``tau`` turns ``c_k`` into ``c_k e^{-2 pi i k f tau}``), one shift for all harmonics
 (:func:`align_shift`); ``LineSettings(phase="harmonic")`` turns each harmonic by its own
 phase instead (:func:`align`), which compares only each harmonic's auto and cross powers.
-``sigma_k`` comes from the record alone: the median periodogram level of the
-regression residual within ``settings.noise_halfwidth_hz`` of the harmonic (a median, so
-an unmodelled line nearby does not raise it), times the regression's variance factor. With
+``sigma_k`` comes from the record alone: the periodogram level of the regression residual
+within ``settings.noise_halfwidth_hz`` of the harmonic (a mean with the bins of any line
+left out, :func:`clipped_mean_level`, so an unmodelled line nearby does not raise it), times
+the regression's variance factor. With
 the noise right, each residual is a standard normal: the misfit ``0.5 |r|^2`` of a right
 model is about ``0.5 * (6 K - 1)``.
 """
@@ -100,8 +101,12 @@ class LineSettings(eqx.Module):
       lines (as :class:`flexjax.spectra.DriftSettings` removes them before the Welch loss).
     - ``search_rel = 0.01``: the record's step rate is looked for within 1 % of the
       model's (a motor clock is good to far better; a wrong sample rate is not).
-    - ``noise_halfwidth_hz = 0.15``: the noise beside a harmonic is read from 0.15 Hz
-      either side of it, less than half the harmonic spacing.
+    - ``noise_halfwidth_hz = None``: the noise beside a harmonic is read from half the
+      harmonic spacing (half the step rate) either side of it: local, so a noise that
+      rises toward a mode is read where it acts, and wide enough for many periodogram bins
+      (a 40-s record at GOES-8's rate: 17; the level read from them scatters by
+      ``1 / sqrt(bins)`` between records, and with it every standard error that one
+      harmonic sets).
     """
 
     band_hz: tuple[float, float] = eqx.field(static=True, default=(0.3, 3.0))
@@ -112,8 +117,9 @@ class LineSettings(eqx.Module):
     """Relative half-width of the step-rate search [-]."""
     step_rate_hz: float | None = eqx.field(static=True, default=None)
     """The record's step rate [Hz]; None: estimated from the record."""
-    noise_halfwidth_hz: float = eqx.field(static=True, default=0.15)
-    """Half-width of the noise window beside each harmonic [Hz]."""
+    noise_halfwidth_hz: float | None = eqx.field(static=True, default=None)
+    """Half-width of the noise window beside each harmonic [Hz]; ``None``: half the step
+    rate."""
     phase: str = eqx.field(static=True, default="shift")
     """How the record's unknown stepping phase is removed: ``shift``, one time shift for
     all harmonics (:func:`align_shift`), or ``harmonic``, a phase for each harmonic
@@ -131,7 +137,7 @@ class LineSettings(eqx.Module):
             raise ValueError(f"LineSettings.search_rel must lie in (0, 0.2), got {self.search_rel}")
         if self.step_rate_hz is not None and not self.step_rate_hz > 0:
             raise ValueError(f"LineSettings.step_rate_hz must be > 0, got {self.step_rate_hz}")
-        if not self.noise_halfwidth_hz > 0:
+        if self.noise_halfwidth_hz is not None and not self.noise_halfwidth_hz > 0:
             raise ValueError("LineSettings.noise_halfwidth_hz must be > 0")
         if self.phase not in PHASES:
             raise ValueError(f"LineSettings.phase must be one of {PHASES}, got {self.phase!r}")
@@ -349,14 +355,15 @@ def estimate_step_rate(
 def _local_noise_psd(
     resid: np.ndarray, fs_hz: float, freqs, halfwidth_hz: float, band_hz, mask=None
 ):
-    """(K, 3) one-sided PSD [microrad^2/Hz] of ``resid`` beside each frequency: the median
-    of the tapered periodogram over ``halfwidth_hz`` either side, outside the main lobes
-    of every harmonic, divided by ln 2 (the median of a chi-square with 2 degrees of
-    freedom). Where a record is too short to leave 5 bins beside a harmonic, the median
-    over the whole band (outside the harmonics' lobes) is used for it instead. With gaps
-    (``mask`` (n,) 0/1, the samples present) the taper is zero at a missing sample and the
-    periodogram is normalised by the taper's power over the samples present, so white
-    noise reads its own level."""
+    """(K, 3) one-sided PSD [microrad^2/Hz] of ``resid`` beside each frequency, read from
+    the tapered periodogram over ``halfwidth_hz`` either side, outside the main lobes of
+    every harmonic, by :func:`clipped_mean_level`: the mean of the bins, with those above
+    :data:`CLIP` times the level left out (an unmodelled line), so white noise reads its
+    own level whatever the number of bins. Where a record is too short to leave 5 bins
+    beside a harmonic, the bins of the whole band (outside the harmonics' lobes) are used
+    for it instead. With gaps (``mask`` (n,) 0/1, the samples present) the taper is zero at
+    a missing sample and the periodogram is normalised by the taper's power over the
+    samples present, so white noise reads its own level."""
     n = resid.shape[0]
     w = _taper(n, np) if mask is None else _taper(n, np) * mask
     X = np.fft.rfft(resid * w[:, None], axis=0)
@@ -378,8 +385,36 @@ def _local_noise_psd(
         sel = clear & (np.abs(fgrid - fk) <= halfwidth_hz)
         if np.count_nonzero(sel) < 5:
             sel = pooled
-        out[i] = np.median(per[sel], axis=0) / math.log(2.0)
+        out[i] = clipped_mean_level(per[sel])
     return out
+
+
+CLIP = 10.0
+"""A periodogram bin above this many times the noise level is taken for a line, not noise
+(white noise puts a bin there with probability ``exp(-10)``, 5e-5)."""
+
+
+def clipped_mean_level(bins: np.ndarray, clip: float = CLIP) -> np.ndarray:
+    """(3,) the noise level of periodogram bins ``(m, 3)``: the mean of the bins at or
+    below `clip` times the level, divided by the mean of a unit exponential truncated at
+    `clip`, iterated from the median over ``ln 2`` until the bins kept no longer change.
+
+    A bin of white noise's periodogram is its PSD times a unit exponential. The mean reads
+    that PSD without bias for any number of bins, correlated (a taper's neighbours) or not,
+    where a median of few bins over ``ln 2`` reads high (13 % for 6); the clip keeps the
+    bins of an unmodelled line, thousands of times the noise, out of it."""
+    bins = np.asarray(bins, dtype=float)
+    kept_mean = 1.0 - clip * math.exp(-clip) / (1.0 - math.exp(-clip))
+    level = np.median(bins, axis=0) / math.log(2.0)
+    keep = None
+    for _ in range(20):
+        new_keep = bins <= clip * level
+        if keep is not None and np.array_equal(new_keep, keep):
+            break
+        keep = new_keep
+        level = np.sum(np.where(keep, bins, 0.0), axis=0) / np.count_nonzero(keep, axis=0)
+        level = level / kept_mean
+    return level
 
 
 def precompute_lines(
@@ -416,8 +451,9 @@ def precompute_lines(
             f"{n_fitted} regressors of its lines"
         )
     c, v, resid = harmonic_regression(x, fs_hz, rate, harmonics, s.degree, xp=np, nuisance=nuisance)
+    halfwidth = s.noise_halfwidth_hz if s.noise_halfwidth_hz is not None else 0.5 * rate
     psd = _local_noise_psd(
-        resid, fs_hz, [k * rate for k in harmonics], s.noise_halfwidth_hz, s.band_hz, mask
+        resid, fs_hz, [k * rate for k in harmonics], halfwidth, s.band_hz, mask
     )
     # White noise of one-sided PSD P has the variance P fs / 2 per sample. The floor, a
     # billionth of the largest line on the axis, keeps a noise-free record finite.
