@@ -86,6 +86,7 @@ def responses():
     return sc, np.asarray(full.attitude), np.asarray(ext.attitude), np.asarray(lin.attitude), ext
 
 
+@pytest.mark.slow
 def test_extended_response_against_full_integration(responses):
     """100 s from a 20-s window: within 1e-4 per axis of the full nonlinear integration
     (detrended, relative to the axis's oscillation), where the linear response alone is not."""
@@ -101,6 +102,7 @@ def test_extended_response_against_full_integration(responses):
     assert np.abs(ext - full).max() / np.abs(full).max() < 1e-4
 
 
+@pytest.mark.slow
 def test_extended_response_short_record_is_the_simulation(responses):
     sc = responses[0]  # the window's length: compiled already
     a = fj.extended_response(sc, 0.0, duration_s=WINDOW, fs_hz=FS, window_s=WINDOW).attitude

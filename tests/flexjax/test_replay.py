@@ -91,24 +91,6 @@ def test_replay_gradient_does_not_depend_on_the_checkpoints(problem, replay_grad
     np.testing.assert_allclose(every_step, replay_gradient, rtol=1e-9)
 
 
-def test_replay_adjoint_refuses_a_phase_derivative():
-    sc = goes8(theta_deg=0.0)
-
-    def f(phase):
-        return fj.simulate(
-            sc,
-            0.0,
-            duration_s=1.0,
-            fs_hz=50.0,
-            phase_s=phase,
-            adjoint=fj.ReplayAdjoint(),
-            throw=False,
-        ).attitude.sum()
-
-    with pytest.raises(ValueError, match="step times"):
-        jax.grad(f)(jnp.asarray(0.3))
-
-
 def test_replay_adjoint_only_for_kvaerno5chord():
     sc = goes8(theta_deg=0.0)
     with pytest.raises(ValueError, match="kvaerno5chord"):

@@ -46,6 +46,7 @@ def jacobians():
     )
 
 
+@pytest.mark.slow
 def test_stage_sensitivities_match_an_independent_solver(jacobians):
     exact, stage, _, _ = jacobians
     assert np.all(np.isfinite(stage))
@@ -58,27 +59,32 @@ def test_stage_sensitivities_match_an_independent_solver(jacobians):
     assert err.max() < 1e-5, err
 
 
+@pytest.mark.slow
 def test_stage_sensitivities_leave_the_simulation_unchanged(jacobians):
     _, _, plain, stage_primal = jacobians
     np.testing.assert_array_equal(plain, stage_primal)
 
 
-def test_stage_sensitivities_refuse_a_phase_tangent():
+@pytest.mark.parametrize(
+    "adjoint, derivative",
+    [
+        (fj.StageSensitivities(), lambda f, x: jax.jvp(f, (x,), (jnp.ones_like(x),))),
+        (fj.ReplayAdjoint(), lambda f, x: jax.grad(lambda y: f(y).sum())(x)),
+    ],
+    ids=["StageSensitivities-jvp", "ReplayAdjoint-grad"],
+)
+def test_derivatives_refuse_a_phase_tangent(adjoint, derivative):
+    """The stage sensitivities (forward) and the replay (reverse) differentiate the
+    parameters at fixed step times: a derivative by the motor's phase is refused."""
     sc = goes8(theta_deg=0.0)
 
     def f(phase):
         return fj.simulate(
-            sc,
-            0.0,
-            duration_s=1.0,
-            fs_hz=50.0,
-            phase_s=phase,
-            adjoint=fj.StageSensitivities(),
-            throw=False,
+            sc, 0.0, duration_s=1.0, fs_hz=50.0, phase_s=phase, adjoint=adjoint, throw=False
         ).attitude
 
     with pytest.raises(ValueError, match="step times"):
-        jax.jvp(f, (jnp.asarray(0.3),), (jnp.asarray(1.0),))
+        derivative(f, jnp.asarray(0.3))
 
 
 def test_stage_sensitivities_only_for_kvaerno5chord():
@@ -112,6 +118,7 @@ TABLE5 = (
 """The 13 parameters of Table 5 (``identify.parameters.NAMES``), as the fit frees them."""
 
 
+@pytest.mark.slow
 def test_thirteen_column_jacobian_matches_diffrax_kvaerno5():
     """All 13 tangents together (one batch through each stage, with the state's kept
     iteration matrix) against an independent implicit solver: diffrax's ``Kvaerno5``, its

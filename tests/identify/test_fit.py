@@ -179,7 +179,8 @@ def test_white_noise_level_from_the_record():
     assert np.all(white_noise_rms(rec.attitude_urad, 100.0) > 1.5 * 0.03)
 
 
-@pytest.mark.parametrize("loss", ["lines", pytest.param("welch", marks=pytest.mark.slow)])
+@pytest.mark.slow
+@pytest.mark.parametrize("loss", ["lines", "welch"])
 def test_standard_errors_match_the_spread_over_noise_seeds(tmp_path, loss):
     """Fits of 12 records that differ only in their noise (linear path, 3 free
     parameters, the others and the prior centre at the truth, so that only noise moves the

@@ -32,6 +32,7 @@ def _loss_setup():
     return s, L.precompute(rec.attitude_urad, 50.0, s)
 
 
+@pytest.mark.slow
 def test_gradients_match_finite_differences():
     """Loss (PSD matching) of the nominal model against a Table 5 record: autodiff
     (reverse and forward mode) against central differences, every parameter and the phase."""
