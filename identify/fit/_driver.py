@@ -184,6 +184,11 @@ class _Fit:
                 )
                 self.stage_name = "global"
                 finished = _global_chunks(ck, plan) if in_global else None
+                if finished is not None:
+                    self.progress.message(
+                        f"global stage: {finished.rows} of {2 * plan.rows} fits taken from "
+                        "the checkpoint"
+                    )
                 # (The checkpoint's point is the start: the global stage's best is none.)
                 self.best_u = None
                 # Every chunk's compiled call is interruptible on its own, and each
@@ -263,8 +268,12 @@ class _Fit:
         converged = (
             reason.startswith(main.converging) and info.valid and math.isfinite(info.data_misfit)
         )
+        # A start already at the minimum is converged when the gradient or Gauss-Newton's
+        # predicted decrease says so; with no step accepted, any other reason means that
+        # every proposal was invalid or raised the misfit.
         accepted = any(h.accepted for h in self.history if h.iteration > 0)
-        if converged and not accepted and not reason.startswith("gradient"):
+        at_minimum = reason.startswith(("gradient", "predicted relative decrease"))
+        if converged and not accepted and not at_minimum:
             converged = False
             reason = "no step accepted: every proposal was an invalid model or raised the misfit"
         return reason, converged

@@ -316,6 +316,34 @@ def test_converged_is_false_when_no_step_succeeds(truth_record, tmp_path):
     assert "no step accepted" in result.stop_reason
 
 
+@pytest.mark.slow
+def test_a_start_at_the_minimum_is_converged(truth_record, tmp_path):
+    """A fit started where another ended, on a noisy record (so the minimum's misfit is not
+    zero) and with a prior too wide to move the minimum: no step lowers the objective, and
+    the fit reports convergence (the gradient or Gauss-Newton's predicted decrease says it
+    is at the minimum), not a failure."""
+    import dataclasses
+
+    truth_sc, rec = truth_record
+    noise = np.random.default_rng(3).normal(0.0, 0.05, rec.attitude_urad.shape)
+    noisy = dataclasses.replace(rec, attitude_urad=rec.attitude_urad + noise)
+    _, opts, _ = _problem((truth_sc, noisy))
+    opts = dataclasses.replace(opts, prior_width=1e6)
+
+    def fit_from(values, out):
+        base = with_values(truth_sc, jnp.asarray([values[n] for n in read_values(truth_sc)]))
+        problem = build_problem(noisy, base, opts, settings=SETTINGS)
+        return fit_in_folder(problem, opts, tmp_path / out, progress=silent)
+
+    start = dict(read_values(truth_sc))
+    start["h_T1.y"] *= 1.05
+    first = fit_from(start, "first")
+    assert first.converged, first.stop_reason
+    again = fit_from(first.parameters, "again")
+    assert again.converged, again.stop_reason
+    assert again.final_misfit <= first.final_misfit * (1 + 1e-9)
+
+
 def test_invalid_start_is_refused(truth_record, tmp_path):
     """A start whose mass matrix is not positive definite fails before any iteration."""
     from identify import FitFailed
