@@ -452,9 +452,7 @@ def precompute_lines(
         )
     c, v, resid = harmonic_regression(x, fs_hz, rate, harmonics, s.degree, xp=np, nuisance=nuisance)
     halfwidth = s.noise_halfwidth_hz if s.noise_halfwidth_hz is not None else 0.5 * rate
-    psd = _local_noise_psd(
-        resid, fs_hz, [k * rate for k in harmonics], halfwidth, s.band_hz, mask
-    )
+    psd = _local_noise_psd(resid, fs_hz, [k * rate for k in harmonics], halfwidth, s.band_hz, mask)
     # White noise of one-sided PSD P has the variance P fs / 2 per sample. The floor, a
     # billionth of the largest line on the axis, keeps a noise-free record finite.
     sigma = np.sqrt(v[:, None] * psd * fs_hz / 2.0)
