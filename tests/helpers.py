@@ -115,6 +115,26 @@ def array_parameters(sc: fj.Spacecraft, free):
     return spacecraft
 
 
+def array_attitude(free, duration_s: float, fs_hz: float = 100.0):
+    """``attitude(u, config=None, adjoint=None)``: the (n, 3) attitude [microrad] of GOES-8
+    at theta = 0 over `duration_s` with the array parameters `free` moved by ``u``
+    (:func:`array_parameters`), the solver's failure left to the result (``throw=False``)."""
+    spacecraft = array_parameters(goes8(theta_deg=0.0), free)
+
+    def attitude(u, config=None, adjoint=None):
+        return fj.simulate(
+            spacecraft(u),
+            0.0,
+            duration_s=duration_s,
+            fs_hz=fs_hz,
+            config=config,
+            adjoint=adjoint,
+            throw=False,
+        ).attitude_urad
+
+    return attitude
+
+
 def few_parameters(sc: fj.Spacecraft):
     """A vector of six physical parameters of ``sc`` (an array ``h`` and T1 frequency, a
     damping ratio, the motor rate, the bus yaw inertia, the sail's first frequency) and

@@ -9,7 +9,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from helpers import array_parameters, goes8
+from helpers import array_attitude, goes8
 
 import flexjax as fj
 
@@ -24,18 +24,7 @@ EVERY = 5
 
 @pytest.fixture(scope="module")
 def problem():
-    spacecraft = array_parameters(goes8(theta_deg=0.0), FREE)
-
-    def attitude(u, config=None, adjoint=None):
-        return fj.simulate(
-            spacecraft(u),
-            0.0,
-            duration_s=DURATION,
-            fs_hz=100.0,
-            config=config,
-            adjoint=adjoint,
-            throw=False,
-        ).attitude_urad
+    attitude = array_attitude(FREE, DURATION)
 
     record = jax.jit(attitude)(U_REF)
 

@@ -7,7 +7,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from helpers import array_parameters, goes8
+from helpers import array_attitude, array_parameters, goes8
 
 import flexjax as fj
 
@@ -19,19 +19,8 @@ FREE = ("alpha_T1.y", "h_T1.y", "f_T1_hz")
 
 @pytest.fixture(scope="module")
 def jacobians():
-    spacecraft = array_parameters(goes8(theta_deg=0.0), FREE)
+    attitude = array_attitude(FREE, DURATION)
     u0 = jnp.zeros(len(FREE))
-
-    def attitude(u, config=None, adjoint=None):
-        return fj.simulate(
-            spacecraft(u),
-            0.0,
-            duration_s=DURATION,
-            fs_hz=100.0,
-            config=config,
-            adjoint=adjoint,
-            throw=False,
-        ).attitude_urad
 
     tight = fj.SolverConfig(solver="dopri8", rtol=1e-11, atol=1e-17)
     exact = jax.jit(jax.jacfwd(lambda u: attitude(u, tight, diffrax.ForwardMode())))(u0)
