@@ -181,6 +181,36 @@ def _main_iterations(j: dict) -> str:
     return str(j["iterations_by_stage"].get("main", j["iterations"]))
 
 
+def _se(name: str) -> Callable[[dict], float]:
+    return lambda j: _flat(j["standard_errors"])[name]
+
+
+def _se_percent(name: str) -> Callable[[dict], float]:
+    """The standard error of `name` in percent of its fitted value."""
+    return lambda j: 100 * _flat(j["standard_errors"])[name] / abs(_flat(j["parameters"])[name])
+
+
+def _se_over_start(name: str) -> Callable[[dict], float]:
+    """The standard error of `name` over the magnitude of its start (finite-element) value."""
+    return lambda j: _flat(j["standard_errors"])[name] / abs(_flat(j["initial_parameters"])[name])
+
+
+def _off_table5(name: str, theta_deg: float) -> Callable[[dict], float]:
+    """The fitted `name` minus its Table 5 value at `theta_deg`."""
+    return lambda j: _flat(j["parameters"])[name] - _table5(theta_deg)[name]
+
+
+def _weak_std_u(name: str) -> Callable[[dict], float]:
+    """The standard deviation [u units] of the singular combination in which `name` loads
+    most (``identifiability.combinations`` of fit.json)."""
+
+    def get(j: dict) -> float:
+        combos = j["identifiability"]["combinations"]
+        return max(combos, key=lambda c: abs(c["loadings"].get(name, 0.0)))["std_u"]
+
+    return get
+
+
 VALUES: dict[str, Value] = {
     "fit-ratio": Value("fit", lambda j: j["fit_quality"]["ratio"], "fit_theta0"),
     "fit-f-ratio": Value("fit-f", lambda j: j["fit_quality"]["ratio"], "fit_theta0_f"),
@@ -194,6 +224,27 @@ VALUES: dict[str, Value] = {
     "fit-misfits": Value("fit", _misfits, "fit_theta0", None),
     "fit-90-misfits": Value("fit-90", _misfits, "fit_theta90_linear", None),
     "fit-90-iterations": Value("fit-90", _main_iterations, "fit_theta90_linear", None),
+    "se-pct-h_T1.y-0": Value("fit", _se_percent("h_T1.y"), "fit_theta0", ".2g"),
+    "se-pct-f_T1_hz-0": Value("fit", _se_percent("f_T1_hz"), "fit_theta0", ".1g"),
+    "se-pct-h_IP1.z-0": Value("fit", _se_percent("h_IP1.z"), "fit_theta0", ".2g"),
+    "se-alpha_IP1.y-0": Value("fit", _se("alpha_IP1.y"), "fit_theta0", ".2g"),
+    "se-alpha_T1.z-0": Value("fit", _se("alpha_T1.z"), "fit_theta0", ".2f"),
+    "se-alpha_IP1.z-0": Value("fit", _se("alpha_IP1.z"), "fit_theta0", ".2g"),
+    "se-h_IP1.x-0": Value("fit", _se("h_IP1.x"), "fit_theta0", ".2g"),
+    "se-pct-h_T1.y-90": Value("fit-90", _se_percent("h_T1.y"), "fit_theta90_linear", ".2g"),
+    "se-pct-f_T1_hz-90": Value("fit-90", _se_percent("f_T1_hz"), "fit_theta90_linear", ".1g"),
+    "se-pct-h_IP1.z-90": Value("fit-90", _se_percent("h_IP1.z"), "fit_theta90_linear", ".2g"),
+    "se-alpha_IP1.y-90": Value("fit-90", _se("alpha_IP1.y"), "fit_theta90_linear", ".2g"),
+    "se-alpha_T1.z-90": Value("fit-90", _se("alpha_T1.z"), "fit_theta90_linear", ".2f"),
+    "se-alpha_IP1.z-90": Value("fit-90", _se("alpha_IP1.z"), "fit_theta90_linear", ".2g"),
+    "se-h_IP1.x-90": Value("fit-90", _se("h_IP1.x"), "fit_theta90_linear", ".2g"),
+    "se-alpha_IP1.x-0": Value("fit", _se("alpha_IP1.x"), "fit_theta0", ".2f"),
+    "se-over-start-alpha_IP1.x-0": Value("fit", _se_over_start("alpha_IP1.x"), "fit_theta0", ".3g"),
+    "se-over-start-alpha_IP1.y-0": Value("fit", _se_over_start("alpha_IP1.y"), "fit_theta0", ".2g"),
+    "off-alpha_T1.z-0": Value("fit", _off_table5("alpha_T1.z", 0.0), "fit_theta0", "+.2f"),
+    "off-h_T1.x-0": Value("fit", _off_table5("h_T1.x", 0.0), "fit_theta0", "+.2f"),
+    "weak-std-u-0": Value("fit", _weak_std_u("alpha_T1.z"), "fit_theta0", ".2g"),
+    "weak-std-u-90": Value("fit-90", _weak_std_u("alpha_T1.z"), "fit_theta90_linear", ".2g"),
 }
 
 
