@@ -6,6 +6,7 @@ import math
 import os
 import signal
 import subprocess
+import time
 
 import pytest
 from helpers import EXE, ROOT
@@ -160,6 +161,58 @@ def test_sigint_then_resume_matches_the_uninterrupted_cli_fit(tmp_path, stage):
     for n in a:
         assert b[n] == pytest.approx(a[n], rel=1e-8, abs=0), n
     assert [h["iteration"] for h in resumed["history"]] == [h["iteration"] for h in full["history"]]
+
+
+def _global_rows_done(path) -> int:
+    """Fits of the global stage that ``path`` (a checkpoint.json) holds the end points of;
+    0 while there is none, or one of another stage."""
+    try:
+        ck = json.loads(path.read_text())
+    except (FileNotFoundError, json.JSONDecodeError):
+        return 0
+    if ck.get("stage") != "global" or not ck.get("global_chunks"):
+        return 0
+    return len(ck["global_chunks"]["cost"])
+
+
+def test_sigint_in_the_global_stage_then_resume_matches_the_uninterrupted_cli_fit(tmp_path):
+    """A real SIGINT once the global stage has checkpointed its first chunk, through the
+    installed command: exit 130, the checkpoint keeps the finished chunks (stage
+    ``global``), and ``--resume`` takes them from it, runs only the others and ends at the
+    uninterrupted fit's parameters to 1e-8."""
+    args = ["fit", "--theta", "0", "--free", "f_T1_hz,h_T1", "--max-iter", "3"]
+    args += ["--sim-duration", "30", "--no-plots"]
+    _run(*args, "--out", str(tmp_path / "full"))
+    full = _strict((tmp_path / "full" / "fit.json").read_text())
+    cut = tmp_path / "cut"
+    ckpt = cut / "checkpoint.json"
+    with subprocess.Popen(
+        [EXE, *args, "--out", str(cut)],
+        cwd=ROOT,
+        stderr=subprocess.PIPE,
+        text=True,
+        env={**os.environ, "PYTHONUNBUFFERED": "1"},
+    ) as p:
+        while p.poll() is None and _global_rows_done(ckpt) == 0:
+            time.sleep(0.01)
+        assert p.poll() is None, "the fit ended before its global stage was checkpointed"
+        p.send_signal(signal.SIGINT)
+        err = p.stderr.read()
+        rc = p.wait(timeout=300)
+    assert rc == 130, err
+    assert "Traceback" not in err, err
+    done = _global_rows_done(ckpt)
+    # The stage's fits: the profile's, then their releases.
+    assert 0 < done < 2 * full["global_search"]["fits"], err
+    assert "--resume" in err
+    p = _run(*args, "--out", str(cut), "--resume")
+    assert f"global stage: {done} of " in p.stderr, p.stderr
+    resumed = _strict((cut / "fit.json").read_text())
+    assert resumed["resumed"]
+    a, b = _flat(full["parameters"]), _flat(resumed["parameters"])
+    for n in a:
+        assert b[n] == pytest.approx(a[n], rel=1e-8, abs=0), n
+    assert resumed["global_search"] == full["global_search"]
 
 
 def test_fit_says_when_it_does_not_explain_the_record(tmp_path):
