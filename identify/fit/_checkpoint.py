@@ -520,10 +520,13 @@ def _optimiser(F: Fields, data: dict, stage: str, n: int, method) -> dict:
     cost = F.number(s, "cost", "optimiser.state.cost", lo=0)
     F.boolean(s, "ok", "optimiser.state.ok")
     grad = F.number(s, "grad_norm", "optimiser.state.grad_norm", lo=0)
-    # The state's parts agree with each other as the step computed them (to rounding).
-    if not np.isclose(cost, 0.5 * float(r @ r), rtol=1e-9, atol=1e-300):
+    # The state's parts agree with each other as the step computed them (to rounding). A
+    # residual or Jacobian so large that these overflow float64 agrees with no finite cost.
+    with np.errstate(over="ignore", invalid="ignore"):
+        half_rr = 0.5 * float(r @ r)
+        g = float(np.max(np.abs(J.T @ r))) if n else 0.0
+    if not np.isclose(cost, half_rr, rtol=1e-9, atol=1e-300):
         raise F.fail("optimiser.state.cost", "0.5 |r|^2 of the saved residual", cost)
-    g = float(np.max(np.abs(J.T @ r))) if n else 0.0
     if not np.isclose(grad, g, rtol=1e-6, atol=1e-12 * max(1.0, cost)):
         raise F.fail("optimiser.state.grad_norm", "max |J^T r| of the saved state", grad)
     return opt

@@ -24,9 +24,12 @@ from identify._errors import UserError
 ROOT = Path(__file__).resolve().parents[2]
 GOES8_TEXT = (ROOT / "identify" / "data" / "goes8.toml").read_text()
 
+# The default tier's examples are the same on every run (a red CI is the code's, not the
+# draw's); the e2e tier's 2000 are new each run and look further.
 settings.register_profile(
     "readers",
     max_examples=300,
+    derandomize=True,
     deadline=None,
     suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large],
     database=None,
@@ -411,5 +414,24 @@ def test_the_honest_checkpoint_is_read():
     ck = Checkpoint.from_json(json.loads(json.dumps(HONEST)), _identity(), source="c.json")
     assert ck.iteration == 1 and ck.optimiser["mu"] == 2e-3
 
+
+
+def test_a_resealed_checkpoint_whose_residual_overflows_is_refused():
+    """A residual of 1e200 (finite, but its square overflows float64), digest resealed:
+    refused as disagreeing with the saved cost, not a warning or a traceback."""
+    import copy
+
+    import pytest
+
+    from identify.fit import Checkpoint
+    from identify.fit._checkpoint import content_digest
+
+    doc = copy.deepcopy(HONEST)
+    state = doc["optimiser"]["state"]
+    state["r"] = [1e200] * len(state["r"])
+    doc["sha256"] = content_digest({k: v for k, v in doc.items() if k != "sha256"})
+    with pytest.raises(UserError) as e:
+        Checkpoint.from_json(doc, _identity(), source="c.json")
+    assert e.value.field == "optimiser.state.cost", e.value
 
 globals().update(build("readers"))
