@@ -415,7 +415,6 @@ def test_the_honest_checkpoint_is_read():
     assert ck.iteration == 1 and ck.optimiser["mu"] == 2e-3
 
 
-
 def test_a_resealed_checkpoint_whose_residual_overflows_is_refused():
     """A residual of 1e200 (finite, but its square overflows float64), digest resealed:
     refused as disagreeing with the saved cost, not a warning or a traceback."""
@@ -433,5 +432,6 @@ def test_a_resealed_checkpoint_whose_residual_overflows_is_refused():
     with pytest.raises(UserError) as e:
         Checkpoint.from_json(doc, _identity(), source="c.json")
     assert e.value.field == "optimiser.state.cost", e.value
+
 
 globals().update(build("readers"))
