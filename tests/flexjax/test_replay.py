@@ -52,6 +52,7 @@ def test_replay_gradient_matches_central_differences(problem, replay_gradient):
     assert err < 1e-5, err
 
 
+@pytest.mark.slow
 def test_replay_gradient_matches_forward_sensitivities(problem, replay_gradient):
     # Two derivatives of the same discrete solution, one forward through the stage
     # equations, one backward through their transposes (replayed from checkpoints).

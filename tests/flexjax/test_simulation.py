@@ -38,6 +38,7 @@ def test_agrees_with_independent_scipy_implementation(theta_deg, variant):
     assert _rel(sim.attitude_urad, rpy_ref[:n]) < 1e-4
 
 
+@pytest.mark.slow
 def test_explicit_solver_agrees_with_implicit():
     sc = goes8()
     kw = dict(duration_s=5.0, fs_hz=100.0)

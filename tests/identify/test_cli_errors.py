@@ -263,6 +263,7 @@ def test_bom_csv_record_is_accepted(T):
     assert "Traceback" not in p.stderr
 
 
+@pytest.mark.slow
 def test_sweep_accepts_a_negative_range(T):
     out = T / "sw"
     p = _run("sweep", "--theta", "0", "--param", "h_T1.x", "--values", "-3:0:5", "--out", out)

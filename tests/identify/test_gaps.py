@@ -318,6 +318,7 @@ def _load_study():
     return mod
 
 
+@pytest.mark.slow
 def test_standard_errors_grow_with_the_samples_lost():
     """Three seeds of benchmarks/gaps.py (frozen model, line loss, 20 % of the samples
     missing in dropouts): every fit converges near the truth, and the standard errors with

@@ -87,6 +87,7 @@ def test_acceptance_80s(theta_deg):
     assert _rel(frozen, nl) > 10 * _rel(lin, nl)
 
 
+@pytest.mark.slow
 def test_cli_frequencies_bode(tmp_path, capsys):
 
     out = tmp_path / "bode.png"

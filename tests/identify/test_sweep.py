@@ -18,6 +18,7 @@ def _objective():
     return build_problem(rec, sc, opts, settings=LossSettings(nperseg=1024)).objective
 
 
+@pytest.mark.slow
 def test_interrupted_sweep_keeps_the_computed_points():
     obj = _objective()
     grid = np.linspace(1.80, 1.86, 6)
