@@ -9,7 +9,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from helpers import array_attitude, goes8
+from helpers import array_attitude
 
 import flexjax as fj
 
@@ -81,16 +81,6 @@ def test_replay_gradient_does_not_depend_on_the_checkpoints(problem, replay_grad
     np.testing.assert_allclose(every_step, replay_gradient, rtol=1e-9)
 
 
-def test_replay_adjoint_only_for_kvaerno5chord():
-    sc = goes8(theta_deg=0.0)
-    with pytest.raises(ValueError, match="kvaerno5chord"):
-        fj.simulate(
-            sc,
-            0.0,
-            duration_s=1.0,
-            fs_hz=50.0,
-            config=fj.SolverConfig(solver="kvaerno5"),
-            adjoint=fj.ReplayAdjoint(),
-        )
+def test_replay_adjoint_refuses_no_checkpoints():
     with pytest.raises(ValueError, match="checkpoint_every"):
         fj.ReplayAdjoint(checkpoint_every=0)

@@ -76,16 +76,21 @@ def test_derivatives_refuse_a_phase_tangent(adjoint, derivative):
         derivative(f, jnp.asarray(0.3))
 
 
-def test_stage_sensitivities_only_for_kvaerno5chord():
-    sc = goes8(theta_deg=0.0)
+@pytest.mark.parametrize(
+    "adjoint, solver",
+    [(fj.StageSensitivities(), "tsit5"), (fj.ReplayAdjoint(), "kvaerno5")],
+    ids=["StageSensitivities", "ReplayAdjoint"],
+)
+def test_derivatives_only_for_kvaerno5chord(adjoint, solver):
+    """Both derivatives are those of the default solver's steps: another solver is refused."""
     with pytest.raises(ValueError, match="kvaerno5chord"):
         fj.simulate(
-            sc,
+            goes8(theta_deg=0.0),
             0.0,
             duration_s=1.0,
             fs_hz=50.0,
-            config=fj.SolverConfig(solver="tsit5"),
-            adjoint=fj.StageSensitivities(),
+            config=fj.SolverConfig(solver=solver),
+            adjoint=adjoint,
         )
 
 
