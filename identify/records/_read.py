@@ -222,6 +222,11 @@ def _read_npz(path: Path):
     name = str(path)
     try:
         zf = zipfile.ZipFile(path)
+    except NotImplementedError as e:  # zipfile: a later zip version, encryption
+        raise UserError(
+            f"{name}: not a readable .npz file ({e}); an .npz is the plain zip archive "
+            "numpy.savez writes"
+        ) from None
     except (zipfile.BadZipFile, OSError, ValueError, EOFError) as e:
         if isinstance(e, OSError) and not isinstance(e, zipfile.BadZipFile):
             raise UserError(f"{name}: cannot read the file ({e.strerror or e})") from None
@@ -246,10 +251,20 @@ def _read_npz(path: Path):
                     )
             for key, info in infos.items():
                 entries[key] = _npz_data(name, zf, key, info, *headers[key])
-        except (zipfile.BadZipFile, OSError, EOFError, ValueError, zlib.error) as e:
+        except (
+            zipfile.BadZipFile,
+            OSError,
+            EOFError,
+            ValueError,
+            zlib.error,
+            NotImplementedError,  # zipfile: a later zip version, encryption
+        ) as e:
             if isinstance(e, UserError):
                 raise
-            raise UserError(f"{name}: not a readable .npz file ({e})") from None
+            raise UserError(
+                f"{name}: not a readable .npz file ({e}); an .npz is the plain zip archive "
+                "numpy.savez writes"
+            ) from None
     arrays = [entries[col] for col in COLUMNS]
     meta = {}
     for k, v in entries.items():

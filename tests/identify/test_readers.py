@@ -143,6 +143,28 @@ def test_npz_entries_of_other_compressions_are_refused(tmp_path):
 
 
 @pytest.mark.parametrize(
+    ("field", "offset", "value", "says"),
+    [
+        ("flags", 8, 1 << 6, "strong encryption"),  # general-purpose bit 6
+        ("version needed", 6, 109, "zip file version"),  # "10.9"
+    ],
+)
+def test_npz_entries_zipfile_cannot_open_are_refused(tmp_path, field, offset, value, says):
+    """An entry whose central-directory record asks for what Python's zipfile does not
+    implement (strong encryption, a later zip version): one line naming the file, not a
+    traceback."""
+    from identify.records import read_record
+
+    p = _npz(tmp_path / "r.npz")
+    data = bytearray(p.read_bytes())
+    cd = data.index(b"PK\x01\x02")  # the first entry's central-directory record
+    struct.pack_into("<H", data, cd + offset, value)
+    p.write_bytes(bytes(data))
+    with pytest.raises(UserError, match=f"r.npz: not a readable .npz file.*{says}"):
+        read_record(p)
+
+
+@pytest.mark.parametrize(
     ("extra", "says"),
     [
         ({"roll_urad": np.ones(49)}, "has 49 samples but 't_s' has 50"),
