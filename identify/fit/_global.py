@@ -669,8 +669,19 @@ def _equivalent(space, u: np.ndarray, cost: np.ndarray, best: dict) -> Equivalen
     per free parameter the largest distance of their values from the best one's [its
     unit]."""
     near = np.flatnonzero(np.isfinite(cost) & (cost <= best["objective"] + EQUIVALENT_DELTA))
-    x = space.free_of_u(u[near])
-    x0 = space.free_of_u(u[best["index"]])
+    U = np.array(u[near], dtype=float)
+    u0 = np.asarray(u[best["index"]], dtype=float)
+    x0 = space.free_of_u(u0)
+    # Each end point as the sign twin of its modes whose largest coefficient has the best
+    # one's sign: the twins explain the record alike, and :func:`canonical_signs` picks a
+    # row's sign by its distance from the prior, which the weakly determined coefficients
+    # can decide (a distance in u units too: an undetermined coefficient of a small scale
+    # outweighs the rest).
+    for mode, j in space.sign_modes().items():
+        k = j[np.argmax(np.abs(x0[j]))]
+        flip = np.sign(space.free_of_u(U)[:, k]) != np.sign(x0[k])
+        U = np.where(flip[:, None], space.negate_mode(U, mode), U)
+    x = space.free_of_u(U)
     spread = np.max(np.abs(x - x0[None, :]), axis=0)
     return EquivalentReport(
         delta=EQUIVALENT_DELTA,

@@ -133,11 +133,12 @@ def test_global_stage_finds_the_basin_the_local_fit_misses(tmp_path):
     """The record made by the independent NumPy/SciPy implementation with a truth far from
     the finite-element values (theta = 90 deg, every IP1/T1 coefficient 1.5 times as far
     from nominal as Table 5, f_T1 = 1.76 Hz, just below the third step harmonic; its
-    header has the truth). From the finite-element start the local fit alone ends in
-    another basin and says so (``adequate`` false); with the global stage (the default)
-    f_T1 lands within 0.1 % of the truth, the fit is adequate, and every parameter it
-    reports identifiable lies within 3 standard errors of the truth. The frozen model keeps
-    the test quick."""
+    header has the truth). From the finite-element values with f_T1 at 1.86 Hz, above the
+    third step harmonic (1.775 Hz) where the truth lies below it, the local fit alone ends
+    in another basin and says so (``adequate`` false); with the global stage (the default)
+    from the same start f_T1 lands within 0.1 % of the truth, the fit is adequate, and
+    every parameter it reports identifiable lies within 3 standard errors of the truth. The
+    frozen model keeps the test quick."""
     import dataclasses
 
     from identify.records import read_record, record_for_fit
@@ -148,11 +149,14 @@ def test_global_stage_finds_the_basin_the_local_fit_misses(tmp_path):
     truth = header_truth(raw.meta)
     opts = FitOptions(theta_deg=90.0, model="frozen", stopping=Stopping(max_iter=60))
     base = load_default_spacecraft()
+    start = {**read_values(base), "f_T1_hz": 1.86}
     with_global = fit_in_folder(
-        build_problem(rec, base, opts), opts, tmp_path / "g", progress=silent
+        build_problem(rec, base, opts, start_values=start), opts, tmp_path / "g", progress=silent
     )
     local = dataclasses.replace(opts, global_search=GlobalSearch(enabled=False))
-    without = fit_in_folder(build_problem(rec, base, local), local, tmp_path / "l", progress=silent)
+    without = fit_in_folder(
+        build_problem(rec, base, local, start_values=start), local, tmp_path / "l", progress=silent
+    )
     g = with_global.global_search
     assert g.fits == 41 * 4 and g.reached_best >= 1
     assert with_global.parameters["f_T1_hz"] == pytest.approx(truth["f_T1_hz"], rel=1e-3)
