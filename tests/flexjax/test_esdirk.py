@@ -85,6 +85,7 @@ def test_nonlinear_van_der_pol_matches_diffrax():
     assert int(a.stats["num_steps"]) < 50_000
 
 
+@pytest.mark.slow
 def test_stepping_problem_agrees_with_diffrax_kvaerno5():
     sc = fj.load_spacecraft("identify/data/goes8.toml")
     kw = dict(duration_s=5.0, fs_hz=100.0, start="rest")

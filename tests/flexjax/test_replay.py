@@ -41,6 +41,7 @@ def replay_gradient(problem):
     return np.asarray(g(u0))
 
 
+@pytest.mark.slow
 def test_replay_gradient_matches_central_differences(problem, replay_gradient):
     tight = fj.SolverConfig(solver="dopri8", rtol=1e-11, atol=1e-17)
     loss = jax.jit(lambda u: problem(u, tight, diffrax.ForwardMode()))

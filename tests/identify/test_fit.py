@@ -68,6 +68,7 @@ def _problem(truth_record, perturb=(0.9, 1.1, 0.98)):
     return build_problem(rec, base, opts, settings=SETTINGS), opts, truth
 
 
+@pytest.mark.slow
 def test_recovers_parameters_from_perturbed_start(truth_record, tmp_path):
     problem, opts, truth = _problem(truth_record)
     result = fit_in_folder(problem, opts, tmp_path, progress=silent)

@@ -16,12 +16,16 @@ from identify.fit import (
     RecordSource,
     Stopping,
     WarmStart,
+    _global,
     problem_for,
     run_fit,
 )
-from identify.fit import _global
 from identify.fit._checkpoint import GLOBAL_KEYS, content_digest, identity
 from identify.fit._global import GlobalPlan, GlobalReport
+
+# Whole fits through the checkpoints, tens of seconds: the slow tier (CI's second), beside
+# the e2e case that interrupts the installed command.
+pytestmark = pytest.mark.slow
 
 RECORD = ROOT / "identify" / "data" / "records" / "goes8_theta45_table5.csv"
 # Two free parameters, a 5-point profile of 2 starts: 10 fits a phase in chunks of 5, so
