@@ -263,6 +263,7 @@ def uninterrupted(truth_record, tmp_path_factory):
     return result, rec.seen, folder
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("stage", ["warm", "main"])
 def test_interrupted_fit_resumes_to_the_uninterrupted_answer(
     truth_record, uninterrupted, tmp_path, stage
