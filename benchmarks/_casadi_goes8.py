@@ -1,7 +1,7 @@
 """GOES-8 equations of motion built symbolically in CasADi and integrated with SUNDIALS CVODES.
 
 Same model as ``tests/reference/goes8_numpy.py`` (Tadikonda 1997 Eq. (3), (8), (9), (13),
-(14) with the model-notes corrections; Boltzmann-Hamel form), written again with
+(14) with the corrections of docs/model.md; Boltzmann-Hamel form), written again with
 ``casadi.SX`` so that CVODES gets an exact symbolic Jacobian. Used as a speed benchmark and
 as a second, independent check of the NumPy reference.
 

@@ -12,7 +12,7 @@ from tests.reference import goes8_numpy as ref
 
 TOML = Path(__file__).resolve().parents[2] / "identify" / "data" / "goes8.toml"
 
-# model-notes: locked array at theta = 0, N1 = N2 = 5.
+# docs/model.md: locked array at theta = 0, N1 = N2 = 5.
 NOTES_FREQS_HZ = np.array(
     [0.19942, 0.25785, 0.32958, 0.97920, 1.11831, 1.13837, 1.81367, 1.82259, 1.85408, 2.59418]
 )

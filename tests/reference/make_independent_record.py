@@ -2,7 +2,7 @@
 
 The records test that ``identify fit`` recovers the parameters of a record the project did
 not make itself: they are produced here by the independent NumPy/SciPy model
-``tests/reference/goes8_numpy.py`` (written from Tadikonda 1997 and model-notes only), with
+``tests/reference/goes8_numpy.py`` (written from Tadikonda 1997 and the conventions of docs/model.md only), with
 its own periodic-steady-state search (shooting, below). With no arguments the script writes
 ``identify/data/records/independent_theta0_80hz.csv``: 80 Hz (not the project's 100 Hz), IP1/T1
 values that are neither Table 2 nor Table 5. The options make "flight-like" records
