@@ -30,6 +30,7 @@ Per free parameter it reports, with gaps and without:
 
     python benchmarks/gaps.py                       # 30 seeds, frozen model (minutes)
     python benchmarks/gaps.py --seeds 40 --model linear
+    python benchmarks/gaps.py --seeds 100 --first-seed 1000   # another block of seeds
     python benchmarks/gaps.py --json OUT.json       # default benchmarks/results/gaps.json
     python benchmarks/gaps.py --summarise gaps.json # the summary and verdict of a result
 
@@ -126,9 +127,11 @@ def study(
     duration: float = 40.0,
     fs: float = 50.0,
     noise: float = 0.02,
+    first_seed: int = 0,
     log=print,
 ) -> dict:
-    """Fit `seeds` records with and without dropouts (module docstring); returns the
+    """Fit `seeds` records (seeds `first_seed`, `first_seed` + 1, ...) with and without
+    dropouts (module docstring); returns the
     per-seed estimates, standard errors and missing shares, and the summary of
     :func:`summarise`."""
     from identify.fit import FitOptions, GlobalSearch, Stopping, WarmStart
@@ -154,7 +157,7 @@ def study(
     rows = {"full": {"est": [], "se": []}, "gaps": {"est": [], "se": []}}
     shares, unconverged = [], 0
     t0 = time.perf_counter()
-    for seed in range(seeds):
+    for seed in range(first_seed, first_seed + seeds):
         rec = _truth_record(sc, model, duration, fs, noise, seed)
         valid = dropouts(rec.n_samples, missing, max_gap, np.random.default_rng(10_000 + seed))
         gapped = type(rec)(
@@ -180,6 +183,7 @@ def study(
     out = {
         "settings": {
             "seeds": seeds,
+            "first_seed": first_seed,
             "missing": missing,
             "max_gap_samples": max_gap,
             "model": model,
@@ -294,6 +298,7 @@ def verdict(summary: dict) -> list[str]:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--seeds", type=int, default=30)
+    ap.add_argument("--first-seed", type=int, default=0)
     ap.add_argument("--missing", type=float, default=0.2)
     ap.add_argument("--max-gap", type=int, default=50, help="longest dropout [samples]")
     ap.add_argument("--model", choices=("frozen", "linear"), default="frozen")
@@ -321,6 +326,7 @@ def main(argv=None) -> int:
             duration=args.duration,
             fs=args.fs,
             noise=args.noise,
+            first_seed=args.first_seed,
             log=lambda s: print(s, file=sys.stderr),
         )
         doc["command"] = "python benchmarks/gaps.py " + " ".join(argv or sys.argv[1:])

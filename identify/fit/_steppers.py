@@ -234,14 +234,18 @@ class OptaxStepper:
         self.vg = jax.jit(value_and_grad(obj, make_value))
         opt, vg, method = self.opt, self.vg, self.method
 
+        # One update from the value and gradient at ``x`` (carried from the last step),
+        # then both at the new point: one value and gradient per iteration (plus the line
+        # search's values).
         @jax.jit
-        def _step(x, st):
-            v, g = vg(x)
+        def _step(x, st, v, g):
             if method == "adam":
                 upd, st = opt.update(g, st, x)
             else:
                 upd, st = opt.update(g, st, x, value=v, grad=g, value_fn=value)
-            return optax.apply_updates(x, upd), st, v, g
+            x_new = optax.apply_updates(x, upd)
+            v_new, g_new = vg(x_new)
+            return x_new, st, v_new, g_new
 
         self._step = _step
 
@@ -251,10 +255,10 @@ class OptaxStepper:
         return OptaxState(u, self.opt.init(u), float(v), g, True, "start")
 
     def step(self, s: OptaxState) -> OptaxState:
-        x_new, st_new, _, g = self._step(s.u, s.opt_state)
-        v_new = float(self.vg(x_new)[0])
+        x_new, st_new, v, g = self._step(s.u, s.opt_state, jnp.asarray(s.value), s.grad)
+        v_new = float(v)
         if not math.isfinite(v_new):
-            return OptaxState(s.u, self.opt.init(s.u), s.value, g, False, INVALID)
+            return OptaxState(s.u, self.opt.init(s.u), s.value, s.grad, False, INVALID)
         return OptaxState(x_new, st_new, v_new, g, True, "step")
 
     def info(self, s: OptaxState, previous: StepInfo | None) -> StepInfo:

@@ -90,13 +90,14 @@ def _interrupt_after(cmd, iteration: int, stage: str = "main", sig=signal.SIGINT
     ids=["SIGINT", "SIGTERM"],
 )
 def test_ctrl_c_keeps_the_best_parameters(tmp_path, sig, code):
-    """``identify fit --theta 0`` (the README's main job) interrupted by SIGINT (Ctrl-C)
-    or SIGTERM after the first iteration of its main stage: exit 130 or 143, no
-    traceback, the checkpoint at the last completed iteration, and fit.json with the best
-    parameters found so far (not the start), in strict JSON. (The same compiled
-    functions as the default fit above, from the persistent compilation cache.)"""
+    """``identify fit --theta 0`` (the README's main job, without its global stage, whose
+    interruption is checked below) interrupted by SIGINT (Ctrl-C) or SIGTERM after the
+    first iteration of its main stage: exit 130 or 143, no traceback, the checkpoint at
+    the last completed iteration, and fit.json with the best parameters found so far
+    (not the start), in strict JSON. (The same compiled functions as the default fit
+    above, from the persistent compilation cache.)"""
     out = tmp_path / "fit"
-    cmd = [EXE, "fit", "--theta", "0", "--out", str(out), "--no-plots"]
+    cmd = [EXE, "fit", "--theta", "0", "--out", str(out), "--no-plots", "--global", "none"]
     rc, err = _interrupt_after(cmd, 1, stage="main", sig=sig)
     assert rc == code, err
     assert "Traceback" not in err, err
