@@ -158,16 +158,12 @@ FIT = ["fit", "--theta", "0", "--no-plots"]
 def test_sigint_in_fit(tmp_path, point):
     """The default fit (its programs from the user's compilation cache, as an installed
     ``identify`` runs): SIGINT before its first iteration and during its stages. After
-    the main stage's first iteration the fit writes its best point (fit.json). The
-    main-stage case skips the global stage (``--global none``), which the global-stage
-    case interrupts: it reaches the main stage sooner and is interrupted there as the
-    default fit is."""
+    the main stage's first iteration the fit writes its best point (fit.json)."""
     from identify._runtime import cache_dir
 
-    args = FIT + (["--global", "none"] if point == "main-stage" else [])
     for i in range(3):
         out = tmp_path / f"fit{i}"
-        run = _Run(args + ["--out", out], cache_dir(), tmp_path)
+        run = _Run(FIT + ["--out", out], cache_dir(), tmp_path)
         if point.startswith("at-"):
             delay = float(point[3:-1])
             time.sleep(max(0.0, delay - (time.monotonic() - run.t0)))
