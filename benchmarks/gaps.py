@@ -131,9 +131,8 @@ def study(
     log=print,
 ) -> dict:
     """Fit `seeds` records (seeds `first_seed`, `first_seed` + 1, ...) with and without
-    dropouts (module docstring); returns the
-    per-seed estimates, standard errors and missing shares, and the summary of
-    :func:`summarise`."""
+    dropouts (module docstring); returns the per-seed estimates, standard errors and
+    missing shares, and the summary of :func:`summarise`."""
     from identify.fit import FitOptions, GlobalSearch, Stopping, WarmStart
     from identify.parameters import read_values
     from identify.records import require_step_resolution

@@ -1,13 +1,13 @@
-"""Make steady-state attitude records WITHOUT flexjax or identify (issue 4, acceptance).
+"""Make steady-state attitude records WITHOUT flexjax or identify.
 
 The records test that ``identify fit`` recovers the parameters of a record the project did
 not make itself: they are produced here by the independent NumPy/SciPy model
-``tests/reference/goes8_numpy.py`` (written from Tadikonda 1997 and the conventions of docs/model.md only), with
-its own periodic-steady-state search (shooting, below). With no arguments the script writes
-``identify/data/records/independent_theta0_80hz.csv``: 80 Hz (not the project's 100 Hz), IP1/T1
-values that are neither Table 2 nor Table 5. The options make "flight-like" records
-(``identify/data/records/make_flight_like.sh``): other truths, angles, rates, noise, unmodelled
-lines and the raw ADS sensor.
+``tests/reference/goes8_numpy.py`` (written from Tadikonda 1997 and the conventions of
+docs/model.md only), with its own periodic-steady-state search (shooting, below). With no
+arguments the script writes ``identify/data/records/independent_theta0_80hz.csv``: 80 Hz
+(not the project's 100 Hz), IP1/T1 values that are neither Table 2 nor Table 5. The options
+make "flight-like" records (``identify/data/records/make_flight_like.sh``): other truths,
+angles, rates, noise, unmodelled lines and the raw ADS sensor.
 
 Steps
 -----
@@ -318,7 +318,8 @@ def _line_arg(s: str):
 def parse_args(argv=None) -> argparse.Namespace:
     ap = argparse.ArgumentParser(
         description="Steady-state GOES-8 attitude record from the independent NumPy/SciPy "
-        "model (no flexjax / identify). No arguments: identify/data/records/independent_theta0_80hz.csv."
+        "model (no flexjax / identify). No arguments: "
+        "identify/data/records/independent_theta0_80hz.csv."
     )
     ap.add_argument("--out", type=Path, default=OUT, help="output CSV (default: %(default)s)")
     ap.add_argument("--theta", type=float, default=THETA0_DEG, help="array angle [deg]")
